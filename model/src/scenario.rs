@@ -1,0 +1,917 @@
+//! The scenario file: the one description of a run, read by planner, plant, daemon and tools.
+//!
+//! TOML via serde. Every section but `[camera]`, `[target]` and `[task]` is optional; the README
+//! documents every key and its default. Bad input is a [`ScenarioError`] naming the file, the line
+//! where it is known, the key and what was expected; never a panic.
+
+use crate::camera::{Camera, Intrinsics};
+use crate::robot::{camera_mount, DhRow, Robot};
+use crate::scene::{Obstacle, Scene};
+use crate::Vec5;
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+use std::fmt;
+use std::path::Path;
+use toml::Spanned;
+
+/// The scenarios shipped with vservo, embedded in the binaries: `(name, TOML text)`.
+pub const BUILTIN: &[(&str, &str)] = &[
+    (
+        "thesis-visibility",
+        include_str!("../../scenarios/thesis-visibility.toml"),
+    ),
+    (
+        "thesis-occlusion",
+        include_str!("../../scenarios/thesis-occlusion.toml"),
+    ),
+];
+
+/// The TOML text of a built-in scenario.
+pub fn builtin(name: &str) -> Option<&'static str> {
+    BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
+/// A scenario error: `file:line: key: message`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    /// The file (or built-in name) read.
+    pub file: String,
+    /// 1-based line of the offending value, where known.
+    pub line: Option<usize>,
+    /// Dotted key, e.g. `task.q_init_deg`.
+    pub key: String,
+    /// What was wrong and what was expected.
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "{}:{}: ", self.file, l)?,
+            None => write!(f, "{}: ", self.file)?,
+        }
+        if self.key.is_empty() {
+            write!(f, "{}", self.message)
+        } else {
+            write!(f, "{}: {}", self.key, self.message)
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// Control law of the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Law {
+    /// Trajectory tracking (Eq. 3.29) of the planned s*(t).
+    Tracking,
+    /// Classical IBVS (Eq. 2.24) to a constant s*.
+    Classical,
+}
+
+/// Which interaction matrix the classical law inverts (Sec. 2.2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Interaction {
+    Desired,
+    Current,
+    Mean,
+}
+
+/// How a camera twist becomes a joint command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kinematics {
+    /// Strong kinematic control (Eq. 2.32): integrate on SE(3), then IK.
+    Strong,
+    /// Resolved-rate control (Eq. 2.31): `qdot = J^+ twist`.
+    ResolvedRate,
+    /// Joint-space IBVS: `qdot = -k (L J)^+ e + (L J)^+ ds*/dt`.
+    JointSpace,
+}
+
+/// Post-processing of the planned path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Smoothing {
+    None,
+    Shortcut,
+    Spline,
+}
+
+/// What a run must end with (`[expect] outcome`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Converged,
+    FeatureLost,
+    JointLimit,
+    Collision,
+    Timeout,
+    NoPath,
+}
+
+/// The planner's parameters (`[planner]`), defaults from Table 4.2 and Sec. 4.2.1.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    pub nodes: usize,
+    pub neighbors_build: usize,
+    pub neighbors_query: usize,
+    /// D: neighbour radius in the weighted C-space metric (rad).
+    pub range: f64,
+    pub joint_weights: [f64; 5],
+    pub w_t: f64,
+    pub w_r: f64,
+    /// Re-sampling step in the workspace metric (Eq. 3.21); the thesis's 0.1 had no unit.
+    pub zeta: f64,
+    pub fov_margin_px: f64,
+    pub smoothing: Smoothing,
+    pub max_speed_m_s: f64,
+    pub max_rot_speed_deg_s: f64,
+    pub seed: u64,
+    /// Check occlusion with the geometric verification (Sec. 3.4.2) as well as the SAT.
+    pub geometric_verification: bool,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            nodes: 50_000,
+            neighbors_build: 30,
+            neighbors_query: 20,
+            range: 1.0,
+            joint_weights: [1.0, 0.8, 0.8, 0.35, 0.2],
+            w_t: 0.7,
+            w_r: 0.3,
+            zeta: 0.01,
+            fov_margin_px: 10.0,
+            smoothing: Smoothing::Shortcut,
+            max_speed_m_s: 0.10,
+            max_rot_speed_deg_s: 30.0,
+            seed: 1,
+            geometric_verification: false,
+        }
+    }
+}
+
+/// The controller's parameters (`[control]`).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    pub law: Law,
+    pub interaction: Interaction,
+    /// kappa of Eq. 3.29 (1/s).
+    pub gain: f64,
+    pub kinematics: Kinematics,
+    pub rate_hz: f64,
+    pub max_duration_s: f64,
+    /// Regulate to the measured desired image once the reference ends (joint-space IBVS).
+    pub terminal_regulation: bool,
+    /// Gain of the terminal regulation (1/s).
+    pub terminal_gain: f64,
+    /// Converged when every feature is within this many pixels of the desired image.
+    pub converge_px: f64,
+    /// Recover from FAULT when the inputs are valid again.
+    pub recover: bool,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            law: Law::Tracking,
+            interaction: Interaction::Desired,
+            gain: 30.0,
+            kinematics: Kinematics::Strong,
+            rate_hz: 1000.0,
+            max_duration_s: 30.0,
+            terminal_regulation: true,
+            terminal_gain: 5.0,
+            converge_px: 0.05,
+            recover: true,
+        }
+    }
+}
+
+/// The plant simulator's parameters (`[plant]`).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// Natural frequency of each joint's second-order position servo (Hz).
+    pub servo_bandwidth_hz: f64,
+    /// Damping ratio of the servo.
+    pub servo_damping: f64,
+    /// Encoder counts per joint revolution (after the gears).
+    pub encoder_counts_per_rev: f64,
+    /// Seed of the pixel-noise RNG.
+    pub seed: u64,
+    /// Hold the arm when no valid command came for this long (ms).
+    pub watchdog_ms: f64,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            servo_bandwidth_hz: 20.0,
+            servo_damping: 1.0,
+            encoder_counts_per_rev: 1_048_576.0,
+            seed: 1,
+            watchdog_ms: 20.0,
+        }
+    }
+}
+
+/// `[expect]`: what `vservo eval` checks. Bounds not given are not checked.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    pub outcome: Outcome,
+    pub max_tracking_error_px: Option<f64>,
+    pub final_error_px: Option<f64>,
+    pub min_fov_margin_px: Option<f64>,
+    pub occluded_feature_cycles: Option<u64>,
+}
+
+/// A loaded, validated scenario. Angles are in radians and lengths in metres here.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    /// The file or built-in name it was read from.
+    pub origin: String,
+    /// The TOML text, kept so logs can carry the scenario.
+    pub text: String,
+    pub robot: Robot,
+    /// The true camera (as the plant renders it).
+    pub camera: Camera,
+    /// Lens focal length lambda (m), used in the mount `5T_c` (Eq. 4.1).
+    pub focal_length_m: f64,
+    pub camera_noise_px: f64,
+    pub camera_rate_hz: f64,
+    pub camera_latency_frames: u32,
+    /// The intrinsics planner and controller believe.
+    pub estimated_intrinsics: Intrinsics,
+    /// Relative error of the desired depth d* believed by planner and controller.
+    pub d_star_error: f64,
+    /// Explicit estimated d* (m), overriding `d_star_error`.
+    pub d_star_override_m: Option<f64>,
+    /// Target corners in the base frame; only the plant and the checks read them.
+    pub target_corners_m: Vec<Point3<f64>>,
+    pub scene: Scene,
+    pub q_init: Vec5,
+    pub q_goal: Vec5,
+    pub planner: PlannerConfig,
+    pub control: ControlConfig,
+    pub plant: PlantConfig,
+    pub expect: Option<Expect>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Raw TOML layout
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Raw {
+    name: String,
+    #[serde(default)]
+    description: Option<String>,
+    #[serde(default)]
+    robot: Option<RawRobot>,
+    camera: RawCamera,
+    #[serde(default)]
+    estimate: Option<RawEstimate>,
+    target: RawTarget,
+    #[serde(default)]
+    obstacles: Vec<Spanned<RawObstacle>>,
+    #[serde(default)]
+    scene: Option<RawScene>,
+    task: RawTask,
+    #[serde(default)]
+    planner: Option<PlannerConfig>,
+    #[serde(default)]
+    control: Option<ControlConfig>,
+    #[serde(default)]
+    plant: Option<PlantConfig>,
+    #[serde(default)]
+    expect: Option<Expect>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDh {
+    alpha_deg: f64,
+    a_m: f64,
+    d_m: f64,
+    #[serde(default)]
+    offset_deg: f64,
+    #[serde(default = "one")]
+    sign: i32,
+}
+
+fn one() -> i32 {
+    1
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRobot {
+    #[serde(default)]
+    dh: Option<Spanned<Vec<RawDh>>>,
+    #[serde(default)]
+    joint_limits_deg: Option<Spanned<Vec<Vec<f64>>>>,
+    #[serde(default)]
+    max_velocity_deg_s: Option<Spanned<Vec<f64>>>,
+    #[serde(default)]
+    max_acceleration_deg_s2: Option<Spanned<Vec<f64>>>,
+    /// Radii of the upper arm, forearm and hand capsules and of the base column.
+    #[serde(default)]
+    link_radii_m: Option<Spanned<Vec<f64>>>,
+    #[serde(default)]
+    base_radius_m: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCamera {
+    width_px: u32,
+    height_px: u32,
+    fx_px: f64,
+    fy_px: f64,
+    cx_px: f64,
+    cy_px: f64,
+    #[serde(default = "default_focal")]
+    focal_length_m: f64,
+    #[serde(default)]
+    noise_px: f64,
+    #[serde(default = "default_rate")]
+    rate_hz: f64,
+    #[serde(default)]
+    latency_frames: u32,
+}
+
+fn default_focal() -> f64 {
+    0.008
+}
+fn default_rate() -> f64 {
+    1000.0
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawEstimate {
+    #[serde(default)]
+    intrinsics_error: f64,
+    #[serde(default)]
+    d_star_error: f64,
+    #[serde(default)]
+    d_star_m: Option<f64>,
+    #[serde(default)]
+    fx_px: Option<f64>,
+    #[serde(default)]
+    fy_px: Option<f64>,
+    #[serde(default)]
+    cx_px: Option<f64>,
+    #[serde(default)]
+    cy_px: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTarget {
+    corners_m: Spanned<Vec<Vec<f64>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObstacle {
+    center_m: Vec<f64>,
+    half_extents_m: Vec<f64>,
+    #[serde(default)]
+    rpy_deg: Option<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    /// Height of the floor (m); `none` = no floor (use `floor = false`).
+    #[serde(default)]
+    floor_z_m: Option<f64>,
+    #[serde(default = "yes")]
+    floor: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTask {
+    q_init_deg: Spanned<Vec<f64>>,
+    q_goal_deg: Spanned<Vec<f64>>,
+}
+
+// ---------------------------------------------------------------------------------------------
+
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, offset: usize) -> usize {
+        self.text[..offset.min(self.text.len())]
+            .bytes()
+            .filter(|&b| b == b'\n')
+            .count()
+            + 1
+    }
+
+    fn err(&self, span: Option<std::ops::Range<usize>>, key: &str, msg: impl Into<String>) -> ScenarioError {
+        ScenarioError {
+            file: self.file.to_string(),
+            line: span.map(|s| self.line_of(s.start)),
+            key: key.to_string(),
+            message: msg.into(),
+        }
+    }
+}
+
+fn vec5<T>(ctx: &Ctx, v: &Spanned<Vec<T>>, key: &str) -> Result<[T; 5], ScenarioError>
+where
+    T: Copy,
+{
+    let inner = v.get_ref();
+    if inner.len() != 5 {
+        return Err(ctx.err(
+            Some(v.span()),
+            key,
+            format!("expected 5 values (one per joint), found {}", inner.len()),
+        ));
+    }
+    Ok([inner[0], inner[1], inner[2], inner[3], inner[4]])
+}
+
+fn finite(ctx: &Ctx, span: Option<std::ops::Range<usize>>, key: &str, vals: &[f64]) -> Result<(), ScenarioError> {
+    if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
+        return Err(ctx.err(span, key, format!("expected finite numbers, found {v}")));
+    }
+    Ok(())
+}
+
+fn positive(ctx: &Ctx, key: &str, v: f64) -> Result<(), ScenarioError> {
+    if !(v.is_finite() && v > 0.0) {
+        return Err(ctx.err(None, key, format!("expected a positive number, found {v}")));
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: file.clone(),
+            line: None,
+            key: String::new(),
+            message: format!("cannot read the scenario file: {e}"),
+        })?;
+        Scenario::from_toml_str(&text, &file)
+    }
+
+    /// A path to a file, or the name of a built-in scenario.
+    pub fn resolve(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        let path = Path::new(name_or_path);
+        if path.exists() {
+            return Scenario::load(path);
+        }
+        match builtin(name_or_path) {
+            Some(text) => Scenario::from_toml_str(text, &format!("<builtin {name_or_path}>")),
+            None => Err(ScenarioError {
+                file: name_or_path.to_string(),
+                line: None,
+                key: String::new(),
+                message: format!(
+                    "no such file, and no built-in scenario of that name (built-ins: {})",
+                    BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                ),
+            }),
+        }
+    }
+
+    /// Parses and validates a scenario from TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let ctx = Ctx { file: origin, text };
+        let raw: Raw = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| ctx.line_of(s.start));
+            ScenarioError {
+                file: origin.to_string(),
+                line,
+                key: String::new(),
+                message: e.message().to_string(),
+            }
+        })?;
+        let _ = &raw.description;
+
+        // [camera]
+        let c = &raw.camera;
+        for (k, v) in [
+            ("camera.fx_px", c.fx_px),
+            ("camera.fy_px", c.fy_px),
+            ("camera.cx_px", c.cx_px),
+            ("camera.cy_px", c.cy_px),
+            ("camera.focal_length_m", c.focal_length_m),
+            ("camera.rate_hz", c.rate_hz),
+        ] {
+            positive(&ctx, k, v)?;
+        }
+        if c.width_px == 0 || c.height_px == 0 {
+            return Err(ctx.err(None, "camera.width_px", "expected a non-zero image size"));
+        }
+        if !(c.noise_px.is_finite() && c.noise_px >= 0.0) {
+            return Err(ctx.err(None, "camera.noise_px", "expected a standard deviation >= 0"));
+        }
+        let camera = Camera {
+            intrinsics: Intrinsics {
+                fx: c.fx_px,
+                fy: c.fy_px,
+                cx: c.cx_px,
+                cy: c.cy_px,
+            },
+            width_px: c.width_px,
+            height_px: c.height_px,
+        };
+
+        // [robot]
+        let mut robot = Robot::crs_a255(c.focal_length_m);
+        if let Some(r) = &raw.robot {
+            apply_robot(&ctx, r, &mut robot, c.focal_length_m)?;
+        }
+        robot
+            .check_structure()
+            .map_err(|e| ctx.err(None, "robot", e.to_string()))?;
+
+        // [estimate]
+        let est = raw.estimate.unwrap_or_default();
+        if !(est.intrinsics_error.is_finite() && est.intrinsics_error > -1.0) {
+            return Err(ctx.err(None, "estimate.intrinsics_error", "expected a relative error > -1"));
+        }
+        if !(est.d_star_error.is_finite() && est.d_star_error > -1.0) {
+            return Err(ctx.err(None, "estimate.d_star_error", "expected a relative error > -1"));
+        }
+        let mut k_hat = camera.intrinsics.scaled(est.intrinsics_error);
+        for (key, v, slot) in [
+            ("estimate.fx_px", est.fx_px, &mut k_hat.fx),
+            ("estimate.fy_px", est.fy_px, &mut k_hat.fy),
+            ("estimate.cx_px", est.cx_px, &mut k_hat.cx),
+            ("estimate.cy_px", est.cy_px, &mut k_hat.cy),
+        ] {
+            if let Some(v) = v {
+                positive(&ctx, key, v)?;
+                *slot = v;
+            }
+        }
+        if let Some(d) = est.d_star_m {
+            positive(&ctx, "estimate.d_star_m", d)?;
+        }
+
+        // [target]
+        let corners_sp = &raw.target.corners_m;
+        let corners_raw = corners_sp.get_ref();
+        if corners_raw.len() < 4 || corners_raw.len() > 8 {
+            return Err(ctx.err(
+                Some(corners_sp.span()),
+                "target.corners_m",
+                format!("expected 4 to 8 corners, found {}", corners_raw.len()),
+            ));
+        }
+        let mut corners = Vec::new();
+        for (i, p) in corners_raw.iter().enumerate() {
+            if p.len() != 3 {
+                return Err(ctx.err(
+                    Some(corners_sp.span()),
+                    &format!("target.corners_m[{i}]"),
+                    format!("expected [x, y, z] (3 numbers), found {} numbers", p.len()),
+                ));
+            }
+            finite(&ctx, Some(corners_sp.span()), &format!("target.corners_m[{i}]"), p)?;
+            corners.push(Point3::new(p[0], p[1], p[2]));
+        }
+        check_coplanar(&corners).map_err(|m| ctx.err(Some(corners_sp.span()), "target.corners_m", m))?;
+
+        // [[obstacles]]
+        let mut obstacles = Vec::new();
+        for (i, ob) in raw.obstacles.iter().enumerate() {
+            let key = format!("obstacles[{i}]");
+            let o = ob.get_ref();
+            let sp = Some(ob.span());
+            if o.center_m.len() != 3 {
+                return Err(ctx.err(sp, &format!("{key}.center_m"), "expected [x, y, z]"));
+            }
+            if o.half_extents_m.len() != 3 {
+                return Err(ctx.err(sp, &format!("{key}.half_extents_m"), "expected [hx, hy, hz]"));
+            }
+            finite(&ctx, sp.clone(), &format!("{key}.center_m"), &o.center_m)?;
+            if o.half_extents_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
+                return Err(ctx.err(sp, &format!("{key}.half_extents_m"), "expected positive half extents"));
+            }
+            let rpy = o.rpy_deg.clone().unwrap_or_else(|| vec![0.0; 3]);
+            if rpy.len() != 3 {
+                return Err(ctx.err(sp, &format!("{key}.rpy_deg"), "expected [roll, pitch, yaw]"));
+            }
+            finite(&ctx, sp.clone(), &format!("{key}.rpy_deg"), &rpy)?;
+            obstacles.push(Obstacle::new(
+                Point3::new(o.center_m[0], o.center_m[1], o.center_m[2]),
+                Vector3::new(o.half_extents_m[0], o.half_extents_m[1], o.half_extents_m[2]),
+                UnitQuaternion::from_euler_angles(
+                    rpy[0].to_radians(),
+                    rpy[1].to_radians(),
+                    rpy[2].to_radians(),
+                ),
+            ));
+        }
+        let floor_z = match &raw.scene {
+            None => Some(0.0),
+            Some(s) if !s.floor => None,
+            Some(s) => Some(s.floor_z_m.unwrap_or(0.0)),
+        };
+        let scene = Scene::new(obstacles, floor_z);
+
+        // [task]
+        let q_init = deg5(&ctx, &raw.task.q_init_deg, "task.q_init_deg")?;
+        let q_goal = deg5(&ctx, &raw.task.q_goal_deg, "task.q_goal_deg")?;
+
+        let planner = raw.planner.unwrap_or_default();
+        let control = raw.control.unwrap_or_default();
+        let plant = raw.plant.unwrap_or_default();
+        validate_params(&ctx, &planner, &control, &plant)?;
+
+        let sc = Scenario {
+            name: raw.name,
+            origin: origin.to_string(),
+            text: text.to_string(),
+            robot,
+            camera,
+            focal_length_m: c.focal_length_m,
+            camera_noise_px: c.noise_px,
+            camera_rate_hz: c.rate_hz,
+            camera_latency_frames: c.latency_frames,
+            estimated_intrinsics: k_hat,
+            d_star_error: est.d_star_error,
+            d_star_override_m: est.d_star_m,
+            target_corners_m: corners,
+            scene,
+            q_init,
+            q_goal,
+            planner,
+            control,
+            plant,
+            expect: raw.expect,
+        };
+        for (key, q, sp) in [
+            ("task.q_init_deg", &sc.q_init, raw.task.q_init_deg.span()),
+            ("task.q_goal_deg", &sc.q_goal, raw.task.q_goal_deg.span()),
+        ] {
+            sc.check_configuration(q)
+                .map_err(|m| ctx.err(Some(sp), key, m))?;
+        }
+        Ok(sc)
+    }
+
+    /// Checks a task configuration: inside the limits, collision-free, and every target corner in
+    /// front of the camera and inside the image. The message says what failed.
+    pub fn check_configuration(&self, q: &Vec5) -> Result<(), String> {
+        for i in 0..5 {
+            if !(q[i] >= self.robot.lower[i] && q[i] <= self.robot.upper[i]) {
+                return Err(format!(
+                    "joint {} at {:.3} deg is outside its limits [{:.3}, {:.3}] deg",
+                    i + 1,
+                    q[i].to_degrees(),
+                    self.robot.lower[i].to_degrees(),
+                    self.robot.upper[i].to_degrees()
+                ));
+            }
+        }
+        if let Some(c) = self.scene.first_contact(&self.robot, q) {
+            return Err(format!("the arm collides there ({c:?})"));
+        }
+        for (j, (px, depth)) in self.true_image(q).iter().enumerate() {
+            match px {
+                None => {
+                    return Err(format!(
+                        "target corner {j} is behind the camera (depth {depth:.4} m)"
+                    ))
+                }
+                Some(p) if !self.camera.in_image(p, 0.0) => {
+                    return Err(format!(
+                        "target corner {j} is outside the image at ({:.1}, {:.1}) px (image {}x{})",
+                        p.x, p.y, self.camera.width_px, self.camera.height_px
+                    ))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// The true image of the target corners at `q` (pixel, or `None` behind the camera; depth).
+    pub fn true_image(&self, q: &Vec5) -> Vec<(Option<nalgebra::Point2<f64>>, f64)> {
+        let c_t_b = self.robot.fk(q).inverse();
+        self.target_corners_m
+            .iter()
+            .map(|p| {
+                let pc = c_t_b * p;
+                (self.camera.project(&pc).map(|(px, _)| px), pc.z)
+            })
+            .collect()
+    }
+
+    /// The true desired depth d*: distance of the target plane to the camera centre at `q_goal`.
+    pub fn true_d_star(&self) -> f64 {
+        let c_t_b = self.robot.fk(&self.q_goal).inverse();
+        let pts: Vec<Point3<f64>> = self.target_corners_m.iter().map(|p| c_t_b * p).collect();
+        let n = plane_normal(&pts);
+        n.dot(&pts[0].coords).abs()
+    }
+
+    /// The d* planner and controller believe.
+    pub fn estimated_d_star(&self) -> f64 {
+        self.d_star_override_m
+            .unwrap_or_else(|| self.true_d_star() * (1.0 + self.d_star_error))
+    }
+}
+
+fn deg5(ctx: &Ctx, v: &Spanned<Vec<f64>>, key: &str) -> Result<Vec5, ScenarioError> {
+    let a = vec5(ctx, v, key)?;
+    finite(ctx, Some(v.span()), key, &a)?;
+    Ok(Vec5::from_fn(|i, _| a[i].to_radians()))
+}
+
+fn apply_robot(ctx: &Ctx, r: &RawRobot, robot: &mut Robot, focal: f64) -> Result<(), ScenarioError> {
+    if let Some(dh) = &r.dh {
+        let rows = dh.get_ref();
+        if rows.len() != 5 {
+            return Err(ctx.err(
+                Some(dh.span()),
+                "robot.dh",
+                format!("expected 5 rows, found {}", rows.len()),
+            ));
+        }
+        for (i, row) in rows.iter().enumerate() {
+            finite(ctx, Some(dh.span()), &format!("robot.dh[{i}]"), &[row.alpha_deg, row.a_m, row.d_m, row.offset_deg])?;
+            if row.sign != 1 && row.sign != -1 {
+                return Err(ctx.err(Some(dh.span()), &format!("robot.dh[{i}].sign"), format!("expected 1 or -1, found {}", row.sign)));
+            }
+            robot.dh[i] = DhRow {
+                alpha: row.alpha_deg.to_radians(),
+                a: row.a_m,
+                d: row.d_m,
+                offset: row.offset_deg.to_radians(),
+                sign: f64::from(row.sign),
+            };
+        }
+    }
+    if let Some(lim) = &r.joint_limits_deg {
+        let rows = lim.get_ref();
+        if rows.len() != 5 {
+            return Err(ctx.err(
+                Some(lim.span()),
+                "robot.joint_limits_deg",
+                format!("expected 5 [lower, upper] pairs, found {}", rows.len()),
+            ));
+        }
+        for (i, p) in rows.iter().enumerate() {
+            let key = format!("robot.joint_limits_deg[{i}]");
+            if p.len() != 2 {
+                return Err(ctx.err(Some(lim.span()), &key, format!("expected [lower, upper], found {} numbers", p.len())));
+            }
+            finite(ctx, Some(lim.span()), &key, p)?;
+            if p[0] >= p[1] {
+                return Err(ctx.err(Some(lim.span()), &key, format!("expected lower < upper, found [{}, {}]", p[0], p[1])));
+            }
+            if p[1] - p[0] > 720.0 {
+                return Err(ctx.err(Some(lim.span()), &key, "expected a range of at most 720 deg"));
+            }
+            robot.lower[i] = p[0].to_radians();
+            robot.upper[i] = p[1].to_radians();
+        }
+    }
+    for (sp, key, slot) in [
+        (&r.max_velocity_deg_s, "robot.max_velocity_deg_s", &mut robot.max_velocity),
+        (&r.max_acceleration_deg_s2, "robot.max_acceleration_deg_s2", &mut robot.max_acceleration),
+    ] {
+        if let Some(v) = sp {
+            let a = vec5(ctx, v, key)?;
+            if a.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+                return Err(ctx.err(Some(v.span()), key, "expected positive numbers"));
+            }
+            *slot = Vec5::from_fn(|i, _| a[i].to_radians());
+        }
+    }
+    if let Some(radii) = &r.link_radii_m {
+        let v = radii.get_ref();
+        if v.len() != robot.links.len() {
+            return Err(ctx.err(
+                Some(radii.span()),
+                "robot.link_radii_m",
+                format!("expected {} radii (upper arm, forearm, hand), found {}", robot.links.len(), v.len()),
+            ));
+        }
+        for (l, &rad) in robot.links.iter_mut().zip(v) {
+            if !(rad.is_finite() && rad > 0.0) {
+                return Err(ctx.err(Some(radii.span()), "robot.link_radii_m", "expected positive radii"));
+            }
+            l.radius = rad;
+        }
+    }
+    if let Some(b) = r.base_radius_m {
+        positive(ctx, "robot.base_radius_m", b)?;
+        robot.base_radius = b;
+    }
+    robot.mount = camera_mount(focal);
+    Ok(())
+}
+
+fn validate_params(
+    ctx: &Ctx,
+    p: &PlannerConfig,
+    c: &ControlConfig,
+    pl: &PlantConfig,
+) -> Result<(), ScenarioError> {
+    if p.nodes == 0 || p.neighbors_build == 0 || p.neighbors_query == 0 {
+        return Err(ctx.err(None, "planner", "nodes and neighbours must be at least 1"));
+    }
+    for (k, v) in [
+        ("planner.range", p.range),
+        ("planner.zeta", p.zeta),
+        ("planner.max_speed_m_s", p.max_speed_m_s),
+        ("planner.max_rot_speed_deg_s", p.max_rot_speed_deg_s),
+        ("control.gain", c.gain),
+        ("control.rate_hz", c.rate_hz),
+        ("control.max_duration_s", c.max_duration_s),
+        ("control.terminal_gain", c.terminal_gain),
+        ("control.converge_px", c.converge_px),
+        ("plant.servo_bandwidth_hz", pl.servo_bandwidth_hz),
+        ("plant.servo_damping", pl.servo_damping),
+        ("plant.encoder_counts_per_rev", pl.encoder_counts_per_rev),
+        ("plant.watchdog_ms", pl.watchdog_ms),
+    ] {
+        positive(ctx, k, v)?;
+    }
+    if p.joint_weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+        return Err(ctx.err(None, "planner.joint_weights", "expected 5 positive weights"));
+    }
+    for (k, v) in [("planner.w_t", p.w_t), ("planner.w_r", p.w_r), ("planner.fov_margin_px", p.fov_margin_px)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(ctx.err(None, k, format!("expected a number >= 0, found {v}")));
+        }
+    }
+    Ok(())
+}
+
+/// Unit normal of the best-fit plane through `pts` (by SVD of the centred points).
+fn plane_normal(pts: &[Point3<f64>]) -> Vector3<f64> {
+    let n = pts.len() as f64;
+    let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let m = nalgebra::DMatrix::from_fn(pts.len(), 3, |i, j| pts[i].coords[j] - c[j]);
+    let svd = m.svd(false, true);
+    let vt = svd.v_t.expect("v_t");
+    // smallest singular value is last for a 3-column matrix with >= 3 rows
+    let (imin, _) = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .expect("3 singular values");
+    Vector3::new(vt[(imin, 0)], vt[(imin, 1)], vt[(imin, 2)])
+}
+
+/// Coplanarity within 0.1 mm, and a non-degenerate (non-collinear) set.
+fn check_coplanar(pts: &[Point3<f64>]) -> Result<(), String> {
+    let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
+    let spread = pts.iter().map(|p| (p.coords - c).norm()).fold(0.0, f64::max);
+    if spread < 1e-3 {
+        return Err("the corners are (nearly) one point; expected a planar target".into());
+    }
+    let n = plane_normal(pts);
+    let dev = pts
+        .iter()
+        .map(|p| n.dot(&(p.coords - c)).abs())
+        .fold(0.0, f64::max);
+    if dev > 1e-4 {
+        return Err(format!(
+            "the corners are not coplanar: a corner lies {:.2} mm off their best-fit plane (at most 0.1 mm)",
+            dev * 1e3
+        ));
+    }
+    // collinear: second singular direction must have extent
+    let u = (pts[1].coords - pts[0].coords).normalize();
+    let off = pts
+        .iter()
+        .map(|p| (p.coords - pts[0].coords - u * u.dot(&(p.coords - pts[0].coords))).norm())
+        .fold(0.0, f64::max);
+    if off < 1e-3 {
+        return Err("the corners are collinear; expected a planar target with area".into());
+    }
+    Ok(())
+}

@@ -1,0 +1,610 @@
+//! The collision scene shared by planner and plant: the arm's bodies (a capsule per link, the
+//! base column, the camera box), static oriented obstacle boxes and an optional floor, plus the
+//! line-of-sight ray casts from the camera centre to the target corners. Distances use parry3d's
+//! GJK (issue 2; the thesis, Sec. 3.5.2, only says "collision checking").
+//!
+//! ## Bodies at a configuration `q` (all from [`Robot::link_frames`])
+//! - **Base column** ([`Body::Base`]): capsule from the origin of frame 0 to the origin of frame 1,
+//!   radius [`Robot::base_radius`].
+//! - **Links** ([`Body::Link`]`(i)`): one capsule per `robot.links[i]`, the segment between the
+//!   origins of `from_frame` and `to_frame`, radius `radius`. Entries whose frame index is above 5
+//!   are skipped ([`Scene::check_robot`] reports them).
+//! - **Camera** ([`Body::Camera`]): the box [`Robot::camera_body`], posed at
+//!   `0T_5 * Translation(center)` (frame 5's axes).
+//!
+//! ## Checked pairs
+//! 1. **Floor** (when `floor_z` is set; the half-space `z >= floor_z` is free): every link capsule
+//!    and the camera box. The base column is never checked against the floor (it stands on it).
+//!    Closed form: capsule `min(z_a, z_b) - r - floor_z`, box `min vertex z - floor_z`.
+//! 2. **Self collision**, only between bodies that share no joint:
+//!    - camera box vs base column;
+//!    - camera box vs every link with `to_frame <= 2` (for `crs-a255`: the upper arm, `links[0]`);
+//!    - base column vs every link with `from_frame >= 2` (for `crs-a255`: forearm `links[1]` and
+//!      hand `links[2]`).
+//!
+//!    Not checked: neighbours along the chain (base-upper arm, upper arm-forearm,
+//!    forearm-hand, hand-camera) and, by choice, upper arm-hand and forearm-camera, which the
+//!    joint limits keep apart except at the crude capsule ends around the wrist.
+//! 3. **Obstacles**: every body (base column, links, camera) against every obstacle box.
+//!
+//! Bodies touching (distance exactly 0) count as in contact.
+//!
+//! ## Speed
+//! [`Scene::new`] precomputes each obstacle's cuboid, inverse rotation and bounding radius. Each
+//! body-obstacle pair first takes a cheap lower bound (the body's AABB in the box frame against
+//! the box, and a bounding-sphere bound) and only runs GJK when that bound does not already
+//! decide the question. Capsules run GJK as a segment against the box (polytopes, so GJK ends on
+//! the exact closest feature) and subtract the radius.
+//!
+//! ## Conservative distances
+//! parry's GJK stops when its upper and lower bounds agree to ~5e-8 relative and reports the upper
+//! bound. Every GJK distance here is replaced by the separation of the two shapes along the
+//! returned axis (two support-point evaluations), which is a certified lower bound on the true
+//! distance and equals it when GJK converged. [`Scene::clearance`] is therefore never larger than
+//! the true clearance (up to rounding, ~1e-15 m), which the planner's clearance-bounded edge
+//! check needs.
+
+use crate::robot::Robot;
+use crate::{ModelError, Vec5, N_JOINTS};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::query::details::closest_points_segment_segment_with_locations_nD;
+use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
+use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::shape::{Cuboid, Segment, SupportMap};
+
+/// How far short of a target corner the occlusion ray stops (m): 0.1 mm.
+///
+/// Large enough that a corner lying on a box face (or a rounding error of ~1e-9 m inside it) is
+/// not reported as occluded by its support, for rays down to a grazing angle of ~1e-4 rad to
+/// that face; small enough that any real occluder (the thinnest we model is a 2 mm plate) between
+/// the camera and the corner is still hit.
+pub const OCCLUSION_EPSILON_M: f64 = 1e-4;
+
+/// An oriented box (OBB) obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Box frame in the base frame: the box is `[-h, h]` in its own frame.
+    pub pose: Isometry3<f64>,
+    /// Half extents along the box's own x, y, z axes (m), all >= 0.
+    pub half_extents: Vector3<f64>,
+}
+
+impl Obstacle {
+    /// A box centred at `center` (base frame, m), turned by `rotation` (box axes in the base
+    /// frame), with `half_extents` (m) along its own axes. Negative half extents are taken by
+    /// absolute value.
+    pub fn new(center: Point3<f64>, half_extents: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Self {
+        Obstacle {
+            pose: Isometry3::from_parts(Translation3::from(center.coords), rotation),
+            half_extents: half_extents.abs(),
+        }
+    }
+
+    /// The 8 corners in the base frame. Vertex `k` has local coordinates `(sx hx, sy hy, sz hz)`
+    /// with `sx = +1` if bit 0 of `k` is set else `-1`, `sy` from bit 1, `sz` from bit 2.
+    pub fn vertices(&self) -> [Point3<f64>; 8] {
+        let h = self.half_extents;
+        std::array::from_fn(|k| {
+            let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
+            self.pose * Point3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)
+        })
+    }
+}
+
+/// One body of the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Body {
+    /// The base column (frame 0 to frame 1).
+    Base,
+    /// `robot.links[i]`.
+    Link(usize),
+    /// The camera box.
+    Camera,
+}
+
+/// The first contact found, in the check order of the module docs (floor, self, obstacles); not
+/// the deepest one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Contact {
+    /// `body` touches `obstacles[obstacle]`.
+    Obstacle { body: Body, obstacle: usize },
+    /// `body` reaches below the floor.
+    Floor { body: Body },
+    /// Two bodies of the arm touch.
+    SelfCollision { a: Body, b: Body },
+}
+
+/// Precomputed data of one obstacle.
+#[derive(Debug, Clone)]
+struct BoxShape {
+    cuboid: Cuboid,
+    pose: Isometry3<f64>,
+    inv_pose: Isometry3<f64>,
+    /// World-to-box rotation `R^T`.
+    rot_t: Matrix3<f64>,
+    center: Vector3<f64>,
+    /// Bounding-sphere radius `|h|`.
+    radius: f64,
+}
+
+impl BoxShape {
+    fn new(o: &Obstacle) -> Self {
+        let h = o.half_extents.abs();
+        BoxShape {
+            cuboid: Cuboid::new(h),
+            pose: o.pose,
+            inv_pose: o.pose.inverse(),
+            rot_t: o.pose.rotation.to_rotation_matrix().matrix().transpose(),
+            center: o.pose.translation.vector,
+            radius: h.norm(),
+        }
+    }
+}
+
+/// A capsule in the base frame.
+#[derive(Debug, Clone, Copy)]
+struct Cap {
+    a: Point3<f64>,
+    b: Point3<f64>,
+    r: f64,
+}
+
+/// The camera box in the base frame at one `q`.
+#[derive(Debug, Clone)]
+struct CamBox {
+    cuboid: Cuboid,
+    pose: Isometry3<f64>,
+    /// World-to-box rotation `R^T`.
+    rot_t: Matrix3<f64>,
+    center: Vector3<f64>,
+    radius: f64,
+}
+
+/// The collision scene: obstacles and floor, with precomputed shapes.
+///
+/// The public fields are for reading; the queries use the copies [`Scene::new`] precomputed, so
+/// build a new `Scene` to change the obstacles.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The obstacle boxes, as given to [`Scene::new`].
+    pub obstacles: Vec<Obstacle>,
+    /// Height of the floor (m, base frame), or `None` for no floor.
+    pub floor_z: Option<f64>,
+    boxes: Vec<BoxShape>,
+}
+
+/// What a scan over the pairs is for.
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    /// Stop at the first pair in contact.
+    Contact,
+    /// Smallest distance; stop at the first contact.
+    Clearance,
+}
+
+/// Result of a scan: smallest distance seen (a lower bound once pruned pairs are counted) and
+/// the first contact.
+struct Scan {
+    best: f64,
+    contact: Option<Contact>,
+}
+
+impl Scan {
+    /// The cut-off below which a pair must be evaluated exactly.
+    fn cutoff(&self, mode: Mode) -> f64 {
+        match mode {
+            Mode::Contact => 0.0,
+            Mode::Clearance => self.best,
+        }
+    }
+
+    /// Records a pair's distance; true when the scan is over (a contact). NaN counts as contact.
+    fn record(&mut self, d: f64, contact: Contact) -> bool {
+        if d < self.best {
+            self.best = d;
+        }
+        if !(d > 0.0) {
+            self.best = if d.is_nan() { 0.0 } else { d.min(self.best) };
+            self.contact = Some(contact);
+            return true;
+        }
+        false
+    }
+}
+
+impl Scene {
+    /// A scene with these obstacles and, if `floor_z` is given, the floor `z = floor_z` (free
+    /// space above it).
+    pub fn new(obstacles: Vec<Obstacle>, floor_z: Option<f64>) -> Self {
+        let boxes = obstacles.iter().map(BoxShape::new).collect();
+        Scene {
+            obstacles,
+            floor_z,
+            boxes,
+        }
+    }
+
+    /// Checks the robot's collision geometry: link frame indices within 0..=5, radii and camera
+    /// half extents finite and >= 0. The queries skip links with bad frame indices instead of
+    /// panicking; call this once where the robot is built.
+    pub fn check_robot(robot: &Robot) -> Result<(), ModelError> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        for (i, l) in robot.links.iter().enumerate() {
+            if l.from_frame > N_JOINTS || l.to_frame > N_JOINTS {
+                return Err(ModelError::Robot(format!(
+                    "links[{i}]: frame indices must be 0..=5"
+                )));
+            }
+            if !ok(l.radius) {
+                return Err(ModelError::Robot(format!(
+                    "links[{i}].radius must be finite and >= 0"
+                )));
+            }
+        }
+        if !ok(robot.base_radius) {
+            return Err(ModelError::Robot("base_radius must be finite and >= 0".into()));
+        }
+        let cb = &robot.camera_body;
+        if !cb.half_extents.iter().all(|&v| ok(v)) || !cb.center.iter().all(|v| v.is_finite()) {
+            return Err(ModelError::Robot(
+                "camera_body half extents must be finite and >= 0".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The first contact of the arm at `q` (order: floor, self collision, obstacles; see the
+    /// module docs), or `None` when it is free. A non-finite `q` is reported as a contact.
+    pub fn first_contact(&self, robot: &Robot, q: &Vec5) -> Option<Contact> {
+        self.scan(robot, q, Mode::Contact).contact
+    }
+
+    /// True when any checked pair touches at `q`.
+    pub fn collides(&self, robot: &Robot, q: &Vec5) -> bool {
+        self.first_contact(robot, q).is_some()
+    }
+
+    /// The smallest distance (m) between any checked pair at `q`: `> 0` exactly when
+    /// [`Scene::collides`] is false, `<= 0` in contact (0 for pairs measured by GJK, minus the
+    /// penetration for the closed-form floor and capsule-capsule pairs; stop at the first
+    /// contact, so not the deepest). Never above the true clearance (module docs): a body point
+    /// that moves less than this cannot reach anything. `f64::INFINITY` when nothing is checked.
+    pub fn clearance(&self, robot: &Robot, q: &Vec5) -> f64 {
+        self.scan(robot, q, Mode::Clearance).best
+    }
+
+    /// The first obstacle (nearest the eye) that the segment from `eye` to `corner` passes
+    /// through, the segment stopping [`OCCLUSION_EPSILON_M`] short of `corner`. An eye inside a
+    /// box is occluded by it; a corner closer than the epsilon is never occluded. Boxes are solid.
+    pub fn occluder(&self, eye: &Point3<f64>, corner: &Point3<f64>) -> Option<usize> {
+        let dir = corner - eye;
+        let len = dir.norm();
+        if !(len > OCCLUSION_EPSILON_M) {
+            return None;
+        }
+        let ray = Ray::new(*eye, dir / len);
+        let max_toi = len - OCCLUSION_EPSILON_M;
+        let mut best: Option<(usize, f64)> = None;
+        for (i, b) in self.boxes.iter().enumerate() {
+            // bounding-sphere early-out: distance from the box centre to the ray segment
+            let c = b.center - eye.coords;
+            let t = c.dot(&ray.dir).clamp(0.0, max_toi);
+            if (c - ray.dir * t).norm_squared() > b.radius * b.radius {
+                continue;
+            }
+            let limit = best.map_or(max_toi, |(_, toi)| toi);
+            if let Some(toi) = b.cuboid.cast_ray(&b.pose, &ray, limit, true) {
+                if best.is_none_or(|(_, t)| toi < t) {
+                    best = Some((i, toi));
+                }
+            }
+        }
+        best.map(|(i, _)| i)
+    }
+
+    fn scan(&self, robot: &Robot, q: &Vec5, mode: Mode) -> Scan {
+        let frames = robot.link_frames(q);
+        let mut s = Scan {
+            best: f64::INFINITY,
+            contact: None,
+        };
+        let origin = |i: usize| -> Option<Point3<f64>> {
+            frames.get(i).map(|f| Point3::from(f.translation.vector))
+        };
+        let link_cap = |i: usize| -> Option<Cap> {
+            let l = robot.links[i];
+            Some(Cap {
+                a: origin(l.from_frame)?,
+                b: origin(l.to_frame)?,
+                r: l.radius,
+            })
+        };
+        let base = Cap {
+            a: Point3::from(frames[0].translation.vector),
+            b: Point3::from(frames[1].translation.vector),
+            r: robot.base_radius,
+        };
+        let cam = {
+            let cb = &robot.camera_body;
+            let pose = frames[N_JOINTS] * Translation3::from(cb.center);
+            let h = cb.half_extents.abs();
+            CamBox {
+                cuboid: Cuboid::new(h),
+                rot_t: pose.rotation.to_rotation_matrix().matrix().transpose(),
+                center: pose.translation.vector,
+                pose,
+                radius: h.norm(),
+            }
+        };
+        let n_links = robot.links.len();
+
+        // 1. floor
+        if let Some(fz) = self.floor_z {
+            for i in 0..n_links {
+                if let Some(c) = link_cap(i) {
+                    let d = c.a.z.min(c.b.z) - c.r - fz;
+                    if s.record(d, Contact::Floor { body: Body::Link(i) }) {
+                        return s;
+                    }
+                }
+            }
+            // min vertex z: centre z - sum_i |R_zi| h_i (row z of R = column z of R^T)
+            let h = cam.cuboid.half_extents;
+            let col = cam.rot_t.column(2);
+            let d = cam.center.z - col[0].abs() * h.x - col[1].abs() * h.y - col[2].abs() * h.z - fz;
+            if s.record(d, Contact::Floor { body: Body::Camera }) {
+                return s;
+            }
+        }
+
+        // 2. self collision
+        let d = cam_capsule(&cam, &base, s.cutoff(mode));
+        if s.record(
+            d,
+            Contact::SelfCollision {
+                a: Body::Camera,
+                b: Body::Base,
+            },
+        ) {
+            return s;
+        }
+        for (i, l) in robot.links.iter().enumerate() {
+            if l.to_frame <= 2 {
+                if let Some(c) = link_cap(i) {
+                    let d = cam_capsule(&cam, &c, s.cutoff(mode));
+                    if s.record(
+                        d,
+                        Contact::SelfCollision {
+                            a: Body::Camera,
+                            b: Body::Link(i),
+                        },
+                    ) {
+                        return s;
+                    }
+                }
+            }
+        }
+        for (i, l) in robot.links.iter().enumerate() {
+            if l.from_frame >= 2 {
+                if let Some(c) = link_cap(i) {
+                    let d = capsule_capsule(&base, &c);
+                    if s.record(
+                        d,
+                        Contact::SelfCollision {
+                            a: Body::Link(i),
+                            b: Body::Base,
+                        },
+                    ) {
+                        return s;
+                    }
+                }
+            }
+        }
+
+        // 3. obstacles
+        for (k, b) in self.boxes.iter().enumerate() {
+            let d = box_capsule(b, &base, s.cutoff(mode));
+            if s.record(
+                d,
+                Contact::Obstacle {
+                    body: Body::Base,
+                    obstacle: k,
+                },
+            ) {
+                return s;
+            }
+            for i in 0..n_links {
+                if let Some(c) = link_cap(i) {
+                    let d = box_capsule(b, &c, s.cutoff(mode));
+                    if s.record(
+                        d,
+                        Contact::Obstacle {
+                            body: Body::Link(i),
+                            obstacle: k,
+                        },
+                    ) {
+                        return s;
+                    }
+                }
+            }
+            let d = box_cam(b, &cam, s.cutoff(mode));
+            if s.record(
+                d,
+                Contact::Obstacle {
+                    body: Body::Camera,
+                    obstacle: k,
+                },
+            ) {
+                return s;
+            }
+        }
+        s
+    }
+}
+
+/// Distance from a capsule to an obstacle box, or a lower bound of it that exceeds `cutoff`.
+fn box_capsule(b: &BoxShape, c: &Cap, cutoff: f64) -> f64 {
+    let a = Point3::from(b.rot_t * (c.a.coords - b.center));
+    let e = Point3::from(b.rot_t * (c.b.coords - b.center));
+    segment_box_local(&a, &e, c.r, &b.cuboid, b.radius, cutoff)
+}
+
+/// Distance from a capsule to the camera box, or a lower bound of it that exceeds `cutoff`.
+fn cam_capsule(cam: &CamBox, c: &Cap, cutoff: f64) -> f64 {
+    let a = Point3::from(cam.rot_t * (c.a.coords - cam.center));
+    let e = Point3::from(cam.rot_t * (c.b.coords - cam.center));
+    segment_box_local(&a, &e, c.r, &cam.cuboid, cam.radius, cutoff)
+}
+
+/// Distance between the capsule `(a, e, r)` and the cuboid, both in the cuboid's frame, or a lower
+/// bound of it that exceeds `cutoff`. `bound_r` is the cuboid's bounding-sphere radius.
+fn segment_box_local(
+    a: &Point3<f64>,
+    e: &Point3<f64>,
+    r: f64,
+    cuboid: &Cuboid,
+    bound_r: f64,
+    cutoff: f64,
+) -> f64 {
+    let h = &cuboid.half_extents;
+    // AABB of the capsule against the box
+    let lo = a.coords.inf(&e.coords).add_scalar(-r);
+    let hi = a.coords.sup(&e.coords).add_scalar(r);
+    let gap = Vector3::from_fn(|i, _| (lo[i] - h[i]).max(-h[i] - hi[i]).max(0.0));
+    let mut lb = gap.norm();
+    if lb > cutoff {
+        return lb;
+    }
+    // bounding sphere of the box against the segment
+    lb = lb.max(point_segment_distance(&Point3::origin(), a, e) - bound_r - r);
+    if lb > cutoff {
+        return lb;
+    }
+    let seg = Segment::new(*a, *e);
+    let dir = -(a.coords + e.coords) * 0.5;
+    gjk_lower_distance(&Isometry3::identity(), cuboid, &seg, &dir) - r
+}
+
+/// Distance between an obstacle box and the camera box, or a lower bound that exceeds `cutoff`.
+fn box_cam(b: &BoxShape, cam: &CamBox, cutoff: f64) -> f64 {
+    // the camera's bounding sphere against the obstacle (in the obstacle frame)
+    let c = b.rot_t * (cam.center - b.center);
+    let h = &b.cuboid.half_extents;
+    let out = Vector3::from_fn(|i, _| (c[i].abs() - h[i]).max(0.0));
+    let lb = out.norm() - cam.radius;
+    if lb > cutoff {
+        return lb;
+    }
+    let pos12 = b.inv_pose * cam.pose;
+    let dir = -pos12.translation.vector;
+    gjk_lower_distance(&pos12, &b.cuboid, &cam.cuboid, &dir)
+}
+
+/// Distance between two capsules (closed form, Ericson's segment-segment closest points).
+fn capsule_capsule(c1: &Cap, c2: &Cap) -> f64 {
+    let (l1, l2) = closest_points_segment_segment_with_locations_nD((&c1.a, &c1.b), (&c2.a, &c2.b));
+    let p1 = Segment::new(c1.a, c1.b).point_at(&l1);
+    let p2 = Segment::new(c2.a, c2.b).point_at(&l2);
+    (p1 - p2).norm() - c1.r - c2.r
+}
+
+fn point_segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    let ab = b - a;
+    let l2 = ab.norm_squared();
+    let t = if l2 > 0.0 {
+        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
+}
+
+/// GJK distance between `g1` (at the identity) and `g2` (at `pos12`), replaced by the shapes'
+/// separation along the GJK axis: a certified lower bound (module docs). 0 when they intersect
+/// or GJK fails. `dir` is the initial search direction (from `g2` towards `g1`).
+fn gjk_lower_distance<G1, G2>(pos12: &Isometry3<f64>, g1: &G1, g2: &G2, dir: &Vector3<f64>) -> f64
+where
+    G1: SupportMap,
+    G2: SupportMap,
+{
+    let dir = if dir.norm_squared() > 1e-30 {
+        *dir
+    } else {
+        Vector3::x()
+    };
+    let mut simplex = VoronoiSimplex::new();
+    simplex.reset(CSOPoint::from_shapes(pos12, g1, g2, &dir));
+    match gjk::closest_points(pos12, g1, g2, f64::MAX, true, &mut simplex) {
+        GJKResult::ClosestPoints(p1, p2, _) => {
+            let d = p2 - p1;
+            let dist = d.norm();
+            if !(dist > 0.0) {
+                return 0.0;
+            }
+            let n = d / dist;
+            // separation along n: min over g2 of n.x minus max over g1 of n.x
+            let max1 = n.dot(&g1.local_support_point(&n).coords);
+            let min2 = n.dot(&g2.support_point(pos12, &-n).coords);
+            (min2 - max1).min(dist)
+        }
+        _ => 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_box_distance_matches_hand_values() {
+        let cuboid = Cuboid::new(Vector3::new(0.1, 0.2, 0.3));
+        let r = cuboid.half_extents.norm();
+        // a segment parallel to the x face, 0.05 outside it, radius 0.01
+        let a = Point3::new(0.15, -0.1, 0.0);
+        let b = Point3::new(0.15, 0.1, 0.0);
+        let d = segment_box_local(&a, &b, 0.01, &cuboid, r, 0.0);
+        assert!((d - 0.04).abs() < 1e-12, "{d}");
+        // diagonal from the (x, y) edge: closest point (0.2, 0.3, 0) to the edge (0.1, 0.2, z)
+        let a = Point3::new(0.2, 0.3, -0.1);
+        let b = Point3::new(0.2, 0.3, 0.1);
+        let d = segment_box_local(&a, &b, 0.0, &cuboid, r, f64::INFINITY);
+        assert!((d - 0.02f64.sqrt()).abs() < 1e-12, "{d}");
+        // touching at the radius, and 1 mm off
+        let a = Point3::new(0.0, 0.0, 0.35);
+        let b = Point3::new(0.0, 0.0, 0.5);
+        assert!(segment_box_local(&a, &b, 0.05, &cuboid, r, 0.0) <= 0.0);
+        assert!((segment_box_local(&a, &b, 0.049, &cuboid, r, 0.0) - 0.001).abs() < 1e-12);
+        // piercing
+        let a = Point3::new(-1.0, 0.0, 0.0);
+        let b = Point3::new(1.0, 0.0, 0.0);
+        assert!(segment_box_local(&a, &b, 0.0, &cuboid, r, 0.0) <= 0.0);
+    }
+
+    #[test]
+    fn lower_bound_returned_only_above_cutoff() {
+        let cuboid = Cuboid::new(Vector3::new(0.1, 0.1, 0.1));
+        let r = cuboid.half_extents.norm();
+        let a = Point3::new(1.0, 1.0, 1.0);
+        let b = Point3::new(1.0, 1.0, 2.0);
+        let exact = (3.0f64 * 0.81).sqrt();
+        let pruned = segment_box_local(&a, &b, 0.0, &cuboid, r, 0.0);
+        assert!(pruned > 0.0 && pruned <= exact + 1e-12);
+        let full = segment_box_local(&a, &b, 0.0, &cuboid, r, f64::INFINITY);
+        assert!((full - exact).abs() < 1e-12, "{full} vs {exact}");
+    }
+
+    #[test]
+    fn capsule_capsule_closed_form() {
+        let c1 = Cap {
+            a: Point3::new(0.0, 0.0, 0.0),
+            b: Point3::new(0.0, 0.0, 1.0),
+            r: 0.1,
+        };
+        let c2 = Cap {
+            a: Point3::new(0.5, -1.0, 0.5),
+            b: Point3::new(0.5, 1.0, 0.5),
+            r: 0.2,
+        };
+        assert!((capsule_capsule(&c1, &c2) - 0.2).abs() < 1e-15);
+    }
+}
