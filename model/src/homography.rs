@@ -38,7 +38,9 @@ fn all_finite(points: &[Point2<f64>]) -> bool {
 /// mean distance to it `sqrt(2)`.
 fn hartley(points: &[Point2<f64>]) -> Result<Matrix3<f64>, ModelError> {
     let n = points.len() as f64;
-    let (sx, sy) = points.iter().fold((0.0, 0.0), |(a, b), p| (a + p.x, b + p.y));
+    let (sx, sy) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p.x, b + p.y));
     let (cx, cy) = (sx / n, sy / n);
     let mean = points
         .iter()
@@ -50,7 +52,17 @@ fn hartley(points: &[Point2<f64>]) -> Result<Matrix3<f64>, ModelError> {
         return Err(err("degenerate configuration: all points coincide"));
     }
     let s = std::f64::consts::SQRT_2 / mean;
-    Ok(Matrix3::new(s, 0.0, -s * cx, 0.0, s, -s * cy, 0.0, 0.0, 1.0))
+    Ok(Matrix3::new(
+        s,
+        0.0,
+        -s * cx,
+        0.0,
+        s,
+        -s * cy,
+        0.0,
+        0.0,
+        1.0,
+    ))
 }
 
 fn apply(t: &Matrix3<f64>, p: &Point2<f64>) -> Point2<f64> {
@@ -249,8 +261,11 @@ fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
 /// Method: the SVD construction of Faugeras & Lustman / Zhang (Ma, Soatto, Kosecka & Sastry,
 /// *An Invitation to 3-D Vision*, Sec. 5.3.3), equivalent to Malis & Vargas 2007. With
 /// `H^T H = V diag(s1^2, 1, s3^2) V^T` it returns `{R1, T1, N1}`, `{R2, T2, N2}`,
-/// `{R1, -T1, -N1}`, `{R2, -T2, -N2}`: 4 candidates in general, 2 when `t` is along `R n`
-/// (exact duplicates are dropped). Use [`visible_candidates`] and [`closest_normal`] to choose.
+/// `{R1, -T1, -N1}`, `{R2, -T2, -N2}`: always 4 candidates outside the pure-rotation case. When
+/// `t` is along `R n` (`s1 = 1` or `s3 = 1`) the first two pairs coincide; near that case the
+/// decomposition is intrinsically ill-conditioned (a square-root branch point: a perturbation
+/// `e` of `H` moves the solutions by about `sqrt(e)`). Use [`visible_candidates`] and
+/// [`closest_normal`] to choose.
 ///
 /// Pure rotation (`H^T H = I` within [`PURE_ROTATION_TOL`], max entry, after normalisation): one
 /// candidate, `R` = the rotation nearest `H`, `t/d = 0`, `n = [0, 0, 1]` (a placeholder; the
@@ -282,7 +297,7 @@ pub fn decompose(h: &Matrix3<f64>) -> Vec<Candidate> {
     let a = (1.0 - s3sq).max(0.0).sqrt();
     let b = (s1sq - 1.0).max(0.0).sqrt();
     let c = (s1sq - s3sq).sqrt();
-    let mut out: Vec<Candidate> = Vec::with_capacity(4);
+    let mut out = Vec::with_capacity(4);
     for u in [(a * v1 + b * v3) / c, (a * v1 - b * v3) / c] {
         let n = v2.cross(&u).normalize();
         let hv2 = hn * v2;
@@ -292,19 +307,11 @@ pub fn decompose(h: &Matrix3<f64>) -> Vec<Candidate> {
         let r = nearest_rotation(&(ww * uu.transpose()));
         let t = (hn - r.matrix()) * n;
         for sign in [1.0, -1.0] {
-            let cand = Candidate {
+            out.push(Candidate {
                 r,
                 t_over_d: sign * t,
                 n: sign * n,
-            };
-            let dup = out.iter().any(|o| {
-                (o.r.matrix() - cand.r.matrix()).norm() < 1e-12
-                    && (o.n - cand.n).norm() < 1e-12
-                    && (o.t_over_d - cand.t_over_d).norm() < 1e-12
             });
-            if !dup {
-                out.push(cand);
-            }
         }
     }
     out
@@ -449,7 +456,9 @@ impl Reconstruction {
         let n_i = cand.r * n_star; // Eq. 3.2: n_i = iR_* n*
         let d_i = d_star * (1.0 + n_i.dot(&cand.t_over_d)); // d_i = d* det(H)
         if !(d_i > 0.0) {
-            return Err(err("the plane is not in front of the initial camera (d_i <= 0)"));
+            return Err(err(
+                "the plane is not in front of the initial camera (d_i <= 0)",
+            ));
         }
         let mut points_i = Vec::with_capacity(p_i.len());
         for (j, p) in p_i.iter().enumerate() {
@@ -526,9 +535,7 @@ impl Reconstruction {
             .iter()
             .map(|m| {
                 let mk = k_t_i * m;
-                let px = self
-                    .k
-                    .denormalize(&Point2::new(mk.x / mk.z, mk.y / mk.z));
+                let px = self.k.denormalize(&Point2::new(mk.x / mk.z, mk.y / mk.z));
                 (px, mk.z / self.d_star)
             })
             .collect()
@@ -624,7 +631,10 @@ mod tests {
         let six: Vec<_> = (0..6)
             .map(|i| {
                 let a = f64::from(i);
-                Point2::new(400.0 + 60.0 * a.cos() * a, 300.0 + 50.0 * (1.3 * a).sin() * a)
+                Point2::new(
+                    400.0 + 60.0 * a.cos() * a,
+                    300.0 + 50.0 * (1.3 * a).sin() * a,
+                )
             })
             .collect();
         assert!(estimate(&line, &six).is_err());
@@ -686,16 +696,26 @@ mod tests {
     }
 
     #[test]
-    fn homography_translation_along_normal_gives_two() {
-        // t parallel to R n: H^T H has a double singular value; two distinct solutions remain.
+    fn homography_translation_along_normal() {
+        // t parallel to R n: a double singular value, the two pairs of solutions coincide to
+        // about sqrt(eps) (the problem's own conditioning there).
         let r = Rotation3::from_euler_angles(0.1, 0.2, -0.1);
         let n = Vector3::new(0.0, 0.3, 1.0).normalize();
-        let t = (r * n) * (-0.4);
-        let c = decompose(&(r.matrix() + t * n.transpose()));
-        assert_eq!(c.len(), 2, "{c:?}");
-        assert!(c.iter().any(|c| (c.r.matrix() - r.matrix()).norm() < 1e-9
-            && (c.t_over_d - t).norm() < 1e-9
-            && (c.n - n).norm() < 1e-9));
+        for a in [-0.4, 0.5] {
+            let t = (r * n) * a;
+            let c = decompose(&(r.matrix() + t * n.transpose()));
+            assert_eq!(c.len(), 4, "{c:?}");
+            assert!(c.iter().any(|c| (c.r.matrix() - r.matrix()).norm() < 1e-6
+                && (c.t_over_d - t).norm() < 1e-6
+                && (c.n - n).norm() < 1e-6));
+            let same = |x: &Candidate, y: &Candidate| {
+                (x.r.matrix() - y.r.matrix()).norm() + (x.n - y.n).norm() < 1e-6
+            };
+            let distinct = (0..4)
+                .filter(|&i| !(0..i).any(|j| same(&c[i], &c[j])))
+                .count();
+            assert_eq!(distinct, 2);
+        }
     }
 
     #[test]

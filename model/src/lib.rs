@@ -24,6 +24,7 @@
 pub mod camera;
 pub mod error;
 pub mod homography;
+pub mod reference;
 pub mod robot;
 pub mod scenario;
 pub mod scene;
@@ -32,6 +33,7 @@ pub mod spline;
 
 pub use camera::{Camera, Intrinsics};
 pub use error::ModelError;
+pub use reference::Reference;
 pub use robot::{IkSolution, Robot};
 pub use scenario::Scenario;
 pub use scene::Scene;

@@ -480,9 +480,76 @@ fn segment_box_local(
     if lb > cutoff {
         return lb;
     }
-    let seg = Segment::new(*a, *e);
-    let dir = -(a.coords + e.coords) * 0.5;
-    gjk_lower_distance(&Isometry3::identity(), cuboid, &seg, &dir) - r
+    segment_aabb_sq_distance(&a.coords, &e.coords, h).sqrt() - r
+}
+
+/// Squared distance between the segment `a e` and the box `[-h, h]` (closed form). The squared
+/// distance of `a + t (e - a)` to the box is a convex piecewise quadratic in `t`, with breaks
+/// where a coordinate crosses a face plane; its minimum is the smallest of the clamped vertex of
+/// each piece, each evaluated directly at its point (no cancellation near contact).
+fn segment_aabb_sq_distance(a: &Vector3<f64>, e: &Vector3<f64>, h: &Vector3<f64>) -> f64 {
+    let d = e - a;
+    let mut ts = [0.0f64; 8];
+    let mut n = 1;
+    for i in 0..3 {
+        if d[i] != 0.0 {
+            for s in [-h[i], h[i]] {
+                let t = (s - a[i]) / d[i];
+                if t > 0.0 && t < 1.0 {
+                    ts[n] = t;
+                    n += 1;
+                }
+            }
+        }
+    }
+    ts[n] = 1.0;
+    n += 1;
+    // insertion sort of the (at most 6) interior breaks
+    for k in 2..n - 1 {
+        let mut j = k;
+        while j > 1 && ts[j - 1] > ts[j] {
+            ts.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+    let sq_at = |t: f64| -> f64 {
+        let x = a + d * t;
+        (0..3)
+            .map(|i| {
+                let o = (x[i].abs() - h[i]).max(0.0);
+                o * o
+            })
+            .sum()
+    };
+    let mut best = f64::INFINITY;
+    for k in 0..n - 1 {
+        let (t0, t1) = (ts[k], ts[k + 1]);
+        let tm = 0.5 * (t0 + t1);
+        // the quadratic of this piece: axes outside the slab at its middle
+        let (mut qa, mut qb) = (0.0, 0.0);
+        for i in 0..3 {
+            let x = a[i] + tm * d[i];
+            let face = if x > h[i] {
+                h[i]
+            } else if x < -h[i] {
+                -h[i]
+            } else {
+                continue;
+            };
+            qa += d[i] * d[i];
+            qb += (a[i] - face) * d[i];
+        }
+        let t = if qa > 0.0 {
+            (-qb / qa).clamp(t0, t1)
+        } else {
+            t0
+        };
+        best = best.min(sq_at(t));
+        if best == 0.0 {
+            break;
+        }
+    }
+    best
 }
 
 /// Distance between an obstacle box and the camera box, or a lower bound that exceeds `cutoff`.

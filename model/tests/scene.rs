@@ -5,7 +5,7 @@ use model::scene::{Body, Contact, Obstacle, Scene, OCCLUSION_EPSILON_M};
 use model::Vec5;
 use nalgebra::{Isometry3, Point3, Rotation3, UnitQuaternion, Vector3};
 use parry3d_f64::query;
-use parry3d_f64::shape::{Capsule, Cuboid};
+use parry3d_f64::shape::{Capsule, Cuboid, Shape};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -47,7 +47,7 @@ fn box_beside_forearm(robot: &Robot, q: &Vec5, gap: f64) -> Obstacle {
 const Q_SIDE: [f64; 5] = [20.0, 40.0, -70.0, 10.0, 30.0];
 
 #[test]
-fn capsule_touching_a_box_collides_one_mm_away_does_not() {
+fn scene_capsule_touching_a_box_collides_one_mm_away_does_not() {
     let robot = robot();
     let q = deg(Q_SIDE);
     // 1 nm penetration: touching
@@ -72,7 +72,7 @@ fn capsule_touching_a_box_collides_one_mm_away_does_not() {
 }
 
 #[test]
-fn camera_body_hitting_a_box() {
+fn scene_camera_body_hitting_a_box() {
     let robot = robot();
     let q = Vec5::zeros();
     let lens_z = robot.fk(&q).translation.z;
@@ -128,7 +128,7 @@ fn camera_body_hitting_a_box() {
 }
 
 #[test]
-fn floor_catches_the_arm_but_never_the_base() {
+fn scene_floor_catches_the_arm_but_never_the_base() {
     let robot = robot();
     let floor = Scene::new(vec![], Some(0.0));
     // shoulder at its lowest, forearm pointing down: wrist at z = 0.127 - 0.22 < 0
@@ -161,7 +161,7 @@ fn floor_catches_the_arm_but_never_the_base() {
 }
 
 #[test]
-fn built_in_robot_at_ordinary_poses_is_free() {
+fn scene_built_in_robot_at_ordinary_poses_is_free() {
     let robot = robot();
     let s = Scene::new(vec![], Some(0.0));
     let q0 = Vec5::zeros();
@@ -185,28 +185,51 @@ fn built_in_robot_at_ordinary_poses_is_free() {
 }
 
 #[test]
-fn self_collision_camera_against_base_and_upper_arm() {
+fn scene_self_collision_pairs() {
     let robot = robot();
     let s = Scene::new(vec![], None);
-    // upright upper arm, forearm folded down beside it, wrist pitched so the camera faces the
-    // upper arm / base
-    let q = deg([0.0, 90.0, 150.0, 110.0, 0.0]);
-    let c = s.first_contact(&robot, &q);
-    assert!(
-        matches!(
-            c,
-            Some(Contact::SelfCollision {
+    let cases = [
+        // upright upper arm, forearm folded back down beside it, the wrist pitched so the camera
+        // points back at the upper arm
+        (
+            [0.0, 90.0, 150.0, -110.0, 0.0],
+            Contact::SelfCollision {
                 a: Body::Camera,
-                ..
-            }) | Some(Contact::SelfCollision { b: Body::Base, .. })
+                b: Body::Link(0),
+            },
         ),
-        "{c:?}"
+        // forearm folded down in front of the column, the camera turned back into it
+        (
+            [-22.0, 42.0, -148.0, -12.0, -175.0],
+            Contact::SelfCollision {
+                a: Body::Camera,
+                b: Body::Base,
+            },
+        ),
+        // shoulder lowered, elbow folded back under: the forearm reaches the column
+        (
+            [-31.0, -5.0, -129.0, -109.0, 96.0],
+            Contact::SelfCollision {
+                a: Body::Link(1),
+                b: Body::Base,
+            },
+        ),
+    ];
+    for (q, want) in cases {
+        let q = deg(q);
+        assert_eq!(s.first_contact(&robot, &q), Some(want), "q = {q:?}");
+        assert!(s.clearance(&robot, &q) <= 0.0);
+    }
+    // the same folded pose with the wrist pitched the other way is free
+    assert_eq!(
+        s.first_contact(&robot, &deg([0.0, 90.0, 150.0, 110.0, 0.0])),
+        None
     );
-    assert!(s.clearance(&robot, &q) <= 0.0);
 }
 
-/// Reference clearance from parry's generic `query::distance` on `Capsule` and `Cuboid` shapes
-/// and the closed-form floor, over the documented pair list, with no pruning.
+/// Reference clearance over the documented pair list with no pruning: parry's generic
+/// `query::distance` (segment cores of the capsules minus their radii: parry's GJK on rounded
+/// capsules stops ~1e-7 m early) and the floor from the 8 box vertices.
 fn reference_clearance(scene: &Scene, robot: &Robot, q: &Vec5) -> f64 {
     let f = robot.link_frames(q);
     let id = Isometry3::identity();
@@ -219,41 +242,45 @@ fn reference_clearance(scene: &Scene, robot: &Robot, q: &Vec5) -> f64 {
     let cb = robot.camera_body;
     let cam_pose = f[5] * nalgebra::Translation3::from(cb.center);
     let cam = Cuboid::new(cb.half_extents);
+    let cam_obstacle = Obstacle {
+        pose: cam_pose,
+        half_extents: cb.half_extents,
+    };
+    let dist = |p1: &Isometry3<f64>, s1: &dyn Shape, p2: &Isometry3<f64>, s2: &dyn Shape| {
+        query::distance(p1, s1, p2, s2).unwrap()
+    };
+    // capsule against a posed shape
+    let cap = |c: &Capsule, p2: &Isometry3<f64>, s2: &dyn Shape| {
+        dist(&id, &c.segment, p2, s2) - c.radius
+    };
     let mut best = f64::INFINITY;
     if let Some(fz) = scene.floor_z {
         for c in &links {
             best = best.min(c.segment.a.z.min(c.segment.b.z) - c.radius - fz);
         }
-        let v = cam_pose * Point3::from(cb.half_extents);
-        let _ = v;
-        let minz = (0..8)
-            .map(|k| {
-                let s = |b: usize| if k & (1 << b) != 0 { 1.0 } else { -1.0 };
-                let h = cb.half_extents;
-                (cam_pose * Point3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)).z
-            })
+        let minz = cam_obstacle
+            .vertices()
+            .iter()
+            .map(|v| v.z)
             .fold(f64::INFINITY, f64::min);
         best = best.min(minz - fz);
     }
-    let d = |p1: &Isometry3<f64>, s1: &dyn parry3d_f64::shape::Shape, p2, s2| {
-        query::distance(p1, s1, p2, s2).unwrap()
-    };
-    best = best.min(d(&cam_pose, &cam, &id, &base));
+    best = best.min(cap(&base, &cam_pose, &cam));
     for (i, l) in robot.links.iter().enumerate() {
         if l.to_frame <= 2 {
-            best = best.min(d(&cam_pose, &cam, &id, &links[i]));
+            best = best.min(cap(&links[i], &cam_pose, &cam));
         }
         if l.from_frame >= 2 {
-            best = best.min(d(&id, &base, &id, &links[i]));
+            best = best.min(cap(&links[i], &id, &base.segment) - base.radius);
         }
     }
     for o in &scene.obstacles {
         let bx = Cuboid::new(o.half_extents);
-        best = best.min(d(&o.pose, &bx, &id, &base));
+        best = best.min(cap(&base, &o.pose, &bx));
         for c in &links {
-            best = best.min(d(&o.pose, &bx, &id, c));
+            best = best.min(cap(c, &o.pose, &bx));
         }
-        best = best.min(d(&o.pose, &bx, &cam_pose, &cam));
+        best = best.min(dist(&o.pose, &bx, &cam_pose, &cam));
     }
     best
 }
@@ -291,7 +318,7 @@ fn cluttered_scene() -> Scene {
 }
 
 #[test]
-fn clearance_positive_exactly_when_free_and_matches_reference() {
+fn scene_clearance_positive_exactly_when_free_and_matches_reference() {
     let robot = robot();
     let scene = cluttered_scene();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -321,7 +348,7 @@ fn clearance_positive_exactly_when_free_and_matches_reference() {
 }
 
 #[test]
-fn clearance_equals_hand_computed_edge_distance() {
+fn scene_clearance_equals_hand_computed_edge_distance() {
     let robot = robot();
     let q = Vec5::zeros();
     // a box turned 45 deg about x under the forearm (z = 0.254, r = 0.035): its top edge is
@@ -343,7 +370,7 @@ fn clearance_equals_hand_computed_edge_distance() {
 }
 
 #[test]
-fn vertices_follow_the_documented_order() {
+fn scene_vertices_follow_the_documented_order() {
     let o = Obstacle::new(
         Point3::new(1.0, 2.0, 3.0),
         Vector3::new(0.1, 0.2, 0.3),
@@ -359,7 +386,7 @@ fn vertices_follow_the_documented_order() {
 }
 
 #[test]
-fn occlusion_rays() {
+fn scene_occlusion_rays() {
     let eye = Point3::new(0.5, 0.0, 0.6);
     let table = Obstacle::new(
         Point3::new(0.5, 0.0, 0.05),
@@ -403,10 +430,11 @@ fn occlusion_rays() {
     );
     let s3 = Scene::new(vec![blocker, near], None);
     assert_eq!(s3.occluder(&eye, &on_axis), Some(1));
-    // an obstacle closer than the epsilon to the corner does not count, one just beyond does
-    let just = |gap: f64| {
+    // a corner buried less than the epsilon inside a box (its top face `depth` above the
+    // corner) is not occluded by it; one buried deeper is
+    let just = |depth: f64| {
         Obstacle::new(
-            Point3::new(0.5, 0.0, 0.2 + gap + 0.01),
+            Point3::new(0.5, 0.0, 0.2 + depth - 0.01),
             Vector3::new(0.01, 0.01, 0.01),
             UnitQuaternion::identity(),
         )
@@ -419,7 +447,7 @@ fn occlusion_rays() {
 }
 
 #[test]
-fn check_robot_rejects_bad_link_frames() {
+fn scene_check_robot_rejects_bad_link_frames() {
     let mut r = robot();
     assert!(Scene::check_robot(&r).is_ok());
     r.links[0].to_frame = 6;
@@ -433,7 +461,7 @@ fn check_robot_rejects_bad_link_frames() {
 }
 
 #[test]
-fn non_finite_q_is_a_contact() {
+fn scene_non_finite_q_is_a_contact() {
     let robot = robot();
     let s = Scene::new(vec![], Some(0.0));
     let q = Vec5::new(0.0, f64::NAN, 0.0, 0.0, 0.0);
@@ -446,7 +474,7 @@ fn non_finite_q_is_a_contact() {
 /// Timing (not an assertion): `cargo test -p model --release --test scene -- --ignored --nocapture`.
 #[test]
 #[ignore]
-fn timing() {
+fn scene_timing() {
     let robot = robot();
     let one = Scene::new(
         vec![Obstacle::new(
@@ -457,18 +485,26 @@ fn timing() {
         Some(0.0),
     );
     let many = cluttered_scene();
+    let none = Scene::new(vec![], Some(0.0));
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let qs: Vec<Vec5> = (0..100_000).map(|_| random_q(&robot, &mut rng)).collect();
     let time = |name: &str, f: &dyn Fn(&Vec5) -> f64| {
-        let t = std::time::Instant::now();
+        // the machine is shared: best of 7 rounds
+        let mut ns = f64::INFINITY;
         let mut acc = 0.0;
-        for q in &qs {
-            acc += f(q);
+        for _ in 0..7 {
+            let t = std::time::Instant::now();
+            acc = 0.0;
+            for q in &qs {
+                acc += f(q);
+            }
+            ns = ns.min(t.elapsed().as_nanos() as f64 / qs.len() as f64);
         }
-        let ns = t.elapsed().as_nanos() as f64 / qs.len() as f64;
         println!("{name}: {ns:.0} ns/call ({acc:.3})");
     };
     time("link_frames", &|q| robot.link_frames(q)[5].translation.z);
+    time("collides, floor only", &|q| none.collides(&robot, q) as u8 as f64);
+    time("clearance, floor only", &|q| none.clearance(&robot, q));
     time("collides, 1 box + floor", &|q| one.collides(&robot, q) as u8 as f64);
     time("clearance, 1 box + floor", &|q| one.clearance(&robot, q));
     time("collides, 4 boxes + floor", &|q| many.collides(&robot, q) as u8 as f64);
@@ -479,3 +515,4 @@ fn timing() {
             .map_or(0.0, |i| i as f64)
     });
 }
+

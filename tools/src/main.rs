@@ -1,1 +1,49 @@
-fn main() {}
+//! `vservo`: the command-line front end of vservo. One module per subcommand; the maths lives in
+//! `model` and `planner`, the processes in `daemon` and `sim-plant`.
+
+use clap::{Parser, Subcommand};
+
+mod kin;
+mod plan;
+mod roadmap;
+
+#[derive(Parser)]
+#[command(
+    name = "vservo",
+    version,
+    about = "Robust visual servoing of a 5-DOF arm: PRM path planning, 1 kHz IBVS tracking, logs",
+    long_about = "vservo plans a camera path with a probabilistic roadmap from an initial and a \
+desired image of a planar target, and tracks the resulting image trajectory with IBVS.\n\n\
+Scenarios are TOML files (see the README) or the names of built-in scenarios: \
+thesis-visibility, thesis-occlusion."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Forward and inverse kinematics of the camera, for checking a setup.
+    Kin(kin::Args),
+    /// Build a probabilistic roadmap for a scenario's robot and obstacles.
+    Roadmap(roadmap::Args),
+    /// Plan a reference (s*(t), Psi(t)) for a scenario.
+    Plan(plan::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Kin(a) => kin::run(a),
+        Command::Roadmap(a) => roadmap::run(a),
+        Command::Plan(a) => plan::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("vservo: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

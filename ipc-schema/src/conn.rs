@@ -1,0 +1,744 @@
+//! Opening nodes and services the one way every vservo process must.
+//!
+//! - Nodes get [`SignalHandlingMode::Disabled`] (signal-hook owns SIGINT/SIGTERM, NOTES.md) and an
+//!   explicit default [`Config`], so iceoryx2 never looks for a config file and never prints its
+//!   "no config file" warning. [`Ipc::init_logging`] sets iceoryx2's log level to `warn` unless
+//!   `IOX2_LOG_LEVEL` says otherwise.
+//! - Every service is opened with `open_or_create_with_attributes`, requiring
+//!   [`crate::SCHEMA_ATTRIBUTE`] = [`SCHEMA_VERSION`]; a mismatch becomes
+//!   [`IpcError::SchemaMismatch`].
+//! - All processes use the same quality of service (below), so whichever starts first creates
+//!   the service and the others' requirements are met.
+//! - Node names are `<role>@<prefix>`, so [`cleanup_stale`] can find the dead nodes of one prefix.
+
+use crate::control::{
+    ControlError, ControlKind, ControlRequest, ControlResponse, FaultInjection,
+    PlantControlKind, PlantControlRequest, PlantControlResponse,
+};
+use crate::msg::{ControllerStatus, PlantStatus};
+use crate::reference::{OwnedReference, ReferenceSegment};
+use crate::{service, Prefix, Topic, SCHEMA_ATTRIBUTE, SCHEMA_VERSION};
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
+use std::time::Duration;
+
+/// The iceoryx2 service flavour of every vservo port (inter-process, single-threaded ports).
+pub type Svc = ipc::Service;
+/// A publisher of a [`Topic`].
+pub type Pub<T> = Publisher<Svc, T, ()>;
+/// A subscriber of a [`Topic`].
+pub type Sub<T> = Subscriber<Svc, T, ()>;
+/// The daemon's control server port.
+pub type DaemonServerPort = Server<Svc, [ReferenceSegment], ControlRequest, ControlResponse, ()>;
+/// The daemon's control client port.
+pub type DaemonClientPort = Client<Svc, [ReferenceSegment], ControlRequest, ControlResponse, ()>;
+/// The plant's control server port.
+pub type PlantServerPort = Server<Svc, PlantControlRequest, (), PlantControlResponse, ()>;
+/// The plant's control client port.
+pub type PlantClientPort = Client<Svc, PlantControlRequest, (), PlantControlResponse, ()>;
+
+/// Quality of service shared by every process.
+pub mod qos {
+    /// Samples a late subscriber receives (the latest state survives a restart of the reader).
+    pub const HISTORY: usize = 1;
+    /// Subscriber queue; on overflow the oldest sample is replaced (safe overflow).
+    pub const SUBSCRIBER_BUFFER: usize = 16;
+    /// Publishers per topic (one writer, room for a restart overlap or a test).
+    pub const MAX_PUBLISHERS: usize = 4;
+    /// Subscribers per topic (daemon, tools, loggers, tests).
+    pub const MAX_SUBSCRIBERS: usize = 16;
+    /// Nodes per service.
+    pub const MAX_NODES: usize = 32;
+    /// Notifiers and listeners per event.
+    pub const MAX_EVENT_PORTS: usize = 16;
+    /// Clients of a control service.
+    pub const MAX_CLIENTS: usize = 16;
+    /// Servers of a control service.
+    pub const MAX_SERVERS: usize = 2;
+    /// Segments the daemon client preallocates (the slice grows by powers of two).
+    pub const INITIAL_SEGMENTS: usize = 256;
+}
+
+/// What went wrong while talking iceoryx2.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// The prefix is not usable as a service-name prefix.
+    #[error("invalid prefix {0:?}: {1}")]
+    Prefix(String, &'static str),
+    /// A process of another schema version created the service.
+    #[error(
+        "schema version mismatch on service \"{service}\": this build speaks v{ours}, the service \
+         was created by a build speaking {theirs}; stop every vservo process on this prefix and \
+         start them from one build"
+    )]
+    SchemaMismatch {
+        service: String,
+        ours: u32,
+        theirs: String,
+    },
+    /// An iceoryx2 call failed.
+    #[error("iceoryx2: cannot {what} \"{service}\": {detail}")]
+    Iceoryx {
+        what: &'static str,
+        service: String,
+        detail: String,
+    },
+    /// No server answers on a control service.
+    #[error("no server on \"{0}\" (is the process running with this prefix?)")]
+    NoServer(String),
+    /// A server did not answer in time.
+    #[error("no answer on \"{0}\" within {1:?}")]
+    Timeout(String, Duration),
+}
+
+fn ice(what: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Iceoryx {
+        what,
+        service: service.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The iceoryx2 config every vservo process uses (the crate defaults, made explicit).
+pub fn config() -> Config {
+    Config::default()
+}
+
+/// Result of a stale-resource cleanup.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    /// Dead nodes found (of the prefix, or all).
+    pub dead: usize,
+    /// Dead nodes whose resources were removed here.
+    pub cleaned: usize,
+    /// Dead nodes another process was already cleaning, or that were already clean.
+    pub already: usize,
+    /// Dead nodes that could not be cleaned (e.g. permissions).
+    pub failed: usize,
+}
+
+fn cleanup_impl(filter: Option<&Prefix>) -> Result<CleanupReport, IpcError> {
+    let cfg = config();
+    let suffix = filter.map(|p| format!("@{p}"));
+    let mut dead = Vec::new();
+    Node::<Svc>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            let ours = match (&suffix, view.details()) {
+                (None, _) => true,
+                (Some(s), Some(d)) => d.name().as_str().ends_with(s.as_str()),
+                (Some(_), None) => false,
+            };
+            if ours {
+                dead.push(view);
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| ice("list nodes of", filter.map_or("*", |p| p.as_str()), e))?;
+    let mut r = CleanupReport {
+        dead: dead.len(),
+        ..CleanupReport::default()
+    };
+    for view in dead {
+        use iceoryx2::node::NodeCleanupFailure as F;
+        match view.try_remove_stale_resources() {
+            Ok(()) => r.cleaned += 1,
+            Err(F::ResourcesAlreadyCleanedUp | F::AnotherInstanceIsCleaningUpTheNode) => {
+                r.already += 1
+            }
+            Err(_) => r.failed += 1,
+        }
+    }
+    Ok(r)
+}
+
+/// Removes the resources of dead nodes of this prefix (a process killed by SIGKILL leaves its
+/// node, ports and shared memory behind). Safe to call while other runs are alive.
+pub fn cleanup_stale(prefix: &Prefix) -> Result<CleanupReport, IpcError> {
+    cleanup_impl(Some(prefix))
+}
+
+/// Removes the resources of every dead iceoryx2 node on this machine (any prefix).
+pub fn cleanup_all_stale() -> Result<CleanupReport, IpcError> {
+    cleanup_impl(None)
+}
+
+/// Builder of an [`Ipc`].
+#[derive(Debug, Clone)]
+pub struct IpcBuilder {
+    prefix: Prefix,
+    role: String,
+    cleanup: bool,
+    signals: SignalHandlingMode,
+}
+
+impl IpcBuilder {
+    /// A node for `role` (e.g. "vservo-plant") on `prefix`.
+    pub fn new(prefix: &Prefix, role: &str) -> IpcBuilder {
+        IpcBuilder {
+            prefix: prefix.clone(),
+            role: role.to_string(),
+            cleanup: true,
+            signals: SignalHandlingMode::Disabled,
+        }
+    }
+
+    /// Clean the dead nodes of the prefix before creating the node (default: yes).
+    pub fn cleanup_stale(mut self, yes: bool) -> IpcBuilder {
+        self.cleanup = yes;
+        self
+    }
+
+    /// iceoryx2's own signal handling (default: [`SignalHandlingMode::Disabled`]).
+    pub fn signal_handling(mut self, mode: SignalHandlingMode) -> IpcBuilder {
+        self.signals = mode;
+        self
+    }
+
+    /// Creates the node.
+    pub fn create(self) -> Result<Ipc, IpcError> {
+        let cleanup = if self.cleanup {
+            Some(cleanup_stale(&self.prefix)?)
+        } else {
+            None
+        };
+        let name = format!("{}@{}", self.role, self.prefix);
+        let node_name = NodeName::new(&name).map_err(|e| ice("name node", &name, e))?;
+        let cfg = config();
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&cfg)
+            .signal_handling_mode(self.signals)
+            .create::<Svc>()
+            .map_err(|e| ice("create node", &name, e))?;
+        Ok(Ipc {
+            node,
+            prefix: self.prefix,
+            config: cfg,
+            cleanup,
+        })
+    }
+}
+
+/// A node on one prefix, and the factory of every vservo port.
+#[derive(Debug)]
+pub struct Ipc {
+    node: Node<Svc>,
+    prefix: Prefix,
+    config: Config,
+    cleanup: Option<CleanupReport>,
+}
+
+impl Ipc {
+    /// Shorthand for [`IpcBuilder::new`].
+    pub fn builder(prefix: &Prefix, role: &str) -> IpcBuilder {
+        IpcBuilder::new(prefix, role)
+    }
+
+    /// Sets iceoryx2's log level to `warn`, unless `IOX2_LOG_LEVEL` is set. Call once at start.
+    pub fn init_logging() {
+        set_log_level_from_env_or(LogLevel::Warn);
+    }
+
+    /// The node.
+    pub fn node(&self) -> &Node<Svc> {
+        &self.node
+    }
+
+    /// The prefix.
+    pub fn prefix(&self) -> &Prefix {
+        &self.prefix
+    }
+
+    /// What the stale cleanup at creation found (None when it was switched off).
+    pub fn cleanup_report(&self) -> Option<CleanupReport> {
+        self.cleanup
+    }
+
+    fn service_name(&self, suffix: &str) -> Result<(String, ServiceName), IpcError> {
+        let s = self.prefix.service(suffix);
+        let n = ServiceName::new(&s).map_err(|e| ice("name service", &s, e))?;
+        Ok((s, n))
+    }
+
+    fn verifier(&self, service: &str) -> Result<AttributeVerifier, IpcError> {
+        let key = AttributeKey::try_from(SCHEMA_ATTRIBUTE)
+            .map_err(|e| ice("define attribute of", service, e))?;
+        let value = AttributeValue::try_from(SCHEMA_VERSION.to_string().as_str())
+            .map_err(|e| ice("define attribute of", service, e))?;
+        AttributeVerifier::new()
+            .require(&key, &value)
+            .map_err(|e| ice("define attribute of", service, e))
+    }
+
+    /// Turns an open failure into [`IpcError::SchemaMismatch`] when the existing service was
+    /// made by another schema version (or with another payload layout), else a plain error.
+    fn open_failure(
+        &self,
+        service: &str,
+        name: &ServiceName,
+        pattern: MessagingPattern,
+        e: impl std::fmt::Debug,
+    ) -> IpcError {
+        let detail = format!("{e:?}");
+        if let Ok(Some(details)) = Svc::details(name, &self.config, pattern) {
+            let attrs = details.static_details.attributes();
+            let theirs = AttributeKey::try_from(SCHEMA_ATTRIBUTE)
+                .ok()
+                .and_then(|k| attrs.key_value(&k, 0).map(|v| v.to_string()));
+            match theirs {
+                Some(v) if v != SCHEMA_VERSION.to_string() => {
+                    return IpcError::SchemaMismatch {
+                        service: service.to_string(),
+                        ours: SCHEMA_VERSION,
+                        theirs: format!("v{v}"),
+                    }
+                }
+                None => {
+                    return IpcError::SchemaMismatch {
+                        service: service.to_string(),
+                        ours: SCHEMA_VERSION,
+                        theirs: "no vservo schema version".to_string(),
+                    }
+                }
+                Some(_) if detail.contains("IncompatibleTypes") => {
+                    return IpcError::SchemaMismatch {
+                        service: service.to_string(),
+                        ours: SCHEMA_VERSION,
+                        theirs: format!(
+                            "v{SCHEMA_VERSION} with a different payload layout (a message was \
+                             changed without bumping SCHEMA_VERSION)"
+                        ),
+                    }
+                }
+                Some(_) => {}
+            }
+        }
+        IpcError::Iceoryx {
+            what: "open",
+            service: service.to_string(),
+            detail,
+        }
+    }
+
+    fn pubsub<T: Topic>(
+        &self,
+    ) -> Result<(String, iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>), IpcError>
+    {
+        let (s, name) = self.service_name(T::SERVICE)?;
+        let factory = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(qos::HISTORY)
+            .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(true)
+            .max_publishers(qos::MAX_PUBLISHERS)
+            .max_subscribers(qos::MAX_SUBSCRIBERS)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create_with_attributes(&self.verifier(&s)?)
+            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::PublishSubscribe, e))?;
+        Ok((s, factory))
+    }
+
+    /// A publisher of `T` on `<prefix>/<T::SERVICE>`.
+    pub fn publisher<T: Topic>(&self) -> Result<Pub<T>, IpcError> {
+        let (s, f) = self.pubsub::<T>()?;
+        f.publisher_builder()
+            .create()
+            .map_err(|e| ice("create a publisher on", &s, e))
+    }
+
+    /// A subscriber of `T` (it receives the latest sample published before it connected).
+    pub fn subscriber<T: Topic>(&self) -> Result<Sub<T>, IpcError> {
+        let (s, f) = self.pubsub::<T>()?;
+        f.subscriber_builder()
+            .buffer_size(qos::SUBSCRIBER_BUFFER)
+            .create()
+            .map_err(|e| ice("create a subscriber on", &s, e))
+    }
+
+    fn event(
+        &self,
+        suffix: &str,
+    ) -> Result<(String, iceoryx2::service::port_factory::event::PortFactory<Svc>), IpcError> {
+        let (s, name) = self.service_name(suffix)?;
+        let f = self
+            .node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(qos::MAX_EVENT_PORTS)
+            .max_listeners(qos::MAX_EVENT_PORTS)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create_with_attributes(&self.verifier(&s)?)
+            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::Event, e))?;
+        Ok((s, f))
+    }
+
+    /// A notifier on the event `<prefix>/<suffix>` ([`service::PLANT_TICK`] or
+    /// [`service::DAEMON_TICK`]).
+    pub fn notifier(&self, suffix: &str) -> Result<Notifier<Svc>, IpcError> {
+        let (s, f) = self.event(suffix)?;
+        f.notifier_builder()
+            .create()
+            .map_err(|e| ice("create a notifier on", &s, e))
+    }
+
+    /// A listener on the event `<prefix>/<suffix>`.
+    pub fn listener(&self, suffix: &str) -> Result<Listener<Svc>, IpcError> {
+        let (s, f) = self.event(suffix)?;
+        f.listener_builder()
+            .create()
+            .map_err(|e| ice("create a listener on", &s, e))
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn daemon_control(
+        &self,
+    ) -> Result<
+        (
+            String,
+            iceoryx2::service::port_factory::request_response::PortFactory<
+                Svc,
+                [ReferenceSegment],
+                ControlRequest,
+                ControlResponse,
+                (),
+            >,
+        ),
+        IpcError,
+    > {
+        let (s, name) = self.service_name(service::DAEMON_CONTROL)?;
+        let f = self
+            .node
+            .service_builder(&name)
+            .request_response::<[ReferenceSegment], ControlResponse>()
+            .request_user_header::<ControlRequest>()
+            .max_clients(qos::MAX_CLIENTS)
+            .max_servers(qos::MAX_SERVERS)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create_with_attributes(&self.verifier(&s)?)
+            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
+        Ok((s, f))
+    }
+
+    /// The daemon's control server.
+    pub fn control_server(&self) -> Result<ControlServer, IpcError> {
+        let (s, f) = self.daemon_control()?;
+        let port = f
+            .server_builder()
+            .create()
+            .map_err(|e| ice("create a server on", &s, e))?;
+        Ok(ControlServer { port, service: s })
+    }
+
+    /// A client of the daemon's control service.
+    pub fn control_client(&self) -> Result<ControlClient, IpcError> {
+        let (s, f) = self.daemon_control()?;
+        let port = f
+            .client_builder()
+            .initial_max_slice_len(qos::INITIAL_SEGMENTS)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| ice("create a client on", &s, e))?;
+        Ok(ControlClient {
+            port,
+            service: s,
+            next_id: 1,
+        })
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn plant_control(
+        &self,
+    ) -> Result<
+        (
+            String,
+            iceoryx2::service::port_factory::request_response::PortFactory<
+                Svc,
+                PlantControlRequest,
+                (),
+                PlantControlResponse,
+                (),
+            >,
+        ),
+        IpcError,
+    > {
+        let (s, name) = self.service_name(service::PLANT_CONTROL)?;
+        let f = self
+            .node
+            .service_builder(&name)
+            .request_response::<PlantControlRequest, PlantControlResponse>()
+            .max_clients(qos::MAX_CLIENTS)
+            .max_servers(qos::MAX_SERVERS)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create_with_attributes(&self.verifier(&s)?)
+            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
+        Ok((s, f))
+    }
+
+    /// The plant's control server.
+    pub fn plant_control_server(&self) -> Result<PlantControlServer, IpcError> {
+        let (s, f) = self.plant_control()?;
+        let port = f
+            .server_builder()
+            .create()
+            .map_err(|e| ice("create a server on", &s, e))?;
+        Ok(PlantControlServer { port, service: s })
+    }
+
+    /// A client of the plant's control service.
+    pub fn plant_control_client(&self) -> Result<PlantControlClient, IpcError> {
+        let (s, f) = self.plant_control()?;
+        let port = f
+            .client_builder()
+            .create()
+            .map_err(|e| ice("create a client on", &s, e))?;
+        Ok(PlantControlClient {
+            port,
+            service: s,
+            next_id: 1,
+        })
+    }
+}
+
+/// Polls a pending response until it arrives or `timeout` passes.
+macro_rules! await_response {
+    ($pending:expr, $service:expr, $timeout:expr) => {{
+        let pending = $pending;
+        if pending.number_of_server_connections() == 0 {
+            return Err(IpcError::NoServer($service.clone()));
+        }
+        let start = std::time::Instant::now();
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => break *r.payload(),
+                Ok(None) => {}
+                Err(e) => return Err(ice("receive a response on", &$service, e)),
+            }
+            if start.elapsed() > $timeout {
+                return Err(IpcError::Timeout($service.clone(), $timeout));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }};
+}
+
+/// A client of the daemon's control service (tools, `vservo plan --publish`).
+#[derive(Debug)]
+pub struct ControlClient {
+    port: DaemonClientPort,
+    service: String,
+    next_id: u64,
+}
+
+impl ControlClient {
+    /// Sends a request (with the reference for LoadReference) and waits for its answer.
+    pub fn request(
+        &mut self,
+        kind: ControlKind,
+        reference: Option<&OwnedReference>,
+        timeout: Duration,
+    ) -> Result<ControlResponse, IpcError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        let segments: &[ReferenceSegment] = reference.map_or(&[], |r| &r.segments);
+        // a zero-length slice is not always loanable: send one ignored segment instead
+        let len = segments.len().max(1);
+        let mut req = self
+            .port
+            .loan_slice_uninit(len)
+            .map_err(|e| ice("loan a request on", &self.service, e))?;
+        let mut header = ControlRequest::new(kind, id);
+        if let Some(r) = reference {
+            header.reference = r.header;
+        }
+        *req.user_header_mut() = header;
+        let req = if segments.is_empty() {
+            req.write_from_fn(|_| ReferenceSegment::default())
+        } else {
+            req.write_from_slice(segments)
+        };
+        let pending = req
+            .send()
+            .map_err(|e| ice("send a request on", &self.service, e))?;
+        let resp: ControlResponse = await_response!(pending, self.service, timeout);
+        Ok(resp)
+    }
+
+    /// Loads a reference (only between runs).
+    pub fn load_reference(
+        &mut self,
+        r: &OwnedReference,
+        timeout: Duration,
+    ) -> Result<ControlResponse, IpcError> {
+        self.request(ControlKind::LoadReference, Some(r), timeout)
+    }
+
+    /// Starts a run.
+    pub fn start(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
+        self.request(ControlKind::Start, None, timeout)
+    }
+
+    /// Stops the run.
+    pub fn stop(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
+        self.request(ControlKind::Stop, None, timeout)
+    }
+
+    /// Asks for the status.
+    pub fn status(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
+        self.request(ControlKind::Status, None, timeout)
+    }
+}
+
+/// The daemon's side of the control service.
+#[derive(Debug)]
+pub struct ControlServer {
+    port: DaemonServerPort,
+    service: String,
+}
+
+impl ControlServer {
+    /// Answers every pending request with `handler` (never blocks). Requests of another schema
+    /// version are answered with [`ControlError::SchemaMismatch`] without calling the handler.
+    /// For LoadReference the handler gets the slice in shared memory: copy it
+    /// ([`OwnedReference::from_wire`]) before returning. For other kinds the slice is
+    /// meaningless. Returns the number of requests answered.
+    pub fn poll<F>(&self, status: ControllerStatus, mut handler: F) -> Result<usize, IpcError>
+    where
+        F: FnMut(&ControlRequest, &[ReferenceSegment]) -> ControlResponse,
+    {
+        let mut n = 0;
+        while let Some(active) = self
+            .port
+            .receive()
+            .map_err(|e| ice("receive a request on", &self.service, e))?
+        {
+            let req = *active.user_header();
+            let resp = if req.schema_version != SCHEMA_VERSION {
+                ControlResponse::error(
+                    req.request_id,
+                    ControlError::SchemaMismatch,
+                    status,
+                    &format!(
+                        "client speaks schema v{}, daemon v{SCHEMA_VERSION}",
+                        req.schema_version
+                    ),
+                )
+            } else {
+                let segs: &[ReferenceSegment] = if req.kind() == ControlKind::LoadReference {
+                    let p = active.payload();
+                    &p[..(req.reference.n_segments as usize).min(p.len())]
+                } else {
+                    &[]
+                };
+                let mut r = handler(&req, segs);
+                r.request_id = req.request_id;
+                r
+            };
+            active
+                .send_copy(resp)
+                .map_err(|e| ice("send a response on", &self.service, e))?;
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// A client of the plant's control service (tests, tools).
+#[derive(Debug)]
+pub struct PlantControlClient {
+    port: PlantClientPort,
+    service: String,
+    next_id: u64,
+}
+
+impl PlantControlClient {
+    /// Sends a request and waits for its answer.
+    pub fn request(
+        &mut self,
+        kind: PlantControlKind,
+        fault: Option<FaultInjection>,
+        timeout: Duration,
+    ) -> Result<PlantControlResponse, IpcError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        let mut req = PlantControlRequest::new(kind, id);
+        if let Some(f) = fault {
+            req.fault = f;
+        }
+        let pending = self
+            .port
+            .send_copy(req)
+            .map_err(|e| ice("send a request on", &self.service, e))?;
+        let resp: PlantControlResponse = await_response!(pending, self.service, timeout);
+        Ok(resp)
+    }
+
+    /// Schedules a fault.
+    pub fn inject(
+        &mut self,
+        fault: FaultInjection,
+        timeout: Duration,
+    ) -> Result<PlantControlResponse, IpcError> {
+        self.request(PlantControlKind::InjectFault, Some(fault), timeout)
+    }
+
+    /// Asks for the status.
+    pub fn status(&mut self, timeout: Duration) -> Result<PlantControlResponse, IpcError> {
+        self.request(PlantControlKind::Status, None, timeout)
+    }
+}
+
+/// The plant's side of its control service.
+#[derive(Debug)]
+pub struct PlantControlServer {
+    port: PlantServerPort,
+    service: String,
+}
+
+impl PlantControlServer {
+    /// Answers every pending request with `handler` (never blocks); schema mismatches are
+    /// answered without calling it. Returns the number answered.
+    pub fn poll<F>(&self, status: PlantStatus, mut handler: F) -> Result<usize, IpcError>
+    where
+        F: FnMut(&PlantControlRequest) -> PlantControlResponse,
+    {
+        let mut n = 0;
+        while let Some(active) = self
+            .port
+            .receive()
+            .map_err(|e| ice("receive a request on", &self.service, e))?
+        {
+            let req = *active.payload();
+            let resp = if req.schema_version != SCHEMA_VERSION {
+                PlantControlResponse::new(
+                    req.request_id,
+                    ControlError::SchemaMismatch,
+                    status,
+                    &format!(
+                        "client speaks schema v{}, plant v{SCHEMA_VERSION}",
+                        req.schema_version
+                    ),
+                )
+            } else {
+                let mut r = handler(&req);
+                r.request_id = req.request_id;
+                r
+            };
+            active
+                .send_copy(resp)
+                .map_err(|e| ice("send a response on", &self.service, e))?;
+            n += 1;
+        }
+        Ok(n)
+    }
+}

@@ -1,0 +1,334 @@
+use super::*;
+use iceoryx2::prelude::ZeroCopySend;
+use std::time::Duration;
+
+fn type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: only reads the static name.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+#[test]
+fn type_names_carry_the_schema_version() {
+    let suffix = format!("/v{SCHEMA_VERSION}");
+    for name in [
+        type_name::<Header>(),
+        type_name::<JointState>(),
+        type_name::<Feature>(),
+        type_name::<CameraFeatures>(),
+        type_name::<JointCommand>(),
+        type_name::<PlantCounters>(),
+        type_name::<PlantStatus>(),
+        type_name::<ControllerStatus>(),
+        type_name::<ReferenceHeader>(),
+        type_name::<ReferenceSegment>(),
+        type_name::<ControlRequest>(),
+        type_name::<ControlResponse>(),
+        type_name::<FaultInjection>(),
+        type_name::<PlantControlRequest>(),
+        type_name::<PlantControlResponse>(),
+    ] {
+        assert!(name.starts_with("vservo/"), "{name}");
+        assert!(name.ends_with(&suffix), "{name} must end in {suffix}");
+    }
+}
+
+#[test]
+fn layouts_have_no_hidden_padding() {
+    use std::mem::size_of;
+    assert_eq!(size_of::<Header>(), 40);
+    assert_eq!(size_of::<JointState>(), 40 + 80 + 8);
+    assert_eq!(size_of::<Feature>(), 24);
+    assert_eq!(size_of::<CameraFeatures>(), 40 + 24 + 24 * MAX_FEATURES);
+    assert_eq!(size_of::<JointCommand>(), 40 + 8 + 80);
+    assert_eq!(size_of::<ReferenceSegment>(), 16 + 32 * (MAX_S_CHANNELS + MAX_FEATURES + 5));
+}
+
+#[test]
+fn enums_round_trip_and_unknowns_are_caught() {
+    for s in [
+        FeatureState::Visible,
+        FeatureState::Outside,
+        FeatureState::Occluded,
+        FeatureState::Behind,
+    ] {
+        assert_eq!(FeatureState::from_u32(s.as_u32()), s);
+    }
+    assert_eq!(FeatureState::from_u32(0), FeatureState::Invalid);
+    assert_eq!(CommandMode::from_u32(0), CommandMode::Invalid);
+    assert_eq!(CommandMode::from_u32(77), CommandMode::Invalid);
+    assert_eq!(FaultCode::from_u32(0), FaultCode::None);
+    assert_eq!(FaultCode::from_u32(1234), FaultCode::Unknown);
+    // a zeroed feature is not usable
+    assert!(!Feature::default().is_usable());
+}
+
+#[test]
+fn prefix_rules() {
+    assert!(Prefix::new("vservo").is_ok());
+    assert!(Prefix::new("lab/cell-1.a_b").is_ok());
+    for bad in ["", "/x", "x/", "a//b", "sp ace", "ü", &"x".repeat(97)] {
+        assert!(Prefix::new(bad).is_err(), "{bad:?}");
+    }
+    assert_eq!(
+        Prefix::resolve(Some("abc")).unwrap().service(service::COMMAND),
+        "abc/daemon/command"
+    );
+    let a = Prefix::unique("t");
+    let b = Prefix::unique("t");
+    assert_ne!(a, b);
+    assert!(Prefix::new(a.as_str()).is_ok());
+}
+
+fn sample_reference(n_seg: usize) -> OwnedReference {
+    let mut h = ReferenceHeader {
+        n_features: 4,
+        intrinsics_px: [1240.0, 1240.0, 694.0, 519.0],
+        d_star_m: 0.5,
+        ..ReferenceHeader::default()
+    };
+    h.set_scenario_name("unit-test");
+    for j in 0..8 {
+        h.s_desired_px[j] = 100.0 + j as f64;
+    }
+    let segs = (0..n_seg)
+        .map(|i| {
+            let mut s = ReferenceSegment {
+                t0_s: i as f64 * 0.01,
+                t1_s: (i + 1) as f64 * 0.01,
+                ..ReferenceSegment::default()
+            };
+            for c in 0..8 {
+                // u = 10 t + c: C = 10, D = value at t0
+                s.s[c] = [0.0, 0.0, 10.0, 10.0 * s.t0_s + c as f64];
+            }
+            s.rho[0] = [0.0, 0.0, 0.0, 1.0];
+            s
+        })
+        .collect();
+    OwnedReference::new(h, segs).unwrap()
+}
+
+#[test]
+fn reference_validation_and_evaluation() {
+    let r = sample_reference(100);
+    assert_eq!(r.header.n_segments, 100);
+    assert!((r.duration_s() - 1.0).abs() < 1e-12);
+    assert_eq!(r.header.scenario_name(), "unit-test");
+    let mut s = [0.0; MAX_S_CHANNELS];
+    r.s_at(0.555, &mut s);
+    assert!((s[3] - (5.55 + 3.0)).abs() < 1e-9, "{}", s[3]);
+    r.s_dot_at(0.555, &mut s);
+    assert!((s[0] - 10.0).abs() < 1e-9);
+    r.s_dot_at(2.0, &mut s);
+    assert_eq!(s[0], 0.0);
+    // a copy from the wire validates, including the id
+    let w = OwnedReference::from_wire(&r.header, &r.segments).unwrap();
+    assert_eq!(w, r);
+    // tampering is caught
+    let mut segs = r.segments.clone();
+    segs[10].s[0][3] += 1.0;
+    assert!(matches!(
+        OwnedReference::from_wire(&r.header, &segs),
+        Err(ReferenceError::IdMismatch { .. })
+    ));
+    segs[10].s[0][3] = f64::NAN;
+    assert!(matches!(
+        OwnedReference::from_wire(&r.header, &segs),
+        Err(ReferenceError::NotFinite(_))
+    ));
+    let mut segs = r.segments.clone();
+    segs[5].t0_s += 0.001;
+    assert!(matches!(
+        OwnedReference::new(r.header, segs),
+        Err(ReferenceError::Timing(5))
+    ));
+    assert!(matches!(
+        OwnedReference::from_wire(&r.header, &r.segments[..50]),
+        Err(ReferenceError::SegmentCount { .. })
+    ));
+    // regulation only: no segments, desired image everywhere
+    let h = ReferenceHeader {
+        flags: reference_flags::REGULATION_ONLY,
+        ..r.header
+    };
+    let reg = OwnedReference::new(h, vec![]).unwrap();
+    reg.s_at(3.0, &mut s);
+    assert_eq!(s[2], 102.0);
+    let h = ReferenceHeader { flags: 0, ..h };
+    assert_eq!(OwnedReference::new(h, vec![]), Err(ReferenceError::Empty));
+}
+
+#[test]
+fn text_fields_truncate_on_char_boundaries() {
+    let mut b = [0u8; 4];
+    msg::write_text(&mut b, "aßc");
+    assert_eq!(msg::read_text(&b), "aßc");
+    msg::write_text(&mut b, "abcß");
+    assert_eq!(msg::read_text(&b), "abc");
+}
+
+#[test]
+fn pubsub_round_trip_and_late_subscriber_gets_history() {
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-pubsub");
+    let a = Ipc::builder(&p, "writer").create().unwrap();
+    let b = Ipc::builder(&p, "reader").create().unwrap();
+    let publisher = a.publisher::<JointState>().unwrap();
+    let mut js = JointState {
+        header: Header::new(7, 7, 7_000_000),
+        ..JointState::default()
+    };
+    js.q[2] = 0.25;
+    publisher.send_copy(js).unwrap();
+    // subscribed after the send: history delivers it
+    let sub = b.subscriber::<JointState>().unwrap();
+    let got = sub.receive().unwrap().expect("history sample");
+    assert_eq!(*got.payload(), js);
+    assert!(got.header.is_current());
+    // another prefix sees nothing
+    let c = Ipc::builder(&Prefix::unique("ipc-other"), "reader")
+        .create()
+        .unwrap();
+    let sub_c = c.subscriber::<JointState>().unwrap();
+    assert!(sub_c.receive().unwrap().is_none());
+}
+
+#[test]
+fn schema_mismatch_is_a_clear_error() {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-schema");
+    // a "future" build creates the service with schema v999
+    let node = NodeBuilder::new()
+        .config(&conn::config())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = ServiceName::new(&p.service(service::JOINT_STATE)).unwrap();
+    let v = AttributeVerifier::new()
+        .require(
+            &AttributeKey::try_from(SCHEMA_ATTRIBUTE).unwrap(),
+            &AttributeValue::try_from("999").unwrap(),
+        )
+        .unwrap();
+    let _svc = node
+        .service_builder(&name)
+        .publish_subscribe::<JointState>()
+        .history_size(conn::qos::HISTORY)
+        .subscriber_max_buffer_size(conn::qos::SUBSCRIBER_BUFFER)
+        .max_publishers(conn::qos::MAX_PUBLISHERS)
+        .max_subscribers(conn::qos::MAX_SUBSCRIBERS)
+        .max_nodes(conn::qos::MAX_NODES)
+        .open_or_create_with_attributes(&v)
+        .unwrap();
+    let ours = Ipc::builder(&p, "reader").create().unwrap();
+    let err = ours.subscriber::<JointState>().unwrap_err();
+    match &err {
+        IpcError::SchemaMismatch { theirs, ours, .. } => {
+            assert_eq!(theirs, "v999");
+            assert_eq!(*ours, SCHEMA_VERSION);
+        }
+        e => panic!("expected SchemaMismatch, got {e}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains("schema version mismatch") && text.contains("v999"), "{text}");
+
+    // same version, different layout (an old build of JointState under the same name)
+    #[repr(C)]
+    #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+    #[type_name("vservo/JointState/v1")]
+    struct OldJointState {
+        q: [f64; 5],
+    }
+    let p2 = Prefix::unique("ipc-layout");
+    let name2 = ServiceName::new(&p2.service(service::JOINT_STATE)).unwrap();
+    let v_ok = AttributeVerifier::new()
+        .require(
+            &AttributeKey::try_from(SCHEMA_ATTRIBUTE).unwrap(),
+            &AttributeValue::try_from(SCHEMA_VERSION.to_string().as_str()).unwrap(),
+        )
+        .unwrap();
+    let _old = node
+        .service_builder(&name2)
+        .publish_subscribe::<OldJointState>()
+        .open_or_create_with_attributes(&v_ok)
+        .unwrap();
+    let ours2 = Ipc::builder(&p2, "reader").create().unwrap();
+    let err = ours2.subscriber::<JointState>().unwrap_err();
+    assert!(matches!(err, IpcError::SchemaMismatch { .. }), "{err}");
+}
+
+#[test]
+fn control_service_round_trip_with_a_large_reference() {
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-control");
+    let daemon = Ipc::builder(&p, "daemon").create().unwrap();
+    let server = daemon.control_server().unwrap();
+    // more segments than preallocated: the client's slice must grow
+    let r = sample_reference(3 * conn::qos::INITIAL_SEGMENTS + 5);
+    let (tx, rx) = std::sync::mpsc::channel::<Option<OwnedReference>>();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = stop.clone();
+    // the server runs in this thread (ports are single-threaded), the client in another
+    let p2 = p.clone();
+    let client_thread = std::thread::spawn(move || {
+        let tool = Ipc::builder(&p2, "tool").create().unwrap();
+        let mut client = tool.control_client().unwrap();
+        let ack = client
+            .load_reference(&r, Duration::from_secs(5))
+            .expect("load");
+        let st = client.status(Duration::from_secs(5)).expect("status");
+        stop2.store(true, std::sync::atomic::Ordering::Relaxed);
+        (r, ack, st)
+    });
+    let mut owned = None;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        server
+            .poll(ControllerStatus::default(), |req, segs| match req.kind() {
+                ControlKind::LoadReference => {
+                    match OwnedReference::from_wire(&req.reference, segs) {
+                        Ok(o) => {
+                            let id = o.header.reference_id;
+                            owned = Some(o);
+                            let st = ControllerStatus {
+                                reference_id: id,
+                                state: ControllerState::Ready.as_u32(),
+                                ..ControllerStatus::default()
+                            };
+                            ControlResponse::ok(req.request_id, st, "loaded")
+                        }
+                        Err(e) => ControlResponse::error(
+                            req.request_id,
+                            ControlError::InvalidReference,
+                            ControllerStatus::default(),
+                            &e.to_string(),
+                        ),
+                    }
+                }
+                _ => ControlResponse::ok(req.request_id, ControllerStatus::default(), "status"),
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_micros(100));
+    }
+    let (r, ack, st) = client_thread.join().unwrap();
+    tx.send(owned.clone()).unwrap();
+    drop(rx);
+    assert!(ack.is_ok(), "{}", ack.message());
+    assert_eq!(ack.message(), "loaded");
+    assert_eq!(ack.status.reference_id, r.header.reference_id);
+    assert_eq!(ack.status.state(), ControllerState::Ready);
+    assert!(st.is_ok());
+    // the daemon owns an identical copy
+    assert_eq!(owned.unwrap(), r);
+}
+
+#[test]
+fn control_client_without_server_errors() {
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-noserver");
+    let tool = Ipc::builder(&p, "tool").create().unwrap();
+    let mut client = tool.control_client().unwrap();
+    let e = client.status(Duration::from_millis(100)).unwrap_err();
+    assert!(matches!(e, IpcError::NoServer(_)), "{e}");
+}

@@ -1,0 +1,229 @@
+//! The splined reference the planner hands to the controller (Sec. 3.7): s*(t), ds*/dt and the
+//! depth ratios Psi(t), plus dense joint-space samples for checks and plots.
+//!
+//! The type lives in `model` so that the planner writes it and the daemon and tools read it
+//! without linking the planner. The JSON form is the reference file documented in the README.
+//!
+//! Layout of the spline: one C2 cubic spline of dimension `3n` for `n` features, components
+//! `[u_1, v_1, ..., u_n, v_n, rho_1, ..., rho_n]` (pixels, then depth ratios `Z_j / d*`).
+//! `q(t)` between two dense samples is linear in joint space; samples are at most 10 ms apart.
+
+use crate::camera::Intrinsics;
+use crate::spline::{CubicSpline, Segment};
+use serde::{Deserialize, Serialize};
+
+/// Version of the reference file format.
+pub const REFERENCE_VERSION: u32 = 1;
+
+/// One spline segment as stored: `a (t-t0)^3 + b (t-t0)^2 + c (t-t0) + d` per component
+/// (Eq. 3.23, corrected).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentData {
+    pub t0: f64,
+    pub t1: f64,
+    pub a: Vec<f64>,
+    pub b: Vec<f64>,
+    pub c: Vec<f64>,
+    pub d: Vec<f64>,
+}
+
+/// A dense sample of the planned motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    pub t_s: f64,
+    pub q_rad: [f64; 5],
+    pub s_px: Vec<[f64; 2]>,
+    pub rho: Vec<f64>,
+}
+
+/// The reference file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reference {
+    pub version: u32,
+    pub scenario: String,
+    /// Estimated intrinsics `[fx, fy, cx, cy]` (px) the plan was made with.
+    pub estimated_intrinsics: [f64; 4],
+    /// Estimated desired depth d* (m).
+    pub d_star_m: f64,
+    /// The initial image (px).
+    pub s_init_px: Vec<[f64; 2]>,
+    /// The measured desired image (px): the last point of s*(t).
+    pub s_desired_px: Vec<[f64; 2]>,
+    /// Depth ratios at the desired pose, `Z*_j / d*`.
+    pub rho_desired: Vec<f64>,
+    /// True when the file holds only the desired image (classical IBVS runs).
+    pub regulation_only: bool,
+    /// Duration of s*(t) (s); 0 for regulation only.
+    pub duration_s: f64,
+    /// Spline segments of `[u, v]*n ++ rho*n`; empty for regulation only.
+    pub segments: Vec<SegmentData>,
+    /// Dense samples, at most 10 ms apart; empty for regulation only.
+    pub samples: Vec<Sample>,
+    /// Largest pixel gap blended in at the end of the path because the arm cannot reach the
+    /// decomposed goal exactly (px).
+    pub goal_blend_px: f64,
+}
+
+/// A reference file that does not make sense.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("reference: {0}")]
+pub struct ReferenceError(pub String);
+
+impl Reference {
+    /// Number of features `n`.
+    pub fn n_features(&self) -> usize {
+        self.s_desired_px.len()
+    }
+
+    /// The estimated intrinsics as a type.
+    pub fn intrinsics(&self) -> Intrinsics {
+        let [fx, fy, cx, cy] = self.estimated_intrinsics;
+        Intrinsics { fx, fy, cx, cy }
+    }
+
+    /// A regulation-only reference (constant s* = the desired image).
+    pub fn regulation_only(
+        scenario: &str,
+        k: &Intrinsics,
+        d_star_m: f64,
+        s_init_px: Vec<[f64; 2]>,
+        s_desired_px: Vec<[f64; 2]>,
+        rho_desired: Vec<f64>,
+    ) -> Reference {
+        Reference {
+            version: REFERENCE_VERSION,
+            scenario: scenario.to_string(),
+            estimated_intrinsics: [k.fx, k.fy, k.cx, k.cy],
+            d_star_m,
+            s_init_px,
+            s_desired_px,
+            rho_desired,
+            regulation_only: true,
+            duration_s: 0.0,
+            segments: Vec::new(),
+            samples: Vec::new(),
+            goal_blend_px: 0.0,
+        }
+    }
+
+    /// Checks the file's consistency: version, sizes, finite numbers, a spline that rebuilds.
+    pub fn validate(&self) -> Result<(), ReferenceError> {
+        let err = |m: String| Err(ReferenceError(m));
+        if self.version != REFERENCE_VERSION {
+            return err(format!(
+                "version {} is not the supported version {REFERENCE_VERSION}",
+                self.version
+            ));
+        }
+        let n = self.n_features();
+        if !(1..=8).contains(&n) {
+            return err(format!("expected 1 to 8 features, found {n}"));
+        }
+        if self.s_init_px.len() != n || self.rho_desired.len() != n {
+            return err("s_init_px, s_desired_px and rho_desired differ in length".into());
+        }
+        let scalars = [self.d_star_m, self.duration_s, self.goal_blend_px];
+        let mut all = self
+            .estimated_intrinsics
+            .iter()
+            .chain(self.s_init_px.iter().flatten())
+            .chain(self.s_desired_px.iter().flatten())
+            .chain(self.rho_desired.iter())
+            .chain(scalars.iter());
+        if let Some(v) = all.find(|v| !v.is_finite()) {
+            return err(format!("non-finite number {v}"));
+        }
+        if self.d_star_m <= 0.0 {
+            return err(format!("d_star_m must be > 0, found {}", self.d_star_m));
+        }
+        if self.regulation_only {
+            return Ok(());
+        }
+        let spline = self.spline()?;
+        if spline.dim() != 3 * n {
+            return err(format!(
+                "spline has {} components, expected 3n = {}",
+                spline.dim(),
+                3 * n
+            ));
+        }
+        for (i, s) in self.samples.iter().enumerate() {
+            if s.s_px.len() != n || s.rho.len() != n {
+                return err(format!("sample {i} has the wrong number of features"));
+            }
+            if !s.t_s.is_finite() || s.q_rad.iter().any(|v| !v.is_finite()) {
+                return err(format!("sample {i} has a non-finite number"));
+            }
+        }
+        if self
+            .samples
+            .windows(2)
+            .any(|w| !(w[1].t_s > w[0].t_s) || w[1].t_s - w[0].t_s > 0.010 + 1e-9)
+        {
+            return err("samples must be increasing in time and at most 10 ms apart".into());
+        }
+        Ok(())
+    }
+
+    /// The spline s*(t) ++ Psi(t).
+    pub fn spline(&self) -> Result<CubicSpline, ReferenceError> {
+        let segs = self
+            .segments
+            .iter()
+            .map(|s| Segment {
+                t0: s.t0,
+                t1: s.t1,
+                a: s.a.clone(),
+                b: s.b.clone(),
+                c: s.c.clone(),
+                d: s.d.clone(),
+            })
+            .collect();
+        CubicSpline::from_segments(segs).map_err(|e| ReferenceError(e.to_string()))
+    }
+
+    /// Stores a spline's segments.
+    pub fn set_spline(&mut self, spline: &CubicSpline) {
+        self.segments = spline
+            .segments()
+            .iter()
+            .map(|s| SegmentData {
+                t0: s.t0,
+                t1: s.t1,
+                a: s.a.clone(),
+                b: s.b.clone(),
+                c: s.c.clone(),
+                d: s.d.clone(),
+            })
+            .collect();
+    }
+
+    /// Joint configuration at `t`, linear between the dense samples (held outside them).
+    pub fn q_at(&self, t: f64) -> Option<[f64; 5]> {
+        let first = self.samples.first()?;
+        let last = self.samples.last()?;
+        if t <= first.t_s {
+            return Some(first.q_rad);
+        }
+        if t >= last.t_s {
+            return Some(last.q_rad);
+        }
+        let i = self.samples.partition_point(|s| s.t_s <= t);
+        let (a, b) = (&self.samples[i - 1], &self.samples[i]);
+        let s = (t - a.t_s) / (b.t_s - a.t_s);
+        Some(std::array::from_fn(|j| a.q_rad[j] + s * (b.q_rad[j] - a.q_rad[j])))
+    }
+
+    /// Parses and validates JSON.
+    pub fn from_json(text: &str) -> Result<Reference, ReferenceError> {
+        let r: Reference =
+            serde_json::from_str(text).map_err(|e| ReferenceError(format!("JSON: {e}")))?;
+        r.validate()?;
+        Ok(r)
+    }
+
+    /// Pretty JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a reference serialises")
+    }
+}

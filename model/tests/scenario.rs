@@ -1,0 +1,163 @@
+//! Scenario files: the shipped ones load, and every bad-input case returns its error (file, line,
+//! key, what was expected), never a panic.
+
+use model::scenario::{builtin, Law, Scenario, Smoothing};
+
+const GOOD: &str = r#"
+name = "unit"
+[camera]
+width_px = 1388
+height_px = 1038
+fx_px = 1240.0
+fy_px = 1240.0
+cx_px = 694.0
+cy_px = 519.0
+[target]
+corners_m = [[0.330762, -0.056748, 0.0], [0.427355, -0.030866, 0.0], [0.409238, 0.036748, 0.0], [0.312645, 0.010866, 0.0]]
+[task]
+q_init_deg = [12.0, 10.0, 26.0, -54.0, -1.0]
+q_goal_deg = [20.0, 100.0, -20.0, -62.0, -42.0]
+"#;
+
+fn err(text: &str) -> model::scenario::ScenarioError {
+    Scenario::from_toml_str(text, "bad.toml").expect_err("must be rejected")
+}
+
+#[test]
+fn shipped_scenarios_load() {
+    for name in ["thesis-visibility", "thesis-occlusion"] {
+        let text = builtin(name).expect("embedded");
+        let s = Scenario::from_toml_str(text, name).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.name, name);
+        assert!(s.true_d_star() > 0.1);
+        let path = format!("{}/../scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let from_file = Scenario::load(std::path::Path::new(&path)).unwrap();
+        assert_eq!(from_file.text, text, "embedded copy is the file");
+    }
+    let occ = Scenario::resolve("thesis-occlusion").unwrap();
+    assert_eq!(occ.scene.obstacles.len(), 1);
+}
+
+#[test]
+fn defaults_apply() {
+    let s = Scenario::from_toml_str(GOOD, "good.toml").unwrap();
+    assert_eq!(s.planner.nodes, 50_000);
+    assert_eq!(s.planner.joint_weights, [1.0, 0.8, 0.8, 0.35, 0.2]);
+    assert_eq!(s.planner.smoothing, Smoothing::Shortcut);
+    assert_eq!(s.control.law, Law::Tracking);
+    assert_eq!(s.control.gain, 30.0);
+    assert_eq!(s.camera_rate_hz, 1000.0);
+    assert_eq!(s.scene.floor_z, Some(0.0));
+    assert!((s.focal_length_m - 0.008).abs() < 1e-15);
+    assert_eq!(s.estimated_intrinsics, s.camera.intrinsics);
+    assert!((s.estimated_d_star() - s.true_d_star()).abs() < 1e-15);
+}
+
+#[test]
+fn estimate_scales_all_intrinsics() {
+    let t = GOOD.replace("[target]", "[estimate]\nintrinsics_error = 0.45\nd_star_error = 0.2\n[target]");
+    let s = Scenario::from_toml_str(&t, "e.toml").unwrap();
+    assert!((s.estimated_intrinsics.fx - 1240.0 * 1.45).abs() < 1e-9);
+    assert!((s.estimated_intrinsics.cy - 519.0 * 1.45).abs() < 1e-9);
+    assert!((s.estimated_d_star() / s.true_d_star() - 1.2).abs() < 1e-12);
+}
+
+#[test]
+fn unknown_key_names_line_and_key() {
+    let t = GOOD.replace("fy_px = 1240.0", "fy_px = 1240.0\nfocal_lenght_m = 0.008");
+    let e = err(&t);
+    assert_eq!(e.file, "bad.toml");
+    assert_eq!(e.line, Some(8));
+    assert!(e.message.contains("focal_lenght_m"), "{e}");
+    assert!(e.to_string().starts_with("bad.toml:8:"), "{e}");
+}
+
+#[test]
+fn wrong_array_length() {
+    let e = err(&GOOD.replace("[12.0, 10.0, 26.0, -54.0, -1.0]", "[12.0, 10.0, 26.0]"));
+    assert_eq!(e.key, "task.q_init_deg");
+    assert!(e.message.contains("expected 5"), "{e}");
+    assert_eq!(e.line, Some(13));
+    let e = err(&GOOD.replace("[0.312645, 0.010866, 0.0]]", "[0.312645, 0.010866]]"));
+    assert!(e.key.starts_with("target.corners_m"), "{e}");
+    let e = err(&GOOD.replace("[task]", "[robot]\njoint_limits_deg = [[-10.0, 10.0]]\n[task]"));
+    assert_eq!(e.key, "robot.joint_limits_deg");
+    let e = err(&GOOD.replace(
+        "[task]",
+        "[robot]\ndh = [{ alpha_deg = 90.0, a_m = 0.0, d_m = 0.254 }]\n[task]",
+    ));
+    assert_eq!(e.key, "robot.dh");
+}
+
+#[test]
+fn wrong_type_or_value() {
+    let e = err(&GOOD.replace("fx_px = 1240.0", "fx_px = \"big\""));
+    assert!(e.line.is_some(), "{e}");
+    let e = err(&GOOD.replace("fx_px = 1240.0", "fx_px = -1240.0"));
+    assert_eq!(e.key, "camera.fx_px");
+    let e = err(&GOOD.replace("[task]", "[control]\nlaw = \"pid\"\n[task]"));
+    assert!(e.message.contains("pid"), "{e}");
+}
+
+#[test]
+fn non_coplanar_target() {
+    let e = err(&GOOD.replace("[0.409238, 0.036748, 0.0]", "[0.409238, 0.036748, 0.01]"));
+    assert_eq!(e.key, "target.corners_m");
+    assert!(e.message.contains("not coplanar"), "{e}");
+}
+
+#[test]
+fn configuration_outside_limits() {
+    let e = err(&GOOD.replace("[12.0, 10.0, 26.0, -54.0, -1.0]", "[12.0, 10.0, 26.0, -154.0, -1.0]"));
+    assert_eq!(e.key, "task.q_init_deg");
+    assert!(e.message.contains("joint 4") && e.message.contains("outside its limits"), "{e}");
+}
+
+#[test]
+fn corner_not_in_image() {
+    // the camera looks elsewhere at this goal
+    let e = err(&GOOD.replace("[20.0, 100.0, -20.0, -62.0, -42.0]", "[60.0, 100.0, -20.0, -62.0, -42.0]"));
+    assert_eq!(e.key, "task.q_goal_deg");
+    assert!(e.message.contains("outside the image") || e.message.contains("behind"), "{e}");
+}
+
+#[test]
+fn arm_colliding_at_task_configuration() {
+    // a box around the camera at q_init
+    let t = GOOD.replace(
+        "[task]",
+        "[[obstacles]]\ncenter_m = [0.40, 0.086, 0.30]\nhalf_extents_m = [0.05, 0.05, 0.05]\n[task]",
+    );
+    let e = err(&t);
+    assert_eq!(e.key, "task.q_init_deg");
+    assert!(e.message.contains("collides"), "{e}");
+}
+
+#[test]
+fn unsupported_robot_structure() {
+    let t = GOOD.replace(
+        "[task]",
+        "[robot]\ndh = [{ alpha_deg = 90.0, a_m = 0.0, d_m = 0.254 }, { alpha_deg = 0.0, a_m = 0.254, d_m = 0.0 }, { alpha_deg = 0.0, a_m = 0.254, d_m = 0.0 }, { alpha_deg = 0.0, a_m = 0.0, d_m = 0.0 }, { alpha_deg = 0.0, a_m = 0.0, d_m = 0.0508 }]\n[task]",
+    );
+    let e = err(&t);
+    assert!(e.message.contains("alpha_deg"), "{e}");
+}
+
+#[test]
+fn missing_file_and_unknown_builtin() {
+    let e = Scenario::resolve("no-such-scenario").unwrap_err();
+    assert!(e.message.contains("built-ins"), "{e}");
+    let e = Scenario::load(std::path::Path::new("/nonexistent/x.toml")).unwrap_err();
+    assert!(e.message.contains("cannot read"), "{e}");
+}
+
+#[test]
+fn robot_override_applies() {
+    let t = GOOD.replace(
+        "[task]",
+        "[robot]\njoint_limits_deg = [[-170.0, 170.0], [-30.0, 120.0], [-150.0, 150.0], [-110.0, 110.0], [-170.0, 170.0]]\nmax_velocity_deg_s = [100.0, 100.0, 100.0, 300.0, 600.0]\n[task]",
+    );
+    let s = Scenario::from_toml_str(&t, "r.toml").unwrap();
+    assert!((s.robot.upper[4] - 170f64.to_radians()).abs() < 1e-12);
+    assert!((s.robot.max_velocity[0] - 100f64.to_radians()).abs() < 1e-12);
+}
