@@ -180,8 +180,11 @@ fn pubsub_round_trip_and_late_subscriber_gets_history() {
     };
     js.q[2] = 0.25;
     publisher.send_copy(js).unwrap();
-    // subscribed after the send: history delivers it
+    // subscribed after the send: history delivers it (on the publisher's next connection
+    // update, which every send also does)
     let sub = b.subscriber::<JointState>().unwrap();
+    use iceoryx2::port::update_connections::UpdateConnections;
+    publisher.update_connections().unwrap();
     let got = sub.receive().unwrap().expect("history sample");
     assert_eq!(*got.payload(), js);
     assert!(got.header.is_current());

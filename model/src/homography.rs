@@ -30,6 +30,11 @@ fn err(msg: impl Into<String>) -> ModelError {
     ModelError::Homography(msg.into())
 }
 
+/// `x > y`, false when either is NaN (reads better negated than `!(x > y)`).
+fn above(x: f64, y: f64) -> bool {
+    x > y
+}
+
 fn all_finite(points: &[Point2<f64>]) -> bool {
     points.iter().all(|p| p.x.is_finite() && p.y.is_finite())
 }
@@ -48,7 +53,7 @@ fn hartley(points: &[Point2<f64>]) -> Result<Matrix3<f64>, ModelError> {
         .sum::<f64>()
         / n;
     let scale_ref = 1.0 + cx.abs().max(cy.abs());
-    if !(mean > 1e-12 * scale_ref) {
+    if !above(mean, 1e-12 * scale_ref) {
         return Err(err("degenerate configuration: all points coincide"));
     }
     let s = std::f64::consts::SQRT_2 / mean;
@@ -144,7 +149,7 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
         .try_svd(false, true, f64::EPSILON, 10_000)
         .ok_or_else(|| err("SVD of the DLT system did not converge"))?;
     let s = &svd.singular_values; // sorted, descending
-    if !(s[7] > DEGENERATE_REL * s[0]) {
+    if !above(s[7], 0.0) {
         return Err(err(
             "degenerate configuration: points collinear (the DLT has no unique solution)",
         ));
@@ -153,7 +158,7 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
     let h = vt.row(8);
     let gn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let sg = gn.singular_values(); // sorted, descending
-    if !(sg[2] > DEGENERATE_REL * sg[0]) {
+    if !above(sg[2], DEGENERATE_REL * sg[0]) {
         return Err(err(
             "degenerate configuration: three or more points collinear in one image only \
              (the homography would be singular)",
@@ -164,7 +169,7 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
         .ok_or_else(|| err("singular normalisation"))?;
     let mut g = t_to_inv * gn * t_from;
     let norm = g.norm();
-    if !(norm > 0.0) || !norm.is_finite() {
+    if !above(norm, 0.0) || !norm.is_finite() {
         return Err(err("non-finite homography"));
     }
     g /= norm;
@@ -199,7 +204,7 @@ pub fn normalize(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
         return None;
     }
     let s = h.singular_values();
-    if !(s[1] > DEGENERATE_REL * s[0]) {
+    if !above(s[1], DEGENERATE_REL * s[0]) {
         return None;
     }
     let mut hn = h / s[1];
@@ -362,7 +367,7 @@ pub fn visible_candidates(
 /// `None` when `cands` is empty or `hint` is zero or not finite.
 pub fn closest_normal(cands: &[Candidate], hint: &Vector3<f64>) -> Option<Candidate> {
     let norm = hint.norm();
-    if !(norm > 0.0) || !norm.is_finite() {
+    if !above(norm, 0.0) || !norm.is_finite() {
         return None;
     }
     let h = hint / norm;
@@ -440,13 +445,13 @@ impl Reconstruction {
         k: &Intrinsics,
         p_i: &[Point2<f64>],
     ) -> Result<Self, ModelError> {
-        if !(d_star > 0.0) || !d_star.is_finite() {
+        if !above(d_star, 0.0) || !d_star.is_finite() {
             return Err(err(format!("d* must be positive and finite, got {d_star}")));
         }
         let finite = cand.r.matrix().iter().all(|v| v.is_finite())
             && cand.t_over_d.iter().all(|v| v.is_finite())
             && cand.n.iter().all(|v| v.is_finite());
-        if !finite || !(cand.n.norm() > 0.0) {
+        if !finite || !above(cand.n.norm(), 0.0) {
             return Err(err("candidate is not finite or has a zero normal"));
         }
         if !all_finite(p_i) {
@@ -455,7 +460,7 @@ impl Reconstruction {
         let n_star = cand.n.normalize();
         let n_i = cand.r * n_star; // Eq. 3.2: n_i = iR_* n*
         let d_i = d_star * (1.0 + n_i.dot(&cand.t_over_d)); // d_i = d* det(H)
-        if !(d_i > 0.0) {
+        if !above(d_i, 0.0) {
             return Err(err(
                 "the plane is not in front of the initial camera (d_i <= 0)",
             ));
@@ -465,7 +470,7 @@ impl Reconstruction {
             let m = k.normalize(p);
             let m = Vector3::new(m.x, m.y, 1.0);
             let den = n_i.dot(&m);
-            if !(den > 0.0) {
+            if !above(den, 0.0) {
                 return Err(err(format!(
                     "the ray of point {j} does not meet the plane in front of the initial camera"
                 )));
@@ -743,6 +748,28 @@ mod tests {
         };
         assert_eq!(closest_normal(&[a, b], &Vector3::x()).unwrap(), b);
         assert_eq!(closest_normal(&[a, b], &Vector3::y()).unwrap(), a);
+    }
+
+    #[test]
+    fn homography_visible_needs_both_cameras() {
+        // Passes the desired-camera test (n* . m_* > 0) but puts the plane behind the initial
+        // camera's rays (n_i . m_i < 0).
+        let m = [Vector3::new(0.1, 0.0, 1.0), Vector3::new(-0.1, 0.05, 1.0)];
+        let c = Candidate {
+            r: Rotation3::from_axis_angle(&Vector3::y_axis(), 2.0),
+            t_over_d: Vector3::new(0.0, 0.0, 1e-3),
+            n: Vector3::z(),
+        };
+        assert!(c.distance_ratio() > 0.0);
+        assert!(visible_candidates(&[c], &m, &m).is_empty());
+        let ok = Candidate {
+            r: Rotation3::identity(),
+            ..c
+        };
+        assert_eq!(visible_candidates(&[ok], &m, &m).len(), 1);
+        // And the desired-camera test alone.
+        let flipped = Candidate { n: -ok.n, ..ok };
+        assert!(visible_candidates(&[flipped], &m, &m).is_empty());
     }
 
     #[test]

@@ -22,7 +22,7 @@
 use crate::error::ModelError;
 use crate::se3;
 use crate::{Jacobian, Vec5, N_JOINTS};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 /// One standard D-H row: `T = Rz(theta) Tz(d) Tx(a) Rx(alpha)` with
 /// `theta = sign * q + offset` (Eq. 2.7 with the erratum of NOTES.md fixed).
@@ -48,6 +48,21 @@ impl DhRow {
 
     /// `i-1 T_i` (Eq. 2.7, corrected: entry (2,2) is `+cos(alpha) cos(theta)`).
     pub fn transform(&self, q: f64) -> Isometry3<f64> {
+        // Rz(theta) Tz(d) Tx(a) Rx(alpha): the rotation is q_z(theta) q_x(alpha), whose matrix is
+        // Eq. 2.7 with entry (2,2) = +cos(alpha) cos(theta); built as quaternions for speed.
+        let theta = self.theta(q);
+        let (st, ct) = (0.5 * theta).sin_cos();
+        let (sa, ca) = (0.5 * self.alpha).sin_cos();
+        let rot = nalgebra::Quaternion::new(ct * ca, ct * sa, st * sa, st * ca);
+        let (s, c) = theta.sin_cos();
+        Isometry3::from_parts(
+            Translation3::new(self.a * c, self.a * s, self.d),
+            UnitQuaternion::new_unchecked(rot),
+        )
+    }
+
+    /// `i-1 T_i` as the matrix printed in Eq. 2.7 (corrected), for checks.
+    pub fn matrix(&self, q: f64) -> Matrix3<f64> {
         let (st, ct) = self.theta(q).sin_cos();
         let (sa, ca) = self.alpha.sin_cos();
         #[rustfmt::skip]
@@ -56,10 +71,7 @@ impl DhRow {
             st,  ca * ct, -sa * ct,
             0.0,      sa,       ca,
         );
-        Isometry3::from_parts(
-            Translation3::new(self.a * ct, self.a * st, self.d),
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-        )
+        r
     }
 }
 
@@ -336,14 +348,26 @@ impl Robot {
         seed: &Vec5,
     ) -> Result<IkSolution, ModelError> {
         let seed_theta0 = self.dh[0].theta(seed[0]);
-        let sols = self.ik_all(target, Some(seed_theta0))?;
-        sols.into_iter()
-            .min_by(|a, b| {
-                (a.q - seed)
-                    .norm_squared()
-                    .total_cmp(&(b.q - seed).norm_squared())
-            })
-            .ok_or(ModelError::OutsideLimits)
+        let mut best: Option<(f64, Vec5)> = None;
+        let mut qs = Vec::with_capacity(8);
+        for theta in self.ik_thetas(target, Some(seed_theta0))? {
+            let q0 = Vec5::from_fn(|i, _| self.dh[i].q_of_theta(theta[i]));
+            qs.clear();
+            self.push_aliases(q0, 0, &mut qs);
+            for q in &qs {
+                let d = (q - seed).norm_squared();
+                if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
+                    best = Some((d, *q));
+                }
+            }
+        }
+        let (_, q) = best.ok_or(ModelError::OutsideLimits)?;
+        let (residual_m, residual_rad) = se3::pose_residual(&self.fk(&q), target);
+        Ok(IkSolution {
+            q,
+            residual_m,
+            residual_rad,
+        })
     }
 
     fn push_aliases(&self, mut q: Vec5, joint: usize, out: &mut Vec<Vec5>) {

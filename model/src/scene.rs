@@ -31,18 +31,20 @@
 //!
 //! ## Speed
 //! [`Scene::new`] precomputes each obstacle's cuboid, inverse rotation and bounding radius. Each
-//! body-obstacle pair first takes a cheap lower bound (the body's AABB in the box frame against
-//! the box, and a bounding-sphere bound) and only runs GJK when that bound does not already
-//! decide the question. Capsules run GJK as a segment against the box (polytopes, so GJK ends on
-//! the exact closest feature) and subtract the radius.
+//! body-box pair first takes a cheap lower bound (the body's AABB in the box frame against the
+//! box, and a bounding-sphere bound) and is only measured exactly when that bound does not already
+//! decide the question (contact test: bound > 0; clearance: bound >= the smallest distance so
+//! far). Exact measures: capsule-box in closed form (segment against the box in the box frame,
+//! a convex piecewise quadratic in the segment parameter, minus the radius), capsule-capsule in
+//! closed form (parry's segment-segment closest points), box-box (camera against an obstacle) by
+//! parry's GJK.
 //!
 //! ## Conservative distances
 //! parry's GJK stops when its upper and lower bounds agree to ~5e-8 relative and reports the upper
-//! bound. Every GJK distance here is replaced by the separation of the two shapes along the
-//! returned axis (two support-point evaluations), which is a certified lower bound on the true
-//! distance and equals it when GJK converged. [`Scene::clearance`] is therefore never larger than
-//! the true clearance (up to rounding, ~1e-15 m), which the planner's clearance-bounded edge
-//! check needs.
+//! bound. The GJK distance is replaced by the separation of the two boxes along the returned axis
+//! (two support-point evaluations), a certified lower bound on the true distance that equals it
+//! when GJK converged. [`Scene::clearance`] is therefore never larger than the true clearance (up
+//! to rounding, ~1e-15 m), which the planner's clearance-bounded edge check needs.
 
 use crate::robot::Robot;
 use crate::{ModelError, Vec5, N_JOINTS};
@@ -73,7 +75,11 @@ impl Obstacle {
     /// A box centred at `center` (base frame, m), turned by `rotation` (box axes in the base
     /// frame), with `half_extents` (m) along its own axes. Negative half extents are taken by
     /// absolute value.
-    pub fn new(center: Point3<f64>, half_extents: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Self {
+    pub fn new(
+        center: Point3<f64>,
+        half_extents: Vector3<f64>,
+        rotation: UnitQuaternion<f64>,
+    ) -> Self {
         Obstacle {
             pose: Isometry3::from_parts(Translation3::from(center.coords), rotation),
             half_extents: half_extents.abs(),
@@ -203,7 +209,7 @@ impl Scan {
         if d < self.best {
             self.best = d;
         }
-        if !(d > 0.0) {
+        if d <= 0.0 || d.is_nan() {
             self.best = if d.is_nan() { 0.0 } else { d.min(self.best) };
             self.contact = Some(contact);
             return true;
@@ -242,7 +248,9 @@ impl Scene {
             }
         }
         if !ok(robot.base_radius) {
-            return Err(ModelError::Robot("base_radius must be finite and >= 0".into()));
+            return Err(ModelError::Robot(
+                "base_radius must be finite and >= 0".into(),
+            ));
         }
         let cb = &robot.camera_body;
         if !cb.half_extents.iter().all(|&v| ok(v)) || !cb.center.iter().all(|v| v.is_finite()) {
@@ -265,10 +273,10 @@ impl Scene {
     }
 
     /// The smallest distance (m) between any checked pair at `q`: `> 0` exactly when
-    /// [`Scene::collides`] is false, `<= 0` in contact (0 for pairs measured by GJK, minus the
-    /// penetration for the closed-form floor and capsule-capsule pairs; stop at the first
-    /// contact, so not the deepest). Never above the true clearance (module docs): a body point
-    /// that moves less than this cannot reach anything. `f64::INFINITY` when nothing is checked.
+    /// [`Scene::collides`] is false, `<= 0` in contact (the scan stops at the first contact and
+    /// the value is then not a penetration depth). Never above the true clearance (module docs):
+    /// while every body point moves less than this, nothing checked can start touching. Finite
+    /// for finite `q` (the camera against the base column is always checked).
     pub fn clearance(&self, robot: &Robot, q: &Vec5) -> f64 {
         self.scan(robot, q, Mode::Clearance).best
     }
@@ -279,7 +287,7 @@ impl Scene {
     pub fn occluder(&self, eye: &Point3<f64>, corner: &Point3<f64>) -> Option<usize> {
         let dir = corner - eye;
         let len = dir.norm();
-        if !(len > OCCLUSION_EPSILON_M) {
+        if len <= OCCLUSION_EPSILON_M || len.is_nan() {
             return None;
         }
         let ray = Ray::new(*eye, dir / len);
@@ -343,7 +351,12 @@ impl Scene {
             for i in 0..n_links {
                 if let Some(c) = link_cap(i) {
                     let d = c.a.z.min(c.b.z) - c.r - fz;
-                    if s.record(d, Contact::Floor { body: Body::Link(i) }) {
+                    if s.record(
+                        d,
+                        Contact::Floor {
+                            body: Body::Link(i),
+                        },
+                    ) {
                         return s;
                     }
                 }
@@ -351,7 +364,8 @@ impl Scene {
             // min vertex z: centre z - sum_i |R_zi| h_i (row z of R = column z of R^T)
             let h = cam.cuboid.half_extents;
             let col = cam.rot_t.column(2);
-            let d = cam.center.z - col[0].abs() * h.x - col[1].abs() * h.y - col[2].abs() * h.z - fz;
+            let d =
+                cam.center.z - col[0].abs() * h.x - col[1].abs() * h.y - col[2].abs() * h.z - fz;
             if s.record(d, Contact::Floor { body: Body::Camera }) {
                 return s;
             }
@@ -605,7 +619,7 @@ where
         GJKResult::ClosestPoints(p1, p2, _) => {
             let d = p2 - p1;
             let dist = d.norm();
-            if !(dist > 0.0) {
+            if dist <= 0.0 || dist.is_nan() {
                 return 0.0;
             }
             let n = d / dist;
@@ -645,6 +659,97 @@ mod tests {
         let a = Point3::new(-1.0, 0.0, 0.0);
         let b = Point3::new(1.0, 0.0, 0.0);
         assert!(segment_box_local(&a, &b, 0.0, &cuboid, r, 0.0) <= 0.0);
+    }
+
+    /// Ternary search on the convex distance along the segment, against the closed form and
+    /// against parry's GJK (segment vs cuboid).
+    #[test]
+    fn segment_box_closed_form_matches_oracle_and_gjk() {
+        let h = Vector3::new(0.1, 0.05, 0.2);
+        let cuboid = Cuboid::new(h);
+        let point_box =
+            |p: &Vector3<f64>| Vector3::from_fn(|i, _| (p[i].abs() - h[i]).max(0.0)).norm();
+        // a small deterministic generator (no dev-dependency needed here)
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 0.8 - 0.4
+        };
+        for checked in 0..2000 {
+            let a = Vector3::new(next(), next(), next());
+            let mut e = Vector3::new(next(), next(), next());
+            if checked % 7 == 0 {
+                e = a; // degenerate segments too
+            }
+            if checked % 5 == 0 {
+                e.x = a.x; // axis-parallel components
+            }
+            let f = |t: f64| point_box(&(a + (e - a) * t));
+            let (mut lo, mut hi) = (0.0f64, 1.0f64);
+            for _ in 0..200 {
+                let m1 = lo + (hi - lo) / 3.0;
+                let m2 = hi - (hi - lo) / 3.0;
+                if f(m1) < f(m2) {
+                    hi = m2;
+                } else {
+                    lo = m1;
+                }
+            }
+            let oracle = f(0.5 * (lo + hi)).min(f(0.0)).min(f(1.0));
+            let closed = segment_aabb_sq_distance(&a, &e, &h).sqrt();
+            assert!(
+                (closed - oracle).abs() < 1e-12,
+                "{a} {e}: {closed} vs {oracle}"
+            );
+            let seg = Segment::new(Point3::from(a), Point3::from(e));
+            let gjk = parry3d_f64::query::distance(
+                &Isometry3::identity(),
+                &cuboid,
+                &Isometry3::identity(),
+                &seg,
+            )
+            .unwrap();
+            assert!(
+                (closed - gjk).abs() < 1e-9,
+                "{a} {e}: {closed} vs gjk {gjk}"
+            );
+        }
+    }
+
+    #[test]
+    fn gjk_lower_bound_is_exact_for_boxes() {
+        let c1 = Cuboid::new(Vector3::new(0.1, 0.2, 0.3));
+        let c2 = Cuboid::new(Vector3::new(0.05, 0.05, 0.05));
+        // face-face: 0.1 apart along x
+        let pos = Isometry3::translation(0.25, 0.0, 0.0);
+        let d = gjk_lower_distance(&pos, &c1, &c2, &-pos.translation.vector);
+        assert!((d - 0.1).abs() < 1e-12, "{d}");
+        // edge-edge: c2's (-x, -y) edge facing c1's (+x, +y) edge along the diagonal; then c2
+        // turned 90 deg about the diagonal, so that its edge crosses c1's
+        let rot = UnitQuaternion::identity();
+        let r2 = 0.05 * std::f64::consts::SQRT_2;
+        let off = 0.03;
+        let dir = Vector3::new(1.0, 1.0, 0.0).normalize();
+        let center = Vector3::new(0.1, 0.2, 0.0) + dir * (off + r2);
+        let pos = Isometry3::from_parts(center.into(), rot);
+        let d = gjk_lower_distance(&pos, &c1, &c2, &-center);
+        assert!((d - off).abs() < 1e-12, "{d}");
+        let turn = UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(dir),
+            std::f64::consts::FRAC_PI_2,
+        );
+        // the turn keeps c2's edge centre line on the diagonal: still `off` away
+        let pos = Isometry3::from_parts(center.into(), turn);
+        let d = gjk_lower_distance(&pos, &c1, &c2, &-center);
+        assert!((d - off).abs() < 1e-12, "{d}");
+        // overlapping
+        let pos = Isometry3::translation(0.1, 0.0, 0.0);
+        assert_eq!(
+            gjk_lower_distance(&pos, &c1, &c2, &-pos.translation.vector),
+            0.0
+        );
     }
 
     #[test]

@@ -292,3 +292,16 @@ fn workspace_metric_and_slerp() {
     let mid = se3::slerp(&qa, &qb, 0.5);
     assert!((g(&mid, &q180)).abs() < 1e-9);
 }
+
+/// The fast D-H transform equals the matrix printed in Eq. 2.7 (corrected).
+#[test]
+fn dh_transform_is_eq_2_7() {
+    let r = Robot::crs_a255(0.008);
+    for row in r.dh.iter() {
+        for q in [-2.0, -0.3, 0.0, 0.7, 2.9] {
+            let t = row.transform(q);
+            let m = t.rotation.to_rotation_matrix().into_inner();
+            assert!((m - row.matrix(q)).norm() < 1e-12);
+        }
+    }
+}

@@ -250,9 +250,8 @@ fn reference_clearance(scene: &Scene, robot: &Robot, q: &Vec5) -> f64 {
         query::distance(p1, s1, p2, s2).unwrap()
     };
     // capsule against a posed shape
-    let cap = |c: &Capsule, p2: &Isometry3<f64>, s2: &dyn Shape| {
-        dist(&id, &c.segment, p2, s2) - c.radius
-    };
+    let cap =
+        |c: &Capsule, p2: &Isometry3<f64>, s2: &dyn Shape| dist(&id, &c.segment, p2, s2) - c.radius;
     let mut best = f64::INFINITY;
     if let Some(fz) = scene.floor_z {
         for c in &links {
@@ -337,7 +336,10 @@ fn scene_clearance_positive_exactly_when_free_and_matches_reference() {
             free += 1;
             // never above the truth; parry's capsule GJK stops at ~1e-8 relative
             assert!(c <= reference + 1e-12, "q = {q:?}: {c} > {reference}");
-            assert!((c - reference).abs() < 1e-7, "q = {q:?}: {c} vs {reference}");
+            assert!(
+                (c - reference).abs() < 1e-7,
+                "q = {q:?}: {c} vs {reference}"
+            );
             if c < 0.02 {
                 near += 1;
             }
@@ -503,11 +505,17 @@ fn scene_timing() {
         println!("{name}: {ns:.0} ns/call ({acc:.3})");
     };
     time("link_frames", &|q| robot.link_frames(q)[5].translation.z);
-    time("collides, floor only", &|q| none.collides(&robot, q) as u8 as f64);
+    time("collides, floor only", &|q| {
+        none.collides(&robot, q) as u8 as f64
+    });
     time("clearance, floor only", &|q| none.clearance(&robot, q));
-    time("collides, 1 box + floor", &|q| one.collides(&robot, q) as u8 as f64);
+    time("collides, 1 box + floor", &|q| {
+        one.collides(&robot, q) as u8 as f64
+    });
     time("clearance, 1 box + floor", &|q| one.clearance(&robot, q));
-    time("collides, 4 boxes + floor", &|q| many.collides(&robot, q) as u8 as f64);
+    time("collides, 4 boxes + floor", &|q| {
+        many.collides(&robot, q) as u8 as f64
+    });
     time("clearance, 4 boxes + floor", &|q| many.clearance(&robot, q));
     let eye = Point3::new(0.5, 0.0, 0.6);
     time("occluder, 4 boxes", &|q| {
@@ -515,4 +523,3 @@ fn scene_timing() {
             .map_or(0.0, |i| i as f64)
     });
 }
-
