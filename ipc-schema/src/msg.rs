@@ -380,9 +380,10 @@ pub struct PlantStatus {
     pub flags: u32,
     /// [`injected`] bits.
     pub active_faults: u32,
-    /// Link index of the last collision (-1 none; see `model::scene`).
+    /// Body of the latched collision: index of the robot's link capsules, 100 = base column,
+    /// 101 = camera; -1 = none.
     pub contact_link: i32,
-    /// Obstacle index of the last collision (-1 none or the floor: -2).
+    /// What it touched: obstacle index, -2 = the floor, -3 = the arm itself; -1 = none.
     pub contact_obstacle: i32,
     /// Reserved, 0.
     pub reserved: u32,

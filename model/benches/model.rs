@@ -31,7 +31,10 @@ fn bench<F: FnMut()>(name: &str, mut f: F) {
         })
         .collect();
     per_call.sort_by(f64::total_cmp);
-    println!("{name:<40} {:>10.1} ns/call  ({n} calls per batch)", per_call[2]);
+    println!(
+        "{name:<40} {:>10.1} ns/call  ({n} calls per batch)",
+        per_call[2]
+    );
 }
 
 fn main() {

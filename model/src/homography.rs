@@ -149,7 +149,7 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
         .try_svd(false, true, f64::EPSILON, 10_000)
         .ok_or_else(|| err("SVD of the DLT system did not converge"))?;
     let s = &svd.singular_values; // sorted, descending
-    if !above(s[7], 0.0) {
+    if !above(s[7], DEGENERATE_REL * s[0]) {
         return Err(err(
             "degenerate configuration: points collinear (the DLT has no unique solution)",
         ));

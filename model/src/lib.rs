@@ -21,6 +21,9 @@
 //!   built-in `crs-a255` uses sign 1 and offset 0: at `q = 0` the upper arm and forearm point
 //!   horizontally along base +x and the camera looks straight down (see [`robot`]).
 
+// `!(x > y)` is how this crate rejects NaN along with out-of-range values; keep the idiom.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod camera;
 pub mod error;
 pub mod homography;

@@ -211,7 +211,9 @@ impl Reference {
         let i = self.samples.partition_point(|s| s.t_s <= t);
         let (a, b) = (&self.samples[i - 1], &self.samples[i]);
         let s = (t - a.t_s) / (b.t_s - a.t_s);
-        Some(std::array::from_fn(|j| a.q_rad[j] + s * (b.q_rad[j] - a.q_rad[j])))
+        Some(std::array::from_fn(|j| {
+            a.q_rad[j] + s * (b.q_rad[j] - a.q_rad[j])
+        }))
     }
 
     /// Parses and validates JSON.

@@ -159,7 +159,13 @@ impl Robot {
                 row(FRAC_PI_2, 0.0, 0.0),
                 row(0.0, 0.0, 0.0508),
             ],
-            lower: Vec5::new(deg(-175.0), deg(-30.0), deg(-150.0), deg(-110.0), deg(-180.0)),
+            lower: Vec5::new(
+                deg(-175.0),
+                deg(-30.0),
+                deg(-150.0),
+                deg(-110.0),
+                deg(-180.0),
+            ),
             upper: Vec5::new(deg(175.0), deg(120.0), deg(150.0), deg(110.0), deg(180.0)),
             max_velocity: Vec5::new(3.67, 3.67, 3.67, 11.8, 23.6),
             max_acceleration: Vec5::new(8.7, 8.7, 8.7, 39.3, 78.5),
@@ -212,13 +218,19 @@ impl Robot {
         }
         let zero = |v: f64| v.abs() <= tol;
         if !(zero(self.dh[0].a) && zero(self.dh[3].a) && zero(self.dh[4].a)) {
-            return Err(ModelError::Robot("dh a_m of joints 1, 4 and 5 must be 0".into()));
+            return Err(ModelError::Robot(
+                "dh a_m of joints 1, 4 and 5 must be 0".into(),
+            ));
         }
         if !(zero(self.dh[1].d) && zero(self.dh[2].d) && zero(self.dh[3].d)) {
-            return Err(ModelError::Robot("dh d_m of joints 2, 3 and 4 must be 0".into()));
+            return Err(ModelError::Robot(
+                "dh d_m of joints 2, 3 and 4 must be 0".into(),
+            ));
         }
         if self.dh[1].a <= 0.0 || self.dh[2].a <= 0.0 {
-            return Err(ModelError::Robot("dh a_m of joints 2 and 3 must be > 0".into()));
+            return Err(ModelError::Robot(
+                "dh a_m of joints 2 and 3 must be > 0".into(),
+            ));
         }
         let m = &self.mount;
         if m.translation.vector.xy().norm() > tol
@@ -242,8 +254,8 @@ impl Robot {
     /// `0T_i` for i = 0..=5 (frame 0 is the base, frame 5 the flange), Eq. 2.8 without `5T_c`.
     pub fn link_frames(&self, q: &Vec5) -> [Isometry3<f64>; N_JOINTS + 1] {
         let mut frames = [Isometry3::identity(); N_JOINTS + 1];
-        for i in 0..N_JOINTS {
-            frames[i + 1] = frames[i] * self.dh[i].transform(q[i]);
+        for (i, row) in self.dh.iter().enumerate() {
+            frames[i + 1] = frames[i] * row.transform(q[i]);
         }
         frames
     }
@@ -260,10 +272,11 @@ impl Robot {
         let frames = self.link_frames(q);
         let p_c = (frames[N_JOINTS] * self.mount).translation.vector;
         let mut j = Jacobian::zeros();
-        for i in 0..N_JOINTS {
-            let z = frames[i].rotation * Vector3::z() * self.dh[i].sign;
-            let o = frames[i].translation.vector;
-            j.fixed_view_mut::<3, 1>(0, i).copy_from(&z.cross(&(p_c - o)));
+        for (i, (frame, row)) in frames.iter().zip(&self.dh).enumerate() {
+            let z = frame.rotation * Vector3::z() * row.sign;
+            let o = frame.translation.vector;
+            j.fixed_view_mut::<3, 1>(0, i)
+                .copy_from(&z.cross(&(p_c - o)));
             j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
         }
         j
@@ -289,9 +302,7 @@ impl Robot {
 
     /// Joint positions normalised to [-1, 1] (the limits), as in Fig. 4.9.5.
     pub fn normalized(&self, q: &Vec5) -> Vec5 {
-        Vec5::from_fn(|i, _| {
-            2.0 * (q[i] - self.lower[i]) / (self.upper[i] - self.lower[i]) - 1.0
-        })
+        Vec5::from_fn(|i, _| 2.0 * (q[i] - self.lower[i]) / (self.upper[i] - self.lower[i]) - 1.0)
     }
 
     /// Distance (m) the camera centre is kept from the wrist centre: `d5 + |5t_c|`.
@@ -443,8 +454,7 @@ impl Robot {
             let c3 = ((r * r + h * h - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)).clamp(-1.0, 1.0);
             for elbow in [1.0, -1.0] {
                 let theta3 = elbow * c3.acos();
-                let theta2 =
-                    h.atan2(r) - (a3 * theta3.sin()).atan2(a2 + a3 * theta3.cos());
+                let theta2 = h.atan2(r) - (a3 * theta3.sin()).atan2(a2 + a3 * theta3.cos());
                 let phi3 = theta2 + theta3;
                 // frame 3 axes in base: x3 in the plane at phi3 above x1, y3 = z1 x x3.
                 let x3 = x1 * phi3.cos() + Vector3::z() * phi3.sin();

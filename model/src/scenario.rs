@@ -427,7 +427,12 @@ impl Ctx<'_> {
             + 1
     }
 
-    fn err(&self, span: Option<std::ops::Range<usize>>, key: &str, msg: impl Into<String>) -> ScenarioError {
+    fn err(
+        &self,
+        span: Option<std::ops::Range<usize>>,
+        key: &str,
+        msg: impl Into<String>,
+    ) -> ScenarioError {
         ScenarioError {
             file: self.file.to_string(),
             line: span.map(|s| self.line_of(s.start)),
@@ -452,7 +457,12 @@ where
     Ok([inner[0], inner[1], inner[2], inner[3], inner[4]])
 }
 
-fn finite(ctx: &Ctx, span: Option<std::ops::Range<usize>>, key: &str, vals: &[f64]) -> Result<(), ScenarioError> {
+fn finite(
+    ctx: &Ctx,
+    span: Option<std::ops::Range<usize>>,
+    key: &str,
+    vals: &[f64],
+) -> Result<(), ScenarioError> {
     if let Some(v) = vals.iter().find(|v| !v.is_finite()) {
         return Err(ctx.err(span, key, format!("expected finite numbers, found {v}")));
     }
@@ -493,7 +503,11 @@ impl Scenario {
                 key: String::new(),
                 message: format!(
                     "no such file, and no built-in scenario of that name (built-ins: {})",
-                    BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                    BUILTIN
+                        .iter()
+                        .map(|(n, _)| *n)
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
             }),
         }
@@ -529,7 +543,11 @@ impl Scenario {
             return Err(ctx.err(None, "camera.width_px", "expected a non-zero image size"));
         }
         if !(c.noise_px.is_finite() && c.noise_px >= 0.0) {
-            return Err(ctx.err(None, "camera.noise_px", "expected a standard deviation >= 0"));
+            return Err(ctx.err(
+                None,
+                "camera.noise_px",
+                "expected a standard deviation >= 0",
+            ));
         }
         let camera = Camera {
             intrinsics: Intrinsics {
@@ -554,10 +572,18 @@ impl Scenario {
         // [estimate]
         let est = raw.estimate.unwrap_or_default();
         if !(est.intrinsics_error.is_finite() && est.intrinsics_error > -1.0) {
-            return Err(ctx.err(None, "estimate.intrinsics_error", "expected a relative error > -1"));
+            return Err(ctx.err(
+                None,
+                "estimate.intrinsics_error",
+                "expected a relative error > -1",
+            ));
         }
         if !(est.d_star_error.is_finite() && est.d_star_error > -1.0) {
-            return Err(ctx.err(None, "estimate.d_star_error", "expected a relative error > -1"));
+            return Err(ctx.err(
+                None,
+                "estimate.d_star_error",
+                "expected a relative error > -1",
+            ));
         }
         let mut k_hat = camera.intrinsics.scaled(est.intrinsics_error);
         for (key, v, slot) in [
@@ -594,10 +620,16 @@ impl Scenario {
                     format!("expected [x, y, z] (3 numbers), found {} numbers", p.len()),
                 ));
             }
-            finite(&ctx, Some(corners_sp.span()), &format!("target.corners_m[{i}]"), p)?;
+            finite(
+                &ctx,
+                Some(corners_sp.span()),
+                &format!("target.corners_m[{i}]"),
+                p,
+            )?;
             corners.push(Point3::new(p[0], p[1], p[2]));
         }
-        check_coplanar(&corners).map_err(|m| ctx.err(Some(corners_sp.span()), "target.corners_m", m))?;
+        check_coplanar(&corners)
+            .map_err(|m| ctx.err(Some(corners_sp.span()), "target.corners_m", m))?;
 
         // [[obstacles]]
         let mut obstacles = Vec::new();
@@ -609,11 +641,22 @@ impl Scenario {
                 return Err(ctx.err(sp, &format!("{key}.center_m"), "expected [x, y, z]"));
             }
             if o.half_extents_m.len() != 3 {
-                return Err(ctx.err(sp, &format!("{key}.half_extents_m"), "expected [hx, hy, hz]"));
+                return Err(ctx.err(
+                    sp,
+                    &format!("{key}.half_extents_m"),
+                    "expected [hx, hy, hz]",
+                ));
             }
             finite(&ctx, sp.clone(), &format!("{key}.center_m"), &o.center_m)?;
-            if o.half_extents_m.iter().any(|h| !(h.is_finite() && *h > 0.0)) {
-                return Err(ctx.err(sp, &format!("{key}.half_extents_m"), "expected positive half extents"));
+            if o.half_extents_m
+                .iter()
+                .any(|h| !(h.is_finite() && *h > 0.0))
+            {
+                return Err(ctx.err(
+                    sp,
+                    &format!("{key}.half_extents_m"),
+                    "expected positive half extents",
+                ));
             }
             let rpy = o.rpy_deg.clone().unwrap_or_else(|| vec![0.0; 3]);
             if rpy.len() != 3 {
@@ -622,7 +665,11 @@ impl Scenario {
             finite(&ctx, sp.clone(), &format!("{key}.rpy_deg"), &rpy)?;
             obstacles.push(Obstacle::new(
                 Point3::new(o.center_m[0], o.center_m[1], o.center_m[2]),
-                Vector3::new(o.half_extents_m[0], o.half_extents_m[1], o.half_extents_m[2]),
+                Vector3::new(
+                    o.half_extents_m[0],
+                    o.half_extents_m[1],
+                    o.half_extents_m[2],
+                ),
                 UnitQuaternion::from_euler_angles(
                     rpy[0].to_radians(),
                     rpy[1].to_radians(),
@@ -747,7 +794,12 @@ fn deg5(ctx: &Ctx, v: &Spanned<Vec<f64>>, key: &str) -> Result<Vec5, ScenarioErr
     Ok(Vec5::from_fn(|i, _| a[i].to_radians()))
 }
 
-fn apply_robot(ctx: &Ctx, r: &RawRobot, robot: &mut Robot, focal: f64) -> Result<(), ScenarioError> {
+fn apply_robot(
+    ctx: &Ctx,
+    r: &RawRobot,
+    robot: &mut Robot,
+    focal: f64,
+) -> Result<(), ScenarioError> {
     if let Some(dh) = &r.dh {
         let rows = dh.get_ref();
         if rows.len() != 5 {
@@ -758,9 +810,18 @@ fn apply_robot(ctx: &Ctx, r: &RawRobot, robot: &mut Robot, focal: f64) -> Result
             ));
         }
         for (i, row) in rows.iter().enumerate() {
-            finite(ctx, Some(dh.span()), &format!("robot.dh[{i}]"), &[row.alpha_deg, row.a_m, row.d_m, row.offset_deg])?;
+            finite(
+                ctx,
+                Some(dh.span()),
+                &format!("robot.dh[{i}]"),
+                &[row.alpha_deg, row.a_m, row.d_m, row.offset_deg],
+            )?;
             if row.sign != 1 && row.sign != -1 {
-                return Err(ctx.err(Some(dh.span()), &format!("robot.dh[{i}].sign"), format!("expected 1 or -1, found {}", row.sign)));
+                return Err(ctx.err(
+                    Some(dh.span()),
+                    &format!("robot.dh[{i}].sign"),
+                    format!("expected 1 or -1, found {}", row.sign),
+                ));
             }
             robot.dh[i] = DhRow {
                 alpha: row.alpha_deg.to_radians(),
@@ -783,22 +844,42 @@ fn apply_robot(ctx: &Ctx, r: &RawRobot, robot: &mut Robot, focal: f64) -> Result
         for (i, p) in rows.iter().enumerate() {
             let key = format!("robot.joint_limits_deg[{i}]");
             if p.len() != 2 {
-                return Err(ctx.err(Some(lim.span()), &key, format!("expected [lower, upper], found {} numbers", p.len())));
+                return Err(ctx.err(
+                    Some(lim.span()),
+                    &key,
+                    format!("expected [lower, upper], found {} numbers", p.len()),
+                ));
             }
             finite(ctx, Some(lim.span()), &key, p)?;
             if p[0] >= p[1] {
-                return Err(ctx.err(Some(lim.span()), &key, format!("expected lower < upper, found [{}, {}]", p[0], p[1])));
+                return Err(ctx.err(
+                    Some(lim.span()),
+                    &key,
+                    format!("expected lower < upper, found [{}, {}]", p[0], p[1]),
+                ));
             }
             if p[1] - p[0] > 720.0 {
-                return Err(ctx.err(Some(lim.span()), &key, "expected a range of at most 720 deg"));
+                return Err(ctx.err(
+                    Some(lim.span()),
+                    &key,
+                    "expected a range of at most 720 deg",
+                ));
             }
             robot.lower[i] = p[0].to_radians();
             robot.upper[i] = p[1].to_radians();
         }
     }
     for (sp, key, slot) in [
-        (&r.max_velocity_deg_s, "robot.max_velocity_deg_s", &mut robot.max_velocity),
-        (&r.max_acceleration_deg_s2, "robot.max_acceleration_deg_s2", &mut robot.max_acceleration),
+        (
+            &r.max_velocity_deg_s,
+            "robot.max_velocity_deg_s",
+            &mut robot.max_velocity,
+        ),
+        (
+            &r.max_acceleration_deg_s2,
+            "robot.max_acceleration_deg_s2",
+            &mut robot.max_acceleration,
+        ),
     ] {
         if let Some(v) = sp {
             let a = vec5(ctx, v, key)?;
@@ -814,12 +895,20 @@ fn apply_robot(ctx: &Ctx, r: &RawRobot, robot: &mut Robot, focal: f64) -> Result
             return Err(ctx.err(
                 Some(radii.span()),
                 "robot.link_radii_m",
-                format!("expected {} radii (upper arm, forearm, hand), found {}", robot.links.len(), v.len()),
+                format!(
+                    "expected {} radii (upper arm, forearm, hand), found {}",
+                    robot.links.len(),
+                    v.len()
+                ),
             ));
         }
         for (l, &rad) in robot.links.iter_mut().zip(v) {
             if !(rad.is_finite() && rad > 0.0) {
-                return Err(ctx.err(Some(radii.span()), "robot.link_radii_m", "expected positive radii"));
+                return Err(ctx.err(
+                    Some(radii.span()),
+                    "robot.link_radii_m",
+                    "expected positive radii",
+                ));
             }
             l.radius = rad;
         }
@@ -861,7 +950,11 @@ fn validate_params(
     if p.joint_weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
         return Err(ctx.err(None, "planner.joint_weights", "expected 5 positive weights"));
     }
-    for (k, v) in [("planner.w_t", p.w_t), ("planner.w_r", p.w_r), ("planner.fov_margin_px", p.fov_margin_px)] {
+    for (k, v) in [
+        ("planner.w_t", p.w_t),
+        ("planner.w_r", p.w_r),
+        ("planner.fov_margin_px", p.fov_margin_px),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(None, k, format!("expected a number >= 0, found {v}")));
         }
@@ -889,7 +982,10 @@ fn plane_normal(pts: &[Point3<f64>]) -> Vector3<f64> {
 /// Coplanarity within 0.1 mm, and a non-degenerate (non-collinear) set.
 fn check_coplanar(pts: &[Point3<f64>]) -> Result<(), String> {
     let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
-    let spread = pts.iter().map(|p| (p.coords - c).norm()).fold(0.0, f64::max);
+    let spread = pts
+        .iter()
+        .map(|p| (p.coords - c).norm())
+        .fold(0.0, f64::max);
     if spread < 1e-3 {
         return Err("the corners are (nearly) one point; expected a planar target".into());
     }

@@ -1,7 +1,8 @@
 //! The collision scene shared by planner and plant: the arm's bodies (a capsule per link, the
 //! base column, the camera box), static oriented obstacle boxes and an optional floor, plus the
-//! line-of-sight ray casts from the camera centre to the target corners. Distances use parry3d's
-//! GJK (issue 2; the thesis, Sec. 3.5.2, only says "collision checking").
+//! line-of-sight ray casts from the camera centre to the target corners (issue 2; the thesis,
+//! Sec. 3.5.2, only says "collision checking"). parry3d supplies the shapes, GJK for box-box,
+//! segment-segment closest points and the ray casts; capsule-box and the floor are closed forms.
 //!
 //! ## Bodies at a configuration `q` (all from [`Robot::link_frames`])
 //! - **Base column** ([`Body::Base`]): capsule from the origin of frame 0 to the origin of frame 1,
@@ -23,8 +24,10 @@
 //!      hand `links[2]`).
 //!
 //!    Not checked: neighbours along the chain (base-upper arm, upper arm-forearm,
-//!    forearm-hand, hand-camera) and, by choice, upper arm-hand and forearm-camera, which the
-//!    joint limits keep apart except at the crude capsule ends around the wrist.
+//!    forearm-hand, hand-camera) and, by choice, upper arm-hand (never within reach inside the
+//!    `crs-a255` limits: 0 of 100 000 random `q`) and forearm-camera (the forearm capsule's end
+//!    cap around the wrist, r = 35 mm, meets the camera box 50.8 mm out once the wrist pitches
+//!    back ~25 deg, 39 % of random `q`: an artefact of the capsule, not a real collision).
 //! 3. **Obstacles**: every body (base column, links, camera) against every obstacle box.
 //!
 //! Bodies touching (distance exactly 0) count as in contact.
@@ -206,13 +209,13 @@ impl Scan {
 
     /// Records a pair's distance; true when the scan is over (a contact). NaN counts as contact.
     fn record(&mut self, d: f64, contact: Contact) -> bool {
-        if d < self.best {
-            self.best = d;
-        }
         if d <= 0.0 || d.is_nan() {
-            self.best = if d.is_nan() { 0.0 } else { d.min(self.best) };
+            self.best = if d.is_nan() { 0.0 } else { d };
             self.contact = Some(contact);
             return true;
+        }
+        if d < self.best {
+            self.best = d;
         }
         false
     }
@@ -274,9 +277,15 @@ impl Scene {
 
     /// The smallest distance (m) between any checked pair at `q`: `> 0` exactly when
     /// [`Scene::collides`] is false, `<= 0` in contact (the scan stops at the first contact and
-    /// the value is then not a penetration depth). Never above the true clearance (module docs):
-    /// while every body point moves less than this, nothing checked can start touching. Finite
-    /// for finite `q` (the camera against the base column is always checked).
+    /// the value is then not a penetration depth). Never above the true clearance (module docs).
+    /// Finite for finite `q` (the camera against the base column is always checked).
+    ///
+    /// Using it to bound a motion: the base column does not move (frames 0 and 1 stay put when
+    /// `a1 = 0`, as [`Robot::check_structure`] requires; `q1` only spins it about its own axis), the obstacles and floor are static, so for every pair
+    /// but one, nothing can start touching while every body point moves less than the clearance.
+    /// The exception is camera vs upper arm, where both bodies move: bound their relative
+    /// displacement (in the upper arm's frame the camera moves only through `q3..q5`), or
+    /// simply keep every point's displacement below half the clearance.
     pub fn clearance(&self, robot: &Robot, q: &Vec5) -> f64 {
         self.scan(robot, q, Mode::Clearance).best
     }

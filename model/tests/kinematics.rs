@@ -20,11 +20,27 @@ fn assert_vec(a: &Vector3<f64>, b: &Vector3<f64>, tol: f64) {
 fn golden_q_zero_camera_looks_down() {
     let r = Robot::crs_a255(0.008);
     let t = r.fk(&Vec5::zeros());
-    assert_vec(&t.translation.vector, &Vector3::new(0.508, 0.0, 0.117_776), 1e-12);
-    assert_vec(&(t.rotation * Vector3::z()), &Vector3::new(0.0, 0.0, -1.0), 1e-12);
+    assert_vec(
+        &t.translation.vector,
+        &Vector3::new(0.508, 0.0, 0.117_776),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::z()),
+        &Vector3::new(0.0, 0.0, -1.0),
+        1e-12,
+    );
     // the +90 deg turn of Eq. 4.1: image x along base -y, image y along base -x
-    assert_vec(&(t.rotation * Vector3::x()), &Vector3::new(0.0, -1.0, 0.0), 1e-12);
-    assert_vec(&(t.rotation * Vector3::y()), &Vector3::new(-1.0, 0.0, 0.0), 1e-12);
+    assert_vec(
+        &(t.rotation * Vector3::x()),
+        &Vector3::new(0.0, -1.0, 0.0),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::y()),
+        &Vector3::new(-1.0, 0.0, 0.0),
+        1e-12,
+    );
 }
 
 /// Worked by hand: waist at 90 deg turns the q = 0 pose about base z.
@@ -32,9 +48,21 @@ fn golden_q_zero_camera_looks_down() {
 fn golden_waist_quarter_turn() {
     let r = Robot::crs_a255(0.008);
     let t = r.fk(&deg([90.0, 0.0, 0.0, 0.0, 0.0]));
-    assert_vec(&t.translation.vector, &Vector3::new(0.0, 0.508, 0.117_776), 1e-12);
-    assert_vec(&(t.rotation * Vector3::z()), &Vector3::new(0.0, 0.0, -1.0), 1e-12);
-    assert_vec(&(t.rotation * Vector3::x()), &Vector3::new(1.0, 0.0, 0.0), 1e-12);
+    assert_vec(
+        &t.translation.vector,
+        &Vector3::new(0.0, 0.508, 0.117_776),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::z()),
+        &Vector3::new(0.0, 0.0, -1.0),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::x()),
+        &Vector3::new(1.0, 0.0, 0.0),
+        1e-12,
+    );
 }
 
 /// Worked by hand: shoulder at 90 deg stands the arm upright, the camera looks along base +x
@@ -43,12 +71,28 @@ fn golden_waist_quarter_turn() {
 fn golden_arm_upright_looks_forward() {
     let r = Robot::crs_a255(0.008);
     let t = r.fk(&deg([0.0, 90.0, 0.0, 0.0, 0.0]));
-    assert_vec(&t.translation.vector, &Vector3::new(0.136_224, 0.0, 0.762), 1e-12);
-    assert_vec(&(t.rotation * Vector3::z()), &Vector3::new(1.0, 0.0, 0.0), 1e-12);
+    assert_vec(
+        &t.translation.vector,
+        &Vector3::new(0.136_224, 0.0, 0.762),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::z()),
+        &Vector3::new(1.0, 0.0, 0.0),
+        1e-12,
+    );
     // and the elbow bent down by 90 deg looks back at the base from the elbow's foot
     let t = r.fk(&deg([0.0, 0.0, -90.0, 0.0, 0.0]));
-    assert_vec(&t.translation.vector, &Vector3::new(0.254 - 0.136_224, 0.0, 0.0), 1e-12);
-    assert_vec(&(t.rotation * Vector3::z()), &Vector3::new(-1.0, 0.0, 0.0), 1e-12);
+    assert_vec(
+        &t.translation.vector,
+        &Vector3::new(0.254 - 0.136_224, 0.0, 0.0),
+        1e-12,
+    );
+    assert_vec(
+        &(t.rotation * Vector3::z()),
+        &Vector3::new(-1.0, 0.0, 0.0),
+        1e-12,
+    );
 }
 
 fn random_q(r: &Robot, rng: &mut ChaCha8Rng) -> Vec5 {
@@ -95,7 +139,10 @@ fn ik_round_trip_all_branches() {
         for s in &sols {
             assert!(r.within_limits(&s.q));
             let (dp, da) = se3::pose_residual(&r.fk(&s.q), &pose);
-            assert!(dp < 1e-9 && da < 1e-9, "branch {s:?} misses by {dp} m {da} rad");
+            assert!(
+                dp < 1e-9 && da < 1e-9,
+                "branch {s:?} misses by {dp} m {da} rad"
+            );
             assert!(s.residual_m < 1e-9 && s.residual_rad < 1e-9);
         }
         let near = r.ik_nearest(&pose, &seed).expect("some branch");
@@ -124,7 +171,11 @@ fn ik_closest_reachable_pose() {
     );
     let s = r.ik_nearest(&bad, &q).unwrap();
     assert!(s.residual_m < 1e-9, "centre kept: {}", s.residual_m);
-    assert!(s.residual_rad > 1e-4 && s.residual_rad <= tilt + 1e-9, "{}", s.residual_rad);
+    assert!(
+        s.residual_rad > 1e-4 && s.residual_rad <= tilt + 1e-9,
+        "{}",
+        s.residual_rad
+    );
     // the reached optical axis is the projection of the requested one on the arm's plane
     let reached = r.fk(&s.q);
     let phi = reached.translation.y.atan2(reached.translation.x);
@@ -236,8 +287,14 @@ fn interaction_matrix_matches_projection() {
         for j in 0..pts.len() {
             let du = (plus[j].x - minus[j].x) / (2.0 * h);
             let dv = (plus[j].y - minus[j].y) / (2.0 * h);
-            assert!((l[(2 * j, c)] - du).abs() < 1e-4 * (1.0 + du.abs()), "u {j} {c}");
-            assert!((l[(2 * j + 1, c)] - dv).abs() < 1e-4 * (1.0 + dv.abs()), "v {j} {c}");
+            assert!(
+                (l[(2 * j, c)] - du).abs() < 1e-4 * (1.0 + du.abs()),
+                "u {j} {c}"
+            );
+            assert!(
+                (l[(2 * j + 1, c)] - dv).abs() < 1e-4 * (1.0 + dv.abs()),
+                "v {j} {c}"
+            );
         }
     }
     // the depth-ratio form (Eq. 3.25-3.27) is the same matrix with Z = rho d*
@@ -249,7 +306,9 @@ fn interaction_matrix_matches_projection() {
 
 #[test]
 fn pseudo_inverse_properties() {
-    let m = DMatrix::from_fn(8, 6, |i, j| ((i * 7 + j * 3) % 5) as f64 + 0.1 * (i as f64) - (j as f64));
+    let m = DMatrix::from_fn(8, 6, |i, j| {
+        ((i * 7 + j * 3) % 5) as f64 + 0.1 * (i as f64) - (j as f64)
+    });
     let p = pinv(&m, 1e-6);
     assert!((&m * &p * &m - &m).norm() < 1e-9);
     assert!((&p * &m * &p - &p).norm() < 1e-9);
@@ -273,7 +332,9 @@ fn workspace_metric_and_slerp() {
     let q0 = nalgebra::UnitQuaternion::identity();
     let q90 = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
     let q180 = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI);
-    assert!(se3::rotation_distance_thesis(&q0, &q180) > 2.0 * se3::rotation_distance_thesis(&q0, &q90));
+    assert!(
+        se3::rotation_distance_thesis(&q0, &q180) > 2.0 * se3::rotation_distance_thesis(&q0, &q90)
+    );
     // the geodesic angle is additive along a great circle
     let g = |x, y| se3::geodesic_angle(x, y);
     assert!((g(&q0, &q180) - (g(&q0, &q90) + g(&q90, &q180))).abs() < 1e-12);

@@ -55,7 +55,10 @@ fn defaults_apply() {
 
 #[test]
 fn estimate_scales_all_intrinsics() {
-    let t = GOOD.replace("[target]", "[estimate]\nintrinsics_error = 0.45\nd_star_error = 0.2\n[target]");
+    let t = GOOD.replace(
+        "[target]",
+        "[estimate]\nintrinsics_error = 0.45\nd_star_error = 0.2\n[target]",
+    );
     let s = Scenario::from_toml_str(&t, "e.toml").unwrap();
     assert!((s.estimated_intrinsics.fx - 1240.0 * 1.45).abs() < 1e-9);
     assert!((s.estimated_intrinsics.cy - 519.0 * 1.45).abs() < 1e-9);
@@ -80,7 +83,10 @@ fn wrong_array_length() {
     assert_eq!(e.line, Some(13));
     let e = err(&GOOD.replace("[0.312645, 0.010866, 0.0]]", "[0.312645, 0.010866]]"));
     assert!(e.key.starts_with("target.corners_m"), "{e}");
-    let e = err(&GOOD.replace("[task]", "[robot]\njoint_limits_deg = [[-10.0, 10.0]]\n[task]"));
+    let e = err(&GOOD.replace(
+        "[task]",
+        "[robot]\njoint_limits_deg = [[-10.0, 10.0]]\n[task]",
+    ));
     assert_eq!(e.key, "robot.joint_limits_deg");
     let e = err(&GOOD.replace(
         "[task]",
@@ -108,17 +114,29 @@ fn non_coplanar_target() {
 
 #[test]
 fn configuration_outside_limits() {
-    let e = err(&GOOD.replace("[12.0, 10.0, 26.0, -54.0, -1.0]", "[12.0, 10.0, 26.0, -154.0, -1.0]"));
+    let e = err(&GOOD.replace(
+        "[12.0, 10.0, 26.0, -54.0, -1.0]",
+        "[12.0, 10.0, 26.0, -154.0, -1.0]",
+    ));
     assert_eq!(e.key, "task.q_init_deg");
-    assert!(e.message.contains("joint 4") && e.message.contains("outside its limits"), "{e}");
+    assert!(
+        e.message.contains("joint 4") && e.message.contains("outside its limits"),
+        "{e}"
+    );
 }
 
 #[test]
 fn corner_not_in_image() {
     // the camera looks elsewhere at this goal
-    let e = err(&GOOD.replace("[20.0, 100.0, -20.0, -62.0, -42.0]", "[60.0, 100.0, -20.0, -62.0, -42.0]"));
+    let e = err(&GOOD.replace(
+        "[20.0, 100.0, -20.0, -62.0, -42.0]",
+        "[60.0, 100.0, -20.0, -62.0, -42.0]",
+    ));
     assert_eq!(e.key, "task.q_goal_deg");
-    assert!(e.message.contains("outside the image") || e.message.contains("behind"), "{e}");
+    assert!(
+        e.message.contains("outside the image") || e.message.contains("behind"),
+        "{e}"
+    );
 }
 
 #[test]

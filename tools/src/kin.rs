@@ -18,7 +18,13 @@ enum KinCommand {
     /// Camera pose in the base frame for joint angles in degrees.
     Fk {
         /// The five joint angles (deg), in vservo's convention (see the README).
-        #[arg(long = "deg", num_args = 5, value_name = "Q", allow_negative_numbers = true, required = true)]
+        #[arg(
+            long = "deg",
+            num_args = 5,
+            value_name = "Q",
+            allow_negative_numbers = true,
+            required = true
+        )]
         q_deg: Vec<f64>,
         /// Scenario file or built-in name whose robot to use (default: the built-in crs-a255
         /// with an 8 mm lens).
@@ -31,13 +37,30 @@ enum KinCommand {
     /// Joint angles that put the camera at a pose (the closest reachable one, with its residual).
     Ik {
         /// Camera centre in the base frame (m).
-        #[arg(long = "position-m", num_args = 3, value_name = "X", allow_negative_numbers = true, required = true)]
+        #[arg(
+            long = "position-m",
+            num_args = 3,
+            value_name = "X",
+            allow_negative_numbers = true,
+            required = true
+        )]
         position_m: Vec<f64>,
         /// Camera orientation as a unit quaternion w x y z (normalised if it is not).
-        #[arg(long = "quaternion-wxyz", num_args = 4, value_name = "W", allow_negative_numbers = true, required = true)]
+        #[arg(
+            long = "quaternion-wxyz",
+            num_args = 4,
+            value_name = "W",
+            allow_negative_numbers = true,
+            required = true
+        )]
         quaternion_wxyz: Vec<f64>,
         /// Seed configuration (deg): the branch nearest it is returned (default: all zeros).
-        #[arg(long = "seed-deg", num_args = 5, value_name = "Q", allow_negative_numbers = true)]
+        #[arg(
+            long = "seed-deg",
+            num_args = 5,
+            value_name = "Q",
+            allow_negative_numbers = true
+        )]
         seed_deg: Option<Vec<f64>>,
         /// Scenario file or built-in name whose robot to use.
         #[arg(long)]
@@ -94,13 +117,19 @@ pub fn run(args: Args) -> Result<()> {
                 if !r.within_limits(&q) {
                     eprintln!("warning: the configuration is outside the joint limits");
                 }
-                println!("camera centre (m):     {:>10.6} {:>10.6} {:>10.6}", p.x, p.y, p.z);
+                println!(
+                    "camera centre (m):     {:>10.6} {:>10.6} {:>10.6}",
+                    p.x, p.y, p.z
+                );
                 println!(
                     "quaternion (w x y z):  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
                     qu.w, qu.i, qu.j, qu.k
                 );
                 let z = t.rotation * nalgebra::Vector3::z();
-                println!("optical axis (base):   {:>10.6} {:>10.6} {:>10.6}", z.x, z.y, z.z);
+                println!(
+                    "optical axis (base):   {:>10.6} {:>10.6} {:>10.6}",
+                    z.x, z.y, z.z
+                );
                 println!("rotation bR_c:");
                 for row in rows {
                     println!("  {:>10.6} {:>10.6} {:>10.6}", row[0], row[1], row[2]);
@@ -153,9 +182,15 @@ pub fn run(args: Args) -> Result<()> {
             } else {
                 println!(
                     "q (deg):        {}",
-                    q_deg.iter().map(|v| format!("{v:>9.4}")).collect::<String>()
+                    q_deg
+                        .iter()
+                        .map(|v| format!("{v:>9.4}"))
+                        .collect::<String>()
                 );
-                println!("residual:       {:.3e} m, {:.3e} rad", sol.residual_m, sol.residual_rad);
+                println!(
+                    "residual:       {:.3e} m, {:.3e} rad",
+                    sol.residual_m, sol.residual_rad
+                );
                 if sol.residual_m > 1e-9 || sol.residual_rad > 1e-9 {
                     println!(
                         "note: the pose is not reachable by this 5-DOF arm; this is the closest \

@@ -1,0 +1,369 @@
+//! The per-cycle log record and the other messages of the MCAP log, defined once here and read
+//! by the tools (`vservo inspect / plot / export`).
+//!
+//! Every message is JSON (`message_encoding = "json"`) with a JSON Schema (`schema encoding =
+//! "jsonschema"`), so Foxglove opens the file as it is. Topics:
+//!
+//! | topic | schema | rate | payload |
+//! |---|---|---|---|
+//! | [`TOPIC_CYCLE`] | `vservo.Cycle` | every cycle | [`CycleRecord`] |
+//! | [`TOPIC_POSE`] | `foxglove.PoseInFrame` | every [`POSE_EVERY`] cycles | [`PoseInFrame`] (camera in `base`) |
+//! | [`TOPIC_EVENT`] | `vservo.Event` | on change | [`EventRecord`] |
+//!
+//! Message `log_time` and `publish_time` are the run clock in ns (`t_s` of the record since the
+//! run started); `sequence` is the cycle number (mod 2^32).
+//!
+//! Numbers that can be NaN or infinite in the inputs (measured features, measured joints, errors)
+//! are `null` in JSON (`Option` here): JSON has no NaN.
+
+use crate::controller::{CmdMode, Fault, FeatState, Inputs, LawUsed, Mode, Outputs};
+use serde::{Deserialize, Serialize};
+
+/// Topic of [`CycleRecord`].
+pub const TOPIC_CYCLE: &str = "/vservo/cycle";
+/// Topic of the camera pose.
+pub const TOPIC_POSE: &str = "/vservo/camera_pose";
+/// Topic of [`EventRecord`].
+pub const TOPIC_EVENT: &str = "/vservo/event";
+/// The pose is written every this many cycles (100 Hz at 1 kHz).
+pub const POSE_EVERY: u64 = 10;
+/// Version of the record layout, in the file's metadata as `record_version`.
+pub const RECORD_VERSION: u32 = 1;
+
+/// Timing of one realtime cycle (absent in lockstep: the loop there follows the plant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Wake-up minus the cycle's absolute deadline (ns); >= 0 in practice.
+    pub late_ns: i64,
+    /// Wake-up minus the previous wake-up (ns).
+    pub period_ns: u64,
+    /// Read + update + write of this cycle, up to the log hand-off (ns).
+    pub compute_ns: u64,
+    /// The loop woke more than one period late (a deadline miss).
+    pub miss: bool,
+}
+
+/// One control cycle. The lean per-cycle record: everything `vservo plot` needs, nothing it can
+/// derive (`e = s - s*` is not stored).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CycleRecord {
+    /// Cycle number of the run (0 = first cycle after start).
+    pub cycle: u64,
+    /// Plant tick of the joint state used (lockstep: the tick this command answers).
+    pub tick: u64,
+    /// Time since the run started (s), run clock.
+    pub t_s: f64,
+    /// Reference time (s): advances with the measured time while tracking, frozen while holding.
+    pub t_ref_s: f64,
+    /// Measured time since the previous cycle (s).
+    pub dt_s: f64,
+    /// Controller mode after this cycle.
+    pub mode: Mode,
+    /// Fault reason while in `fault`.
+    pub fault: Option<Fault>,
+    /// Law that produced the command.
+    pub law: LawUsed,
+    /// Camera frame counter of the features used.
+    pub frame: u64,
+    /// Age of that frame (s): now - capture time.
+    pub age_s: f64,
+    /// Feature states, one letter each: `v` visible, `o` outside, `c` occluded, `b` behind,
+    /// `m` missing.
+    pub fs: String,
+    /// Measured features (px), `null` when not finite.
+    pub s_px: Vec<Option<[f64; 2]>>,
+    /// `s*` at the frame's capture time (px).
+    pub s_star_px: Vec<[f64; 2]>,
+    /// `ds*/dt` (px/s).
+    pub s_star_dot_px_s: Vec<[f64; 2]>,
+    /// Tracking error `max_j |s_j - s*_j|` (px); `null` when the features were not usable.
+    pub err_max_px: Option<f64>,
+    /// `||s - s*||` (px).
+    pub err_norm_px: Option<f64>,
+    /// Commanded camera twist `[vx, vy, vz, wx, wy, wz]`, camera frame (m/s, rad/s).
+    pub twist: [f64; 6],
+    /// The part of `twist` the arm could not realise (camera frame).
+    pub twist_unrealised: [f64; 6],
+    /// Measured joints (rad), `null` when missing or not finite.
+    pub q: Option<[f64; 5]>,
+    /// Commanded joints (rad).
+    pub q_cmd: [f64; 5],
+    /// Commanded joint velocities (rad/s).
+    pub qdot_cmd: [f64; 5],
+    /// Command mode.
+    pub cmd: CmdMode,
+    /// `controller::limited` bits (speed, acceleration, dt cap, depth fallback).
+    pub limited: u8,
+    /// Raw plant state (`ipc_schema::PlantState`).
+    pub plant_state: u32,
+    /// Plant flags (`ipc_schema::plant_flags`: collision, at_stop, hold, ...).
+    pub plant_flags: u32,
+    /// Realtime loop timing; absent in lockstep.
+    pub timing: Option<Timing>,
+}
+
+fn finite<const N: usize>(a: &[f64; N]) -> Option<[f64; N]> {
+    a.iter().all(|v| v.is_finite()).then_some(*a)
+}
+
+fn fin(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+impl CycleRecord {
+    /// The record of a cycle, from the controller's inputs and outputs.
+    pub fn new(cycle: u64, inp: &Inputs, out: &Outputs, timing: Option<Timing>) -> CycleRecord {
+        let n = out.n;
+        let f = inp.features.unwrap_or_default();
+        let fs: String = (0..n)
+            .map(|j| if j < f.n { f.state[j] } else { FeatState::Missing }.letter())
+            .collect();
+        let s_px = (0..n)
+            .map(|j| if j < f.n { finite(&f.px[j]) } else { None })
+            .collect();
+        let pair = |a: &[f64], j: usize| [a[2 * j], a[2 * j + 1]];
+        let usable = out.error_norm_px.is_finite();
+        CycleRecord {
+            cycle,
+            tick: inp.plant.tick,
+            t_s: out.t_run_s,
+            t_ref_s: out.t_ref_s,
+            dt_s: out.dt_meas_s,
+            mode: out.mode,
+            fault: out.fault,
+            law: out.law,
+            frame: f.frame,
+            age_s: if inp.features.is_some() { (inp.now_s - f.capture_s).max(0.0) } else { 0.0 },
+            fs,
+            s_px,
+            s_star_px: (0..n).map(|j| pair(&out.s_star, j)).collect(),
+            s_star_dot_px_s: (0..n).map(|j| pair(&out.s_star_dot, j)).collect(),
+            err_max_px: if usable { fin(out.max_error_px) } else { None },
+            err_norm_px: if usable { fin(out.error_norm_px) } else { None },
+            twist: out.twist,
+            twist_unrealised: out.twist_unrealised,
+            q: inp.joints.and_then(|j| finite(&j.q)),
+            q_cmd: out.command.q,
+            qdot_cmd: out.command.qdot,
+            cmd: out.command.mode,
+            limited: out.limited,
+            plant_state: inp.plant.state,
+            plant_flags: inp.plant.flags,
+            timing,
+        }
+    }
+
+    /// The feature states.
+    pub fn feature_states(&self) -> Vec<FeatState> {
+        self.fs.chars().map(FeatState::from_letter).collect()
+    }
+
+    /// The JSON line of the record without its timing: the deterministic part, equal for the
+    /// in-process loop and real processes in lockstep.
+    pub fn deterministic_json(&self) -> String {
+        let mut r = self.clone();
+        r.timing = None;
+        serde_json::to_string(&r).expect("a record serialises")
+    }
+}
+
+/// SHA-256 (hex) over the deterministic JSON lines of `records`, one `\n` after each.
+pub fn records_hash<'a>(records: impl IntoIterator<Item = &'a CycleRecord>) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for r in records {
+        h.update(r.deterministic_json().as_bytes());
+        h.update(b"\n");
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// What happened (`vservo.Event`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventRecord {
+    /// Time since the run started (s).
+    pub t_s: f64,
+    /// Cycle number.
+    pub cycle: u64,
+    /// `start`, `fault`, `recovered`, `converged`, `stop`, `log_dropped`, `end`.
+    pub event: String,
+    /// Details (fault reason, counts, ...).
+    pub detail: String,
+}
+
+/// `foxglove.Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FoxgloveTime {
+    pub sec: u32,
+    pub nsec: u32,
+}
+
+impl FoxgloveTime {
+    /// From nanoseconds.
+    pub fn from_ns(ns: u64) -> FoxgloveTime {
+        FoxgloveTime {
+            sec: (ns / 1_000_000_000) as u32,
+            nsec: (ns % 1_000_000_000) as u32,
+        }
+    }
+}
+
+/// `foxglove.Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FoxgloveVector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// `foxglove.Quaternion`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FoxgloveQuaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+/// `foxglove.Pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FoxglovePose {
+    pub position: FoxgloveVector3,
+    pub orientation: FoxgloveQuaternion,
+}
+
+/// `foxglove.PoseInFrame`: the camera pose (from the measured joints) in the frame `base`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseInFrame {
+    pub timestamp: FoxgloveTime,
+    pub frame_id: String,
+    pub pose: FoxglovePose,
+}
+
+impl PoseInFrame {
+    /// The pose `b_t_c` at run time `t_ns`.
+    pub fn from_isometry(t_ns: u64, b_t_c: &nalgebra::Isometry3<f64>) -> PoseInFrame {
+        let t = b_t_c.translation.vector;
+        let q = b_t_c.rotation;
+        PoseInFrame {
+            timestamp: FoxgloveTime::from_ns(t_ns),
+            frame_id: "base".to_string(),
+            pose: FoxglovePose {
+                position: FoxgloveVector3 {
+                    x: t.x,
+                    y: t.y,
+                    z: t.z,
+                },
+                orientation: FoxgloveQuaternion {
+                    x: q.i,
+                    y: q.j,
+                    z: q.k,
+                    w: q.w,
+                },
+            },
+        }
+    }
+}
+
+/// JSON Schema of [`CycleRecord`] (schema name `vservo.Cycle`).
+pub const CYCLE_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "vservo.Cycle",
+  "description": "One 1 kHz control cycle of the vservo daemon",
+  "type": "object",
+  "properties": {
+    "cycle": {"type": "integer", "description": "cycle number of the run"},
+    "tick": {"type": "integer", "description": "plant tick of the joint state used"},
+    "t_s": {"type": "number", "description": "time since the run started (s)"},
+    "t_ref_s": {"type": "number", "description": "reference time (s)"},
+    "dt_s": {"type": "number", "description": "measured time since the previous cycle (s)"},
+    "mode": {"type": "string", "enum": ["ready", "tracking", "regulating", "converged", "fault", "stopped"]},
+    "fault": {"type": ["string", "null"], "description": "fault reason"},
+    "law": {"type": "string", "enum": ["none", "tracking", "classical", "terminal"]},
+    "frame": {"type": "integer", "description": "camera frame counter"},
+    "age_s": {"type": "number", "description": "age of the frame (s)"},
+    "fs": {"type": "string", "description": "feature states: v visible, o outside, c occluded, b behind, m missing"},
+    "s_px": {"type": "array", "items": {"type": ["array", "null"], "items": {"type": "number"}}, "description": "measured features (px)"},
+    "s_star_px": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}, "description": "s* (px)"},
+    "s_star_dot_px_s": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}, "description": "ds*/dt (px/s)"},
+    "err_max_px": {"type": ["number", "null"], "description": "max per-feature error (px)"},
+    "err_norm_px": {"type": ["number", "null"], "description": "||s - s*|| (px)"},
+    "twist": {"type": "array", "items": {"type": "number"}, "description": "camera twist [v; w] (m/s, rad/s), camera frame"},
+    "twist_unrealised": {"type": "array", "items": {"type": "number"}, "description": "unrealisable part of the twist"},
+    "q": {"type": ["array", "null"], "items": {"type": "number"}, "description": "measured joints (rad)"},
+    "q_cmd": {"type": "array", "items": {"type": "number"}, "description": "commanded joints (rad)"},
+    "qdot_cmd": {"type": "array", "items": {"type": "number"}, "description": "commanded joint velocities (rad/s)"},
+    "cmd": {"type": "string", "enum": ["track", "hold"]},
+    "limited": {"type": "integer", "description": "bits: 1 speed, 2 acceleration, 4 dt capped, 8 depth fallback"},
+    "plant_state": {"type": "integer"},
+    "plant_flags": {"type": "integer"},
+    "timing": {
+      "type": ["object", "null"],
+      "properties": {
+        "late_ns": {"type": "integer"},
+        "period_ns": {"type": "integer"},
+        "compute_ns": {"type": "integer"},
+        "miss": {"type": "boolean"}
+      }
+    }
+  }
+}"#;
+
+/// JSON Schema of [`EventRecord`] (schema name `vservo.Event`).
+pub const EVENT_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "vservo.Event",
+  "type": "object",
+  "properties": {
+    "t_s": {"type": "number"},
+    "cycle": {"type": "integer"},
+    "event": {"type": "string"},
+    "detail": {"type": "string"}
+  }
+}"#;
+
+/// JSON Schema of `foxglove.PoseInFrame` (as in the Foxglove SDK's jsonschema set).
+pub const POSE_IN_FRAME_SCHEMA: &str = r#"{
+  "title": "foxglove.PoseInFrame",
+  "description": "A timestamped pose for an object or reference frame in 3D space",
+  "$comment": "Generated by hand after https://github.com/foxglove/foxglove-sdk schemas/jsonschema/PoseInFrame.json",
+  "type": "object",
+  "properties": {
+    "timestamp": {
+      "type": "object",
+      "title": "time",
+      "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}
+      },
+      "description": "Timestamp of pose"
+    },
+    "frame_id": {"type": "string", "description": "Frame of reference for pose position and orientation"},
+    "pose": {
+      "title": "foxglove.Pose",
+      "type": "object",
+      "properties": {
+        "position": {
+          "title": "foxglove.Vector3",
+          "type": "object",
+          "properties": {
+            "x": {"type": "number"},
+            "y": {"type": "number"},
+            "z": {"type": "number"}
+          }
+        },
+        "orientation": {
+          "title": "foxglove.Quaternion",
+          "type": "object",
+          "properties": {
+            "x": {"type": "number"},
+            "y": {"type": "number"},
+            "z": {"type": "number"},
+            "w": {"type": "number"}
+          }
+        }
+      },
+      "description": "Pose in 3D space"
+    }
+  }
+}"#;

@@ -1,0 +1,364 @@
+//! The local planner `Delta` (Sec. 3.5.3): a straight line in the workspace (linear in the camera
+//! centre, SLERP in orientation; Algorithm 2), followed by inverse kinematics at each step, and
+//! the exact collision check of the resulting joint path.
+//!
+//! ## The local path is what the arm really does
+//! A 5-DOF arm cannot follow an arbitrary SE(3) line (NOTES.md). At each step the IK returns the
+//! closest reachable pose ([`crate::ik::IkTracker`], the construction of [`Robot::ik_all`])
+//! continuing the previous step. The local path **is** the polyline in joint space through those
+//! configurations (the reference's `q(t)` is also linear in joint space between its samples), and
+//! every constraint is checked on that polyline. The edge is dropped when
+//! - the IK fails or the continued branch leaves the joint limits ([`LocalFailure::Limits`]),
+//! - a step cannot be made smaller than [`MAX_JOINT_STEP`] even at a path-fraction step of
+//!   [`MIN_PATH_STEP`]: the IK jumps (a branch switch, a 2 pi alias or a singularity;
+//!   [`LocalFailure::Jump`]),
+//! - the path does not end at the far node's configuration ([`LocalFailure::EndMismatch`]).
+//!
+//! The path of an edge is computed from the first to the second configuration given; the roadmap
+//! computes it from the lower node index to the higher and reverses it when walking the other
+//! way, so an edge is one fixed path whichever way it is used.
+//!
+//! ## Exact (conservative) collision checking between checked states
+//! The scheme of Schwarzer, Saha & Latombe ("Exact collision checking of robot paths", the
+//! thesis's [74]): a piece of path between states `a` and `b` is free when a bound `D` on how far
+//! any point of the arm can move along it is below `c(a) + c(b)`, the sum of the clearances at the
+//! ends ([`Scene::clearance`], a certified lower bound). Otherwise the piece is split at its
+//! middle and both halves are checked; a state with `c <= 0` is a collision.
+//!
+//! **The bound used.** Along a joint path with total variation `TV_i = sum |dq_i|` per joint,
+//! every body point moves at most `D = sum_i TV_i rho_i`, where
+//! `rho_5 = r_5(q_a)` and `rho_i = r_i(q_a) + sum_{j>i} TV_j rho_j`, and `r_i(q)` is the largest
+//! distance from joint axis `i` to any point of a body that joint `i` moves (capsule end points
+//! plus radius, the 8 corners of the camera box). The recursion accounts for `r_i` growing as the
+//! joints beyond `i` move (joints before `i` move the axis and the bodies together). Every checked
+//! pair has at most one moving side or shares the joints before the two bodies, so `D` also bounds
+//! how fast any checked distance can shrink. Pieces are ranges of polyline vertices first, then
+//! halves of a single joint-space chord; a chord shorter than [`MIN_CHORD`] that is still not
+//! certified counts as a collision ([`LocalFailure::Uncertified`], a grazing contact).
+
+use crate::ik::IkTracker;
+use model::{se3, Robot, Scene, Vec5, N_JOINTS};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+/// Largest joint step (rad, any joint) between two consecutive IK states of a local path.
+pub const MAX_JOINT_STEP: f64 = 0.1;
+/// Smallest step in the path fraction `s` in [0, 1]; a step still above [`MAX_JOINT_STEP`] at
+/// this size is a jump.
+pub const MIN_PATH_STEP: f64 = 1.0 / 4096.0;
+/// The far end's IK state must match the far node's configuration within this (rad, any joint).
+pub const END_TOLERANCE: f64 = 1e-6;
+/// A joint chord shorter than this (rad, any joint) that the clearance bound cannot certify is
+/// reported as a collision.
+pub const MIN_CHORD: f64 = 1e-7;
+
+/// Why a local path was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LocalFailure {
+    /// The continued IK branch leaves the joint limits or the pose is singular.
+    Limits,
+    /// The IK jumps between branches (or aliases) somewhere along the path.
+    Jump,
+    /// The path ends at a configuration other than the far node's.
+    EndMismatch,
+    /// A checked state collides.
+    Collision,
+    /// The clearance bound cannot certify a vanishingly short piece (grazing contact).
+    Uncertified,
+}
+
+impl std::fmt::Display for LocalFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LocalFailure::Limits => "leaves the joint limits (or a singular pose)",
+            LocalFailure::Jump => "the inverse kinematics jumps between branches",
+            LocalFailure::EndMismatch => "does not end at the far configuration",
+            LocalFailure::Collision => "collides",
+            LocalFailure::Uncertified => "grazes an obstacle (cannot be certified free)",
+        })
+    }
+}
+
+/// Counters of the work done by the local planner.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LocalStats {
+    /// IK evaluations.
+    pub ik_states: u64,
+    /// Collision-checked states (clearance queries).
+    pub checked_states: u64,
+}
+
+impl std::ops::AddAssign for LocalStats {
+    fn add_assign(&mut self, o: Self) {
+        self.ik_states += o.ik_states;
+        self.checked_states += o.checked_states;
+    }
+}
+
+/// The local planner of one robot in one scene.
+#[derive(Debug, Clone)]
+pub struct LocalPlanner<'a> {
+    pub robot: &'a Robot,
+    pub scene: &'a Scene,
+    ik: IkTracker,
+}
+
+/// `r_i(q)` of the module docs for the five joints (m).
+pub fn lever_arms(robot: &Robot, q: &Vec5) -> [f64; N_JOINTS] {
+    let frames = robot.link_frames(q);
+    let origin = |i: usize| Point3::from(frames[i].translation.vector);
+    let cb = &robot.camera_body;
+    let h = cb.half_extents.abs();
+    let cam: [Point3<f64>; 8] = std::array::from_fn(|k| {
+        let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
+        frames[N_JOINTS] * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z))
+    });
+    let mut r = [0.0; N_JOINTS];
+    for (i, ri) in r.iter_mut().enumerate() {
+        // joint i+1 turns about z_i through o_i (frame i) and moves frames i+1..=5
+        let axis_o = origin(i);
+        let axis_z = frames[i].rotation * Vector3::z();
+        let dist = |p: &Point3<f64>| {
+            let v = p - axis_o;
+            (v - axis_z * v.dot(&axis_z)).norm()
+        };
+        let mut m: f64 = 0.0;
+        for l in &robot.links {
+            if l.from_frame.max(l.to_frame) > i && l.from_frame <= N_JOINTS && l.to_frame <= N_JOINTS
+            {
+                m = m.max(dist(&origin(l.from_frame)).max(dist(&origin(l.to_frame))) + l.radius);
+            }
+        }
+        if i == 0 {
+            // the base column turns with the waist (it is symmetric about z0, kept for safety)
+            m = m.max(dist(&origin(0)).max(dist(&origin(1))) + robot.base_radius);
+        }
+        for p in &cam {
+            m = m.max(dist(p));
+        }
+        *ri = m;
+    }
+    r
+}
+
+/// The bound `D` of the module docs for a joint path with total variations `tv`, lever arms
+/// `r` measured at its start.
+pub fn displacement_bound(r: &[f64; N_JOINTS], tv: &[f64; N_JOINTS]) -> f64 {
+    let mut rho = [0.0; N_JOINTS];
+    let mut beyond = 0.0; // sum_{j>i} TV_j rho_j
+    let mut d = 0.0;
+    for i in (0..N_JOINTS).rev() {
+        rho[i] = r[i] + beyond;
+        beyond += tv[i] * rho[i];
+        d += tv[i] * rho[i];
+    }
+    d
+}
+
+impl<'a> LocalPlanner<'a> {
+    pub fn new(robot: &'a Robot, scene: &'a Scene) -> Self {
+        LocalPlanner {
+            robot,
+            scene,
+            ik: IkTracker::new(robot),
+        }
+    }
+
+    /// The IK polyline from `qa` to `qb` (both inside the limits): the first vertex is `qa`, the
+    /// last the IK state at the far pose (equal to `qb` within [`END_TOLERANCE`]), consecutive
+    /// vertices at most [`MAX_JOINT_STEP`] apart. Not collision-checked.
+    pub fn ik_path(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, LocalFailure> {
+        let ta = self.robot.fk(qa);
+        let tb = self.robot.fk(qb);
+        self.ik_path_poses(qa, &ta, &tb, Some(qb), stats)
+    }
+
+    /// The IK polyline along the straight workspace line from `ta` (the pose of `qa`) to `tb`;
+    /// when `qb` is given the last state must match it.
+    pub fn ik_path_poses(
+        &self,
+        qa: &Vec5,
+        ta: &Isometry3<f64>,
+        tb: &Isometry3<f64>,
+        qb: Option<&Vec5>,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, LocalFailure> {
+        let span = qb.map_or(1.0, |qb| (qb - qa).amax());
+        let mut ds = (MAX_JOINT_STEP / span.max(1e-12)).clamp(MIN_PATH_STEP, 1.0);
+        let mut poly = Vec::with_capacity((1.0 / ds) as usize + 2);
+        poly.push(*qa);
+        let mut s = 0.0;
+        let mut q = *qa;
+        while s < 1.0 {
+            let s1 = (s + ds).min(1.0);
+            let pose = se3::interpolate(ta, tb, s1);
+            stats.ik_states += 1;
+            let Some(q1) = self.ik.solve(&pose, &q) else {
+                return Err(LocalFailure::Limits);
+            };
+            if (q1 - q).amax() > MAX_JOINT_STEP {
+                if ds <= MIN_PATH_STEP {
+                    return Err(LocalFailure::Jump);
+                }
+                ds = (ds * 0.5).max(MIN_PATH_STEP);
+                continue;
+            }
+            poly.push(q1);
+            q = q1;
+            s = s1;
+            ds = (ds * 2.0).min(1.0);
+        }
+        if let Some(qb) = qb {
+            if (q - qb).amax() > END_TOLERANCE {
+                return Err(LocalFailure::EndMismatch);
+            }
+            // end exactly on the node
+            *poly.last_mut().expect("non-empty") = *qb;
+        }
+        Ok(poly)
+    }
+
+    /// The clearance of a state, counted.
+    fn clearance(&self, q: &Vec5, stats: &mut LocalStats) -> f64 {
+        stats.checked_states += 1;
+        self.scene.clearance(self.robot, q)
+    }
+
+    /// Certifies that the joint polyline `poly` is collision-free between and at its vertices
+    /// (module docs). `Ok` means no point of any checked body pair touches along the polyline.
+    pub fn certify(&self, poly: &[Vec5], stats: &mut LocalStats) -> Result<(), LocalFailure> {
+        let n = poly.len();
+        if n == 0 {
+            return Ok(());
+        }
+        let mut clear = vec![f64::NAN; n];
+        let mut levers: Vec<Option<[f64; N_JOINTS]>> = vec![None; n];
+        // prefix sums of |dq_i|
+        let mut cum = vec![[0.0; N_JOINTS]; n];
+        for k in 1..n {
+            for i in 0..N_JOINTS {
+                cum[k][i] = cum[k - 1][i] + (poly[k][i] - poly[k - 1][i]).abs();
+            }
+        }
+        for k in [0, n - 1] {
+            if clear[k].is_nan() {
+                clear[k] = self.clearance(&poly[k], stats);
+                if !(clear[k] > 0.0) {
+                    return Err(LocalFailure::Collision);
+                }
+            }
+        }
+        if n == 1 {
+            return Ok(());
+        }
+        let mut stack = vec![(0usize, n - 1)];
+        while let Some((a, b)) = stack.pop() {
+            let r = *levers[a].get_or_insert_with(|| lever_arms(self.robot, &poly[a]));
+            let tv: [f64; N_JOINTS] = std::array::from_fn(|i| cum[b][i] - cum[a][i]);
+            if displacement_bound(&r, &tv) < clear[a] + clear[b] {
+                continue;
+            }
+            if b - a >= 2 {
+                let m = (a + b) / 2;
+                clear[m] = self.clearance(&poly[m], stats);
+                if !(clear[m] > 0.0) {
+                    return Err(LocalFailure::Collision);
+                }
+                stack.push((m, b));
+                stack.push((a, m));
+            } else {
+                self.certify_chord(&poly[a], &poly[b], clear[a], clear[b], &r, stats)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Certifies the joint-space chord from `qa` (clearance `ca`, lever arms `ra`) to `qb`
+    /// (clearance `cb`) by bisection.
+    fn certify_chord(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        ca: f64,
+        cb: f64,
+        ra: &[f64; N_JOINTS],
+        stats: &mut LocalStats,
+    ) -> Result<(), LocalFailure> {
+        let mut stack = vec![(*qa, *qb, ca, cb, *ra)];
+        while let Some((a, b, ca, cb, ra)) = stack.pop() {
+            let d = b - a;
+            let tv: [f64; N_JOINTS] = std::array::from_fn(|i| d[i].abs());
+            if displacement_bound(&ra, &tv) < ca + cb {
+                continue;
+            }
+            if d.amax() < MIN_CHORD {
+                return Err(LocalFailure::Uncertified);
+            }
+            let m = (a + b) * 0.5;
+            let cm = self.clearance(&m, stats);
+            if !(cm > 0.0) {
+                return Err(LocalFailure::Collision);
+            }
+            let rm = lever_arms(self.robot, &m);
+            stack.push((m, b, cm, cb, rm));
+            stack.push((a, m, ca, cm, ra));
+        }
+        Ok(())
+    }
+
+    /// [`Self::ik_path`] then [`Self::certify`]: the full build-time edge check.
+    pub fn connect(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, LocalFailure> {
+        let poly = self.ik_path(qa, qb, stats)?;
+        self.certify(&poly, stats)?;
+        Ok(poly)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The bound really bounds the motion of every body point: compare with the sampled motion of
+    /// capsule end points and camera corners along random chords.
+    #[test]
+    fn displacement_bound_covers_sampled_motion() {
+        let robot = Robot::crs_a255(0.008);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let points = |q: &Vec5| -> Vec<Point3<f64>> {
+            let f = robot.link_frames(q);
+            let mut v: Vec<Point3<f64>> =
+                (0..=N_JOINTS).map(|i| Point3::from(f[i].translation.vector)).collect();
+            let cb = &robot.camera_body;
+            for k in 0..8 {
+                let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
+                let h = cb.half_extents;
+                v.push(f[N_JOINTS] * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)));
+            }
+            v
+        };
+        for _ in 0..300 {
+            let a = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..robot.upper[i]));
+            let d = Vec5::from_fn(|_, _| rng.gen_range(-0.6..0.6));
+            let b = a + d;
+            let tv: [f64; N_JOINTS] = std::array::from_fn(|i| d[i].abs());
+            let bound = displacement_bound(&lever_arms(&robot, &a), &tv);
+            let pa = points(&a);
+            for k in 1..=50 {
+                let q = a + d * (f64::from(k) / 50.0);
+                for (p0, p1) in pa.iter().zip(points(&q)) {
+                    assert!((p1 - p0).norm() <= bound + 1e-12);
+                }
+            }
+        }
+    }
+}
