@@ -632,6 +632,8 @@ mod tests {
             .map(|i| Point2::new(100.0 + 50.0 * f64::from(i), 200.0 + 30.0 * f64::from(i)))
             .collect();
         assert!(estimate(&line, &line).is_err());
+        eprintln!("line-line {:?}", estimate(&line, &line));
+        eprintln!("line-six {:?} six-line {:?}", estimate(&line, &six), estimate(&six, &line));
         // Collinear in one image only.
         let six: Vec<_> = (0..6)
             .map(|i| {
@@ -653,6 +655,7 @@ mod tests {
         ];
         assert!(estimate(&three, &sq).is_err());
         assert!(estimate(&sq, &three).is_err());
+        eprintln!("three {:?} {:?}", estimate(&three, &sq), estimate(&sq, &three));
         // Coincident points.
         let same = vec![Point2::new(10.0, 10.0); 5];
         assert!(estimate(&same, &same).is_err());

@@ -726,7 +726,7 @@ impl Scenario {
     }
 
     /// Checks a task configuration: inside the limits, collision-free, and every target corner in
-    /// front of the camera and inside the image. The message says what failed.
+    /// front of the camera, inside the image and not hidden by an obstacle. The message says what failed.
     pub fn check_configuration(&self, q: &Vec5) -> Result<(), String> {
         for i in 0..5 {
             if !(q[i] >= self.robot.lower[i] && q[i] <= self.robot.upper[i]) {
@@ -756,6 +756,12 @@ impl Scenario {
                     ))
                 }
                 _ => {}
+            }
+        }
+        let eye = Point3::from(self.robot.fk(q).translation.vector);
+        for (j, corner) in self.target_corners_m.iter().enumerate() {
+            if let Some(o) = self.scene.occluder(&eye, corner) {
+                return Err(format!("target corner {j} is hidden by obstacle {o}"));
             }
         }
         Ok(())

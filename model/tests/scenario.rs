@@ -179,3 +179,15 @@ fn robot_override_applies() {
     assert!((s.robot.upper[4] - 170f64.to_radians()).abs() < 1e-12);
     assert!((s.robot.max_velocity[0] - 100f64.to_radians()).abs() < 1e-12);
 }
+
+#[test]
+fn corner_hidden_at_task_configuration() {
+    // a plate between the camera at q_init (0.404, 0.086, 0.318) and the target
+    let t = GOOD.replace(
+        "[task]",
+        "[[obstacles]]\ncenter_m = [0.38, 0.02, 0.12]\nhalf_extents_m = [0.08, 0.08, 0.005]\n[task]",
+    );
+    let e = err(&t);
+    assert_eq!(e.key, "task.q_init_deg");
+    assert!(e.message.contains("hidden by obstacle 0"), "{e}");
+}
