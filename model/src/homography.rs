@@ -16,6 +16,19 @@
 //!   **desired** image to the **initial** image, so callers write `estimate(p_star, p_i)`.
 //! - Normalised homogeneous coordinates `m = C^-1 p = [x, y, 1]^T` (Eq. 2.20).
 //! - The depth ratio is `rho = Z / d*` (Eq. 3.3).
+//!
+//! ## Notes on the thesis
+//! - Eq. 3.2's `r = d_i / d* = det(H)` holds only for `H` normalised to middle singular value 1
+//!   with `det > 0` ([`normalize`]); Eq. 3.5 is then `C (kR_i + kt_i n_i^T / d_i) C^-1` with
+//!   `n_i = iR_* n*`, `d_i = d* det(H)`, `kt_i` in metres (from kinematics) and `d*` estimated.
+//! - Eq. 3.3 (NOTES.md): the translation in the numerator must be divided by `d*`; see
+//!   [`depth_ratio`]. Eq. 3.4 (NOTES.md): `kR_i = bR_k^T bR_i`.
+//! - Eq. 2.10 writes `M` homogeneous (4-vector) but `H` is 3x3: it acts on `[X Y Z]^T`.
+//!   `C^+` in Eq. 2.14-2.15 is the plain inverse `C^-1`.
+//! - Every exact decomposition gives the same `H`, so each visible candidate reproduces the
+//!   desired image at its own desired pose: the two images alone cannot choose between the two
+//!   visible candidates. The choice needs other knowledge: a normal hint ([`closest_normal`]),
+//!   reachability of the implied desired pose, or a third view.
 
 use crate::camera::Intrinsics;
 use crate::error::ModelError;
@@ -151,7 +164,7 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
     let s = &svd.singular_values; // sorted, descending
     if !above(s[7], DEGENERATE_REL * s[0]) {
         return Err(err(
-            "degenerate configuration: points collinear (the DLT has no unique solution)",
+            "degenerate configuration: the DLT has no unique solution (collinear points)",
         ));
     }
     let vt = svd.v_t.as_ref().ok_or_else(|| err("SVD without V"))?;
@@ -160,8 +173,8 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
     let sg = gn.singular_values(); // sorted, descending
     if !above(sg[2], DEGENERATE_REL * sg[0]) {
         return Err(err(
-            "degenerate configuration: three or more points collinear in one image only \
-             (the homography would be singular)",
+            "degenerate configuration: the best fit is a singular matrix (three or more \
+             points collinear in one image)",
         ));
     }
     let t_to_inv = t_to
@@ -629,11 +642,20 @@ mod tests {
         assert!(estimate(&sq, &inf).is_err());
         // All on one line, in both images.
         let line: Vec<_> = (0..6)
-            .map(|i| Point2::new(100.0 + 50.0 * f64::from(i), 200.0 + 30.0 * f64::from(i)))
+            .map(|i| {
+                let a = 47.3 * f64::from(i);
+                Point2::new(100.0 + a, 200.0 + std::f64::consts::SQRT_2 * a)
+            })
             .collect();
-        assert!(estimate(&line, &line).is_err());
-        eprintln!("line-line {:?}", estimate(&line, &line));
-        eprintln!("line-six {:?} six-line {:?}", estimate(&line, &six), estimate(&six, &line));
+        match estimate(&line, &line) {
+            Err(ModelError::Homography(m)) => assert!(m.contains("no unique solution"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        // Nearly collinear: 1e-7 px off the line is numerically the same.
+        let mut near = line.clone();
+        near[2].y += 1e-7;
+        near[4].x -= 1e-7;
+        assert!(estimate(&near, &near).is_err());
         // Collinear in one image only.
         let six: Vec<_> = (0..6)
             .map(|i| {
@@ -655,7 +677,6 @@ mod tests {
         ];
         assert!(estimate(&three, &sq).is_err());
         assert!(estimate(&sq, &three).is_err());
-        eprintln!("three {:?} {:?}", estimate(&three, &sq), estimate(&sq, &three));
         // Coincident points.
         let same = vec![Point2::new(10.0, 10.0); 5];
         assert!(estimate(&same, &same).is_err());

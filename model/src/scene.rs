@@ -63,7 +63,7 @@ use parry3d_f64::shape::{Cuboid, Segment, SupportMap};
 /// not reported as occluded by its support, for rays down to a grazing angle of ~1e-4 rad to
 /// that face; small enough that any real occluder (the thinnest we model is a 2 mm plate) between
 /// the camera and the corner is still hit.
-pub const OCCLUSION_EPSILON_M: f64 = 0.0;
+pub const OCCLUSION_EPSILON_M: f64 = 1e-4;
 
 /// An oriented box (OBB) obstacle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -392,7 +392,7 @@ impl Scene {
             return s;
         }
         for (i, l) in robot.links.iter().enumerate() {
-            if l.to_frame < 2 {
+            if l.to_frame <= 2 {
                 if let Some(c) = link_cap(i) {
                     let d = cam_capsule(&cam, &c, s.cutoff(mode));
                     if s.record(

@@ -193,9 +193,8 @@ fn best<'a>(cands: &'a [Candidate], case: &Case) -> Option<(&'a Candidate, (f64,
         .min_by(|a, b| (a.1 .0 + a.1 .1).total_cmp(&(b.1 .0 + b.1 .1)))
 }
 
-fn candidates(case: &Case, p_star: &[Point2<f64>], p_i: &[Point2<f64>]) -> Vec<Candidate> {
+fn candidates(p_star: &[Point2<f64>], p_i: &[Point2<f64>]) -> Vec<Candidate> {
     let g = estimate(p_star, p_i).expect("well-conditioned case");
-    let _ = case;
     decompose(&euclidean(&g, &k()))
 }
 
@@ -211,7 +210,13 @@ fn homography_noiseless_one_candidate_is_exact() {
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
     for _ in 0..1000 {
         let case = random_case(&mut rng);
-        let cands = candidates(&case, &case.p_star, &case.p_i);
+        // Eq. 3.1: alpha_j > 0 with the sign estimate() returns.
+        let g = estimate(&case.p_star, &case.p_i).unwrap();
+        for (ps, pi) in case.p_star.iter().zip(&case.p_i) {
+            let (q, alpha) = transfer(&g, ps);
+            assert!(alpha > 0.0 && (q - pi).norm() < 1e-8);
+        }
+        let cands = candidates(&case.p_star, &case.p_i);
         assert_eq!(cands.len(), 4, "4 candidates in general");
         let (_, e) = best(&cands, &case).unwrap();
         worst = (worst.0.max(e.0), worst.1.max(e.1), worst.2.max(e.2));
@@ -234,7 +239,7 @@ fn homography_visibility_keeps_truth_and_at_most_two() {
     let n_cases = 1000;
     for _ in 0..n_cases {
         let case = random_case(&mut rng);
-        let cands = candidates(&case, &case.p_star, &case.p_i);
+        let cands = candidates(&case.p_star, &case.p_i);
         let vis = visible_candidates(
             &cands,
             &normalized(&case.p_star, &k()),
@@ -308,7 +313,7 @@ fn homography_noise_half_pixel_error_bound() {
         };
         let p_star: Vec<_> = case.p_star.iter().map(&mut add).collect();
         let p_i: Vec<_> = case.p_i.iter().map(&mut add).collect();
-        let cands = candidates(&case, &p_star, &p_i);
+        let cands = candidates(&p_star, &p_i);
         let vis = visible_candidates(&cands, &normalized(&p_star, &k()), &normalized(&p_i, &k()));
         let Some(c) = closest_normal(&vis, &case.n_star) else {
             lost += 1;
@@ -393,7 +398,7 @@ fn homography_reconstruction_and_transfer() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for _ in 0..300 {
         let case = random_case(&mut rng);
-        let cands = candidates(&case, &case.p_star, &case.p_i);
+        let cands = candidates(&case.p_star, &case.p_i);
         let (c, _) = best(&cands, &case).unwrap();
         let rec = Reconstruction::new(c, case.d_star, &k(), &case.p_i).unwrap();
 
@@ -509,7 +514,7 @@ fn homography_both_visible_candidates_reproduce_the_desired_image() {
     let mut checked = 0;
     for _ in 0..100 {
         let case = random_case(&mut rng);
-        let cands = candidates(&case, &case.p_star, &case.p_i);
+        let cands = candidates(&case.p_star, &case.p_i);
         let vis = visible_candidates(
             &cands,
             &normalized(&case.p_star, &k()),
