@@ -191,3 +191,36 @@ fn corner_hidden_at_task_configuration() {
     assert_eq!(e.key, "task.q_init_deg");
     assert!(e.message.contains("hidden by obstacle 0"), "{e}");
 }
+
+/// Mangled files (characters deleted, numbers turned to NaN/inf/huge) are errors or valid
+/// scenarios, never panics.
+#[test]
+fn mangled_input_never_panics() {
+    let bytes: Vec<char> = GOOD.chars().collect();
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for _ in 0..2000 {
+        let mut s: Vec<char> = bytes.clone();
+        for _ in 0..(1 + next() % 3) {
+            let i = (next() as usize) % s.len();
+            s.remove(i);
+        }
+        let text: String = s.into_iter().collect();
+        let _ = Scenario::from_toml_str(&text, "mangled.toml");
+    }
+    for bad in ["nan", "inf", "-inf", "1e308", "0.0", "-0.0"] {
+        for key in ["fx_px = 1240.0", "cy_px = 519.0", "12.0, 10.0", "[0.409238, 0.036748, 0.0]"] {
+            let text = match key {
+                "12.0, 10.0" => GOOD.replace(key, &format!("{bad}, 10.0")),
+                "[0.409238, 0.036748, 0.0]" => GOOD.replace(key, &format!("[0.409238, {bad}, 0.0]")),
+                _ => GOOD.replace(key, &format!("{} = {bad}", key.split(' ').next().unwrap())),
+            };
+            let _ = Scenario::from_toml_str(&text, "numbers.toml");
+        }
+    }
+}
