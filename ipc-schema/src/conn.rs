@@ -12,8 +12,8 @@
 //! - Node names are `<role>@<prefix>`, so [`cleanup_stale`] can find the dead nodes of one prefix.
 
 use crate::control::{
-    ControlError, ControlKind, ControlRequest, ControlResponse, FaultInjection,
-    PlantControlKind, PlantControlRequest, PlantControlResponse,
+    ControlError, ControlKind, ControlRequest, ControlResponse, FaultInjection, PlantControlKind,
+    PlantControlRequest, PlantControlResponse,
 };
 use crate::msg::{ControllerStatus, PlantStatus};
 use crate::reference::{OwnedReference, ReferenceSegment};
@@ -331,8 +331,13 @@ impl Ipc {
 
     fn pubsub<T: Topic>(
         &self,
-    ) -> Result<(String, iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>), IpcError>
-    {
+    ) -> Result<
+        (
+            String,
+            iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>,
+        ),
+        IpcError,
+    > {
         let (s, name) = self.service_name(T::SERVICE)?;
         let factory = self
             .node
@@ -369,7 +374,13 @@ impl Ipc {
     fn event(
         &self,
         suffix: &str,
-    ) -> Result<(String, iceoryx2::service::port_factory::event::PortFactory<Svc>), IpcError> {
+    ) -> Result<
+        (
+            String,
+            iceoryx2::service::port_factory::event::PortFactory<Svc>,
+        ),
+        IpcError,
+    > {
         let (s, name) = self.service_name(suffix)?;
         let f = self
             .node

@@ -42,8 +42,8 @@ pub mod msg;
 pub mod reference;
 
 pub use conn::{
-    cleanup_all_stale, cleanup_stale, CleanupReport, ControlClient, ControlServer, Ipc,
-    IpcBuilder, IpcError, PlantControlClient, PlantControlServer,
+    cleanup_all_stale, cleanup_stale, CleanupReport, ControlClient, ControlServer, Ipc, IpcBuilder,
+    IpcError, PlantControlClient, PlantControlServer,
 };
 pub use control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, ControlResult, FaultInjection,

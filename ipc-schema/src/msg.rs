@@ -171,6 +171,10 @@ pub mod plant_flags {
     pub const AT_STOP: u32 = 1 << 4;
     /// The command of this tick was rejected (NaN, limits or mode).
     pub const COMMAND_REJECTED: u32 = 1 << 5;
+    /// No [`super::CameraFeatures`] message was published for this tick (dropped by fault
+    /// injection). Without this bit, a subscriber that lacks the features of a tick lost them
+    /// (e.g. it connected between the plant's sends); in lockstep it should wait for the repeat.
+    pub const NO_FEATURES: u32 = 1 << 6;
 }
 
 /// Bits of [`PlantStatus::active_faults`]: injected faults in force at this tick.
@@ -408,7 +412,7 @@ impl PlantStatus {
 }
 
 /// Controller status: service `<prefix>/daemon/status`, published by the daemon (every cycle or
-/// at a lower rate, the daemon's choice) and returned in every [`ControlResponse`].
+/// at a lower rate, the daemon's choice) and returned in every [`crate::ControlResponse`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("vservo/ControllerStatus/v1")]

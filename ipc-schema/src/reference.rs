@@ -204,12 +204,11 @@ impl OwnedReference {
         mut header: ReferenceHeader,
         segments: Vec<ReferenceSegment>,
     ) -> Result<OwnedReference, ReferenceError> {
-        header.n_segments = u32::try_from(segments.len()).map_err(|_| {
-            ReferenceError::SegmentCount {
+        header.n_segments =
+            u32::try_from(segments.len()).map_err(|_| ReferenceError::SegmentCount {
                 header: u32::MAX,
                 actual: segments.len(),
-            }
-        })?;
+            })?;
         header.duration_s = segments.last().map_or(0.0, |s| s.t1_s);
         header.reference_id = Self::content_id(&header, &segments);
         let r = OwnedReference { header, segments };
@@ -298,16 +297,15 @@ impl OwnedReference {
             if !finite(&[s.t0_s, s.t1_s]) {
                 return Err(ReferenceError::NotFinite("segment times"));
             }
-            if (s.t0_s - t_prev).abs() > JOIN_TOL_S || !(s.t1_s > s.t0_s) {
+            if (s.t0_s - t_prev).abs() > JOIN_TOL_S || s.t1_s <= s.t0_s {
                 return Err(ReferenceError::Timing(i));
             }
             t_prev = s.t1_s;
-            let coeffs_finite = s
-                .s
-                .iter()
-                .chain(s.rho.iter())
-                .chain(s.q.iter())
-                .all(|c| finite(c));
+            let coeffs_finite =
+                s.s.iter()
+                    .chain(s.rho.iter())
+                    .chain(s.q.iter())
+                    .all(|c| finite(c));
             if !coeffs_finite {
                 return Err(ReferenceError::NotFinite("segment coefficients"));
             }

@@ -40,7 +40,10 @@ fn layouts_have_no_hidden_padding() {
     assert_eq!(size_of::<Feature>(), 24);
     assert_eq!(size_of::<CameraFeatures>(), 40 + 24 + 24 * MAX_FEATURES);
     assert_eq!(size_of::<JointCommand>(), 40 + 8 + 80);
-    assert_eq!(size_of::<ReferenceSegment>(), 16 + 32 * (MAX_S_CHANNELS + MAX_FEATURES + 5));
+    assert_eq!(
+        size_of::<ReferenceSegment>(),
+        16 + 32 * (MAX_S_CHANNELS + MAX_FEATURES + 5)
+    );
 }
 
 #[test]
@@ -70,7 +73,9 @@ fn prefix_rules() {
         assert!(Prefix::new(bad).is_err(), "{bad:?}");
     }
     assert_eq!(
-        Prefix::resolve(Some("abc")).unwrap().service(service::COMMAND),
+        Prefix::resolve(Some("abc"))
+            .unwrap()
+            .service(service::COMMAND),
         "abc/daemon/command"
     );
     let a = Prefix::unique("t");
@@ -235,7 +240,10 @@ fn schema_mismatch_is_a_clear_error() {
         e => panic!("expected SchemaMismatch, got {e}"),
     }
     let text = err.to_string();
-    assert!(text.contains("schema version mismatch") && text.contains("v999"), "{text}");
+    assert!(
+        text.contains("schema version mismatch") && text.contains("v999"),
+        "{text}"
+    );
 
     // same version, different layout (an old build of JointState under the same name)
     #[repr(C)]

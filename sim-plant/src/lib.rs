@@ -17,8 +17,12 @@
 //!   (default 1), velocity feed-forward `qdot_ref` from the command (so a ramp is tracked without
 //!   lag), `|qdd| <= max_acceleration`, `|qdot| <= max_velocity` (the A255 figures of NOTES.md,
 //!   from the robot description), and hard stops at the joint limits (velocity into the stop is
-//!   zeroed). The setpoint is held between commands (zero-order hold). Semi-implicit Euler in
-//!   substeps of at most 0.1 ms.
+//!   zeroed). On errors above `1.6 a_max (2 zeta / wn)^2` (3.5 mrad on the base joints) the
+//!   position loop's speed demand follows the braking curve `sqrt(1.6 a_max |e|)`, so a large step
+//!   arrives instead of riding a saturated PD's limit cycle; below it the servo is exactly the
+//!   linear second-order system. The setpoint is held between commands (zero-order hold).
+//!   Semi-implicit Euler in substeps of at most 0.1 ms. A hold brakes at the acceleration limit
+//!   and stays where that stop ends.
 //! - **Encoders**: `round(q / r) r` with `r = 2 pi / encoder_counts_per_rev` (default 2^20 counts
 //!   per joint revolution, 6.0 urad); the velocity is the difference of two readings over the
 //!   tick.

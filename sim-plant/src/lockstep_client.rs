@@ -14,16 +14,22 @@
 //! lost message. The commander must therefore ignore a tick it has already answered
 //! ([`LockstepClient::wait_tick`] does). A command whose tick is not the plant's current tick is
 //! counted as stale and ignored.
+//!
+//! A tick is complete when the commander has its status and, unless the joint state's flags say
+//! [`ipc_schema::plant_flags::NO_FEATURES`], its features. Right after connecting, a subscriber
+//! may miss part of a tick (it joined between the plant's sends); an incomplete tick is not
+//! answered, and the plant's repeat completes it. A tick 0 after a later tick means the plant
+//! restarted.
 
 use crate::plant::Command;
 use crate::wire::command_to_wire;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::conn::{Pub, Sub, Svc};
 use ipc_schema::{
     service, CameraFeatures, Ipc, IpcError, JointCommand, JointState, PlantStatus, Prefix,
 };
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use std::time::{Duration, Instant};
 
 /// Everything the plant published for one tick.
@@ -50,6 +56,9 @@ pub struct LockstepClient {
     seq: u64,
     last_tick: Option<u64>,
     duplicates: u64,
+    incomplete: u64,
+    restarts: u64,
+    spin: Duration,
     last_features: Option<CameraFeatures>,
     last_status: Option<PlantStatus>,
 }
@@ -58,10 +67,14 @@ impl LockstepClient {
     /// Connects on `prefix` as `role` (no stale cleanup: the plant does it).
     pub fn connect(prefix: &Prefix, role: &str) -> Result<LockstepClient, IpcError> {
         let ipc = Ipc::builder(prefix, role).cleanup_stale(false).create()?;
+        // the joint state, which completes a tick, subscribed last
+        let status = ipc.subscriber()?;
+        let feat = ipc.subscriber()?;
+        let js = ipc.subscriber()?;
         Ok(LockstepClient {
-            js: ipc.subscriber()?,
-            feat: ipc.subscriber()?,
-            status: ipc.subscriber()?,
+            js,
+            feat,
+            status,
             cmd: ipc.publisher()?,
             notify: ipc.notifier(service::DAEMON_TICK)?,
             listen: ipc.listener(service::PLANT_TICK)?,
@@ -69,6 +82,9 @@ impl LockstepClient {
             seq: 0,
             last_tick: None,
             duplicates: 0,
+            incomplete: 0,
+            restarts: 0,
+            spin: Duration::ZERO,
             last_features: None,
             last_status: None,
         })
@@ -84,9 +100,40 @@ impl LockstepClient {
         self.duplicates
     }
 
-    /// Forgets the last tick (after the plant was restarted, tick 0 is new again).
-    pub fn reset(&mut self) {
+    /// Poll for the next tick this long before sleeping on the plant's event (default 0: spinning
+    /// costs a core).
+    pub fn set_spin(&mut self, spin: Duration) {
+        self.spin = spin;
+    }
+
+    /// Incomplete ticks seen (and left for the repeat) so far.
+    pub fn incomplete(&self) -> u64 {
+        self.incomplete
+    }
+
+    /// Plant restarts seen (a tick 0 after a later tick).
+    pub fn restarts(&self) -> u64 {
+        self.restarts
+    }
+
+    /// Forgets the last tick and drops every message queued so far (after the plant was
+    /// restarted, tick 0 is new again).
+    pub fn reset(&mut self) -> Result<(), IpcError> {
         self.last_tick = None;
+        while self
+            .js
+            .receive()
+            .map_err(|e| IpcError::Iceoryx {
+                what: "receive joint state",
+                service: String::new(),
+                detail: format!("{e:?}"),
+            })?
+            .is_some()
+        {}
+        self.drain_side()?;
+        self.last_features = None;
+        self.last_status = None;
+        Ok(())
     }
 
     fn drain_side(&mut self) -> Result<(), IpcError> {
@@ -95,10 +142,18 @@ impl LockstepClient {
             service: String::new(),
             detail: format!("{e:?}"),
         };
-        while let Some(s) = self.feat.receive().map_err(|e| err("receive features", &e))? {
+        while let Some(s) = self
+            .feat
+            .receive()
+            .map_err(|e| err("receive features", &e))?
+        {
             self.last_features = Some(*s);
         }
-        while let Some(s) = self.status.receive().map_err(|e| err("receive status", &e))? {
+        while let Some(s) = self
+            .status
+            .receive()
+            .map_err(|e| err("receive status", &e))?
+        {
             self.last_status = Some(*s);
         }
         Ok(())
@@ -119,16 +174,26 @@ impl LockstepClient {
                 let received_ns = monotonic_ns();
                 let js = *s;
                 drop(s);
-                let new = self.last_tick.is_none_or(|t| js.header.tick > t);
+                let tick = js.header.tick;
+                let restart = tick == 0 && self.last_tick.is_some_and(|t| t > 0);
+                let new = restart || self.last_tick.is_none_or(|t| tick > t);
                 if !new {
                     self.duplicates += 1;
                     continue;
                 }
                 self.drain_side()?;
-                self.last_tick = Some(js.header.tick);
-                let tick = js.header.tick;
                 let features = self.last_features.filter(|f| f.header.tick == tick);
                 let status = self.last_status.filter(|f| f.header.tick == tick);
+                let no_features = js.flags & ipc_schema::plant_flags::NO_FEATURES != 0;
+                if status.is_none() || (features.is_none() && !no_features) {
+                    // joined between the plant's sends: wait for the repeat of this tick
+                    self.incomplete += 1;
+                    continue;
+                }
+                if restart {
+                    self.restarts += 1;
+                }
+                self.last_tick = Some(tick);
                 return Ok(Some(TickData {
                     state: js,
                     features,
@@ -139,6 +204,20 @@ impl LockstepClient {
             let left = timeout.saturating_sub(start.elapsed());
             if left.is_zero() {
                 return Ok(None);
+            }
+            if !self.spin.is_zero() {
+                let until = Instant::now() + self.spin;
+                let mut ready = false;
+                while Instant::now() < until {
+                    if self.js.has_samples().unwrap_or(false) {
+                        ready = true;
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                if ready {
+                    continue;
+                }
             }
             let _ = self
                 .listen

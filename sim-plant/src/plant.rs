@@ -3,8 +3,8 @@
 
 use crate::params::{FaultSpec, ParamsError, PlantParams, MAX_SUBSTEP_S};
 use ipc_schema::{
-    injected, plant_flags, FaultCode, FaultKind, Feature, FeatureState, PlantCounters,
-    PlantState, MAX_FEATURES,
+    injected, plant_flags, FaultCode, FaultKind, Feature, FeatureState, PlantCounters, PlantState,
+    MAX_FEATURES,
 };
 use model::scene::{Body, Contact, Scene};
 use model::{Camera, Robot, Vec5, N_JOINTS};
@@ -133,6 +133,8 @@ pub struct Plant {
 }
 
 const FOREVER: u64 = u64::MAX;
+/// Fraction of the acceleration limit the braking curve plans with.
+const BRAKING_MARGIN: f64 = 0.8;
 
 impl Plant {
     /// A plant at rest at `q_init` (encoder readings, frame 0 and status of tick 0 ready in
@@ -250,11 +252,11 @@ impl Plant {
             1
         };
         self.rejected = self.pending_reject.take();
+        // watchdog: time since the last valid command (a command of this tick resets it)
+        self.since_valid_ns = self.since_valid_ns.saturating_add(dt_ns);
         if let Some(c) = cmd {
             self.apply(c);
         }
-        // watchdog: time since the last valid command
-        self.since_valid_ns = self.since_valid_ns.saturating_add(dt_ns);
         if matches!(self.state, PlantState::Tracking | PlantState::Holding)
             && self.since_valid_ns > self.watchdog_ns
         {
@@ -327,6 +329,9 @@ impl Plant {
         if self.rejected.is_some() {
             flags |= plant_flags::COMMAND_REJECTED;
         }
+        if dropped {
+            flags |= plant_flags::NO_FEATURES;
+        }
         let fault = match self.state {
             PlantState::WatchdogHold => FaultCode::Watchdog,
             PlantState::CollisionStop => FaultCode::Collision,
@@ -395,9 +400,15 @@ impl Plant {
         }
     }
 
-    /// Holds the position the arm has now.
+    /// Holds: brakes at the acceleration limit and stays where that stop ends,
+    /// `q + qdot |qdot| / (2 a_max)` (inside the limits).
     fn enter_hold(&mut self, state: PlantState) {
-        self.q_ref = self.q;
+        for i in 0..N_JOINTS {
+            let v = self.qdot[i];
+            let stop =
+                self.q[i] + v * v.abs() / (2.0 * BRAKING_MARGIN * self.robot.max_acceleration[i]);
+            self.q_ref[i] = stop.clamp(self.robot.lower[i], self.robot.upper[i]);
+        }
         self.qdot_ref = Vec5::zeros();
         self.state = state;
     }
@@ -415,17 +426,29 @@ impl Plant {
 
     /// Second-order position servo per joint with velocity feed-forward, acceleration and speed
     /// limits, and hard stops at the joint limits; semi-implicit Euler.
+    ///
+    /// Written as its cascade form: a position loop of gain `wn / (2 zeta)` giving the velocity
+    /// demand `v_d = qdot_ref + wn / (2 zeta) e` and a velocity loop `qdd = 2 zeta wn (v_d -
+    /// qdot)`, which is exactly `qdd = wn^2 e + 2 zeta wn (qdot_ref - qdot)`. The position loop's
+    /// correction is capped by the braking curve `sqrt(2 * 0.8 a_max |e|)` (the speed from which
+    /// the joint can still stop within `e`) and `v_d` by the speed limit: for small errors (below
+    /// `1.6 a_max (2 zeta / wn)^2`, 3.5 mrad for the base joints) the servo is the linear
+    /// second-order system; a large step is reached with an overshoot of about 0.1 % (the velocity
+    /// loop trails the curve) instead of the limit cycle a saturated PD would ride.
     fn integrate(&mut self, dt: f64) {
         let n = (dt / MAX_SUBSTEP_S).ceil().max(1.0) as usize;
         let h = dt / n as f64;
-        let (wn2, c) = (self.wn * self.wn, 2.0 * self.zeta * self.wn);
+        let kp = self.wn / (2.0 * self.zeta);
+        let kv = 2.0 * self.zeta * self.wn;
         self.at_stop = 0;
         for _ in 0..n {
             for i in 0..N_JOINTS {
                 let amax = self.robot.max_acceleration[i];
                 let vmax = self.robot.max_velocity[i];
-                let a = (wn2 * (self.q_ref[i] - self.q[i]) + c * (self.qdot_ref[i] - self.qdot[i]))
-                    .clamp(-amax, amax);
+                let e = self.q_ref[i] - self.q[i];
+                let cap = (2.0 * BRAKING_MARGIN * amax * e.abs()).sqrt();
+                let v_d = (self.qdot_ref[i] + (kp * e).clamp(-cap, cap)).clamp(-vmax, vmax);
+                let a = (kv * (v_d - self.qdot[i])).clamp(-amax, amax);
                 let mut v = (self.qdot[i] + a * h).clamp(-vmax, vmax);
                 let mut x = self.q[i] + v * h;
                 let (lo, hi) = (self.robot.lower[i], self.robot.upper[i]);

@@ -10,9 +10,9 @@ use iceoryx2::port::notifier::Notifier;
 use ipc_schema::clock::{monotonic_ns, sleep_until_ns};
 use ipc_schema::conn::{Pub, Sub, Svc};
 use ipc_schema::{
-    service, CameraFeatures, CleanupReport, ClockMode, ControlError, Ipc, JointCommand,
-    JointState, PlantControlKind, PlantControlResponse, PlantControlServer, PlantCounters,
-    PlantStatus, Prefix, TICK_NS,
+    service, CameraFeatures, CleanupReport, ClockMode, ControlError, Ipc, JointCommand, JointState,
+    PlantControlKind, PlantControlResponse, PlantControlServer, PlantCounters, PlantStatus, Prefix,
+    TICK_NS,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -192,7 +192,9 @@ impl Process {
                         let msg = format!("{:?} scheduled at {} s", f.kind, f.at_s);
                         tracing::info!("fault injection: {msg}");
                         match plant.inject(f) {
-                            Ok(()) => PlantControlResponse::new(0, ControlError::None, status, &msg),
+                            Ok(()) => {
+                                PlantControlResponse::new(0, ControlError::None, status, &msg)
+                            }
                             Err(e) => PlantControlResponse::new(
                                 0,
                                 ControlError::Internal,
@@ -201,12 +203,9 @@ impl Process {
                             ),
                         }
                     }
-                    Err(e) => PlantControlResponse::new(
-                        0,
-                        ControlError::Internal,
-                        status,
-                        &e.to_string(),
-                    ),
+                    Err(e) => {
+                        PlantControlResponse::new(0, ControlError::Internal, status, &e.to_string())
+                    }
                 },
                 PlantControlKind::ResetCollision => {
                     plant.reset_collision();
@@ -401,10 +400,8 @@ fn realtime(p: &mut Process, cfg: &RunConfig, stop: &AtomicBool) -> anyhow::Resu
         {
             let c = *s;
             drop(s);
+            // a command superseded within one tick is neither applied nor lost
             if p.track_seq(&c) {
-                if newest.is_some() {
-                    // superseded within one tick: not applied, not lost
-                }
                 newest = Some(c);
             }
         }

@@ -118,3 +118,22 @@ pub fn plant_status(
         counters: c,
     }
 }
+
+/// The messages of a tick as the lockstep plant process publishes them (`seq = tick`, epoch 0),
+/// for in-process loops that must see exactly what the process would send. Differences: `sent_ns`
+/// is 0, and the status's transport counters (commands received, stale, gaps, retransmits) are
+/// 0 since no transport is involved.
+pub fn lockstep_messages(
+    o: &Outputs,
+    seed: u64,
+) -> (PlantStatus, Option<CameraFeatures>, JointState) {
+    let st = Stamp {
+        seq: o.tick,
+        epoch_ns: 0,
+    };
+    (
+        plant_status(o, st, ClockMode::Lockstep, seed, &PlantCounters::default()),
+        camera_features(o, st),
+        joint_state(o, st),
+    )
+}
