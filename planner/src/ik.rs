@@ -15,6 +15,9 @@ use model::{Robot, Vec5, N_JOINTS};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use std::f64::consts::{PI, TAU};
 
+/// Seed elbow angles beyond this (rad) keep their elbow sign (see [`IkTracker::solve`]).
+const ELBOW_SPLIT: f64 = 0.3;
+
 /// Precomputed constants of the analytic IK of one robot.
 #[derive(Debug, Clone)]
 pub struct IkTracker {
@@ -54,7 +57,10 @@ impl IkTracker {
 
     /// The closest reachable configuration to the camera pose `target` on the branch and alias
     /// nearest `seed` (unweighted joint distance), or `None` when it is outside the joint limits
-    /// or the pose is singular (optical axis perpendicular to the arm plane).
+    /// or the pose is singular (optical axis perpendicular to the arm plane). Branches that
+    /// cannot continue the seed (the other waist branch; the other elbow when the seed's elbow is
+    /// bent by more than 0.3 rad) are not evaluated, so for a pose far from the seed's this may
+    /// differ from [`Robot::ik_nearest`]; for a continuation step it is the same.
     pub fn solve(&self, target: &Isometry3<f64>, seed: &Vec5) -> Option<Vec5> {
         let r_c = target.rotation.to_rotation_matrix();
         let p = target.translation.vector;
@@ -73,7 +79,11 @@ impl IkTracker {
         }
         let z = z_in.normalize();
         let x_in = x_c - z * x_c.dot(&z);
-        let x = if x_in.norm() > 1e-9 { x_in.normalize() } else { n };
+        let x = if x_in.norm() > 1e-9 {
+            x_in.normalize()
+        } else {
+            n
+        };
         let y = z.cross(&x);
         let r_reach = Matrix3::from_columns(&[x, y, z]);
         let r5 = r_reach * self.mount_rot_inv;
@@ -82,8 +92,27 @@ impl IkTracker {
         let w = p - z * self.wrist_to_camera;
         let (a2, a3) = (self.a2, self.a3);
 
+        // Only the waist branch nearest the seed's waist angle: the other one is pi away in
+        // joint 1, never a continuation. Likewise only the seed's elbow sign when the seed's
+        // elbow is clearly bent (the other branch is 2 |theta3| away). This is the nearest of the
+        // four branches whenever a continuation within a small step exists.
+        let seed_t1 = self.sign[0] * seed[0] + self.offset[0];
+        let wrap = |a: f64| (a + PI).rem_euclid(TAU) - PI;
+        let theta1 = if wrap(phi - seed_t1).abs() <= wrap(phi + PI - seed_t1).abs() {
+            phi
+        } else {
+            phi + PI
+        };
+        let seed_t3 = self.sign[2] * seed[2] + self.offset[2];
+        let elbows: &[f64] = if seed_t3 > ELBOW_SPLIT {
+            &[1.0]
+        } else if seed_t3 < -ELBOW_SPLIT {
+            &[-1.0]
+        } else {
+            &[1.0, -1.0]
+        };
         let mut best: Option<(f64, Vec5)> = None;
-        for theta1 in [phi, phi + PI] {
+        {
             let (s1, c1) = theta1.sin_cos();
             let x1 = Vector3::new(c1, s1, 0.0);
             let z1 = Vector3::new(s1, -c1, 0.0);
@@ -91,7 +120,7 @@ impl IkTracker {
             let h = w.z - self.d1;
             let c3 = ((r * r + h * h - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)).clamp(-1.0, 1.0);
             let acos3 = c3.acos();
-            for elbow in [1.0, -1.0] {
+            for &elbow in elbows {
                 let theta3 = elbow * acos3;
                 let theta2 = h.atan2(r) - (a3 * theta3.sin()).atan2(a2 + a3 * theta3.cos());
                 let phi3 = theta2 + theta3;
@@ -145,8 +174,9 @@ mod tests {
             let dq = Vec5::from_fn(|_, _| rng.gen_range(-0.05..0.05));
             let mut t2 = robot.fk(&(q + dq));
             t2.append_translation_mut(&nalgebra::Translation3::new(0.003, -0.002, 0.001));
-            t2.rotation = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.01, -0.03))
-                * t2.rotation;
+            t2.rotation =
+                nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.01, -0.03))
+                    * t2.rotation;
             let model = robot.ik_nearest(&t2, &q);
             if let (Some(a), Ok(b)) = (ik.solve(&t2, &q), model) {
                 assert!((a - b.q).amax() < 1e-9, "{a:?} vs {:?}", b.q);

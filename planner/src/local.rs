@@ -110,7 +110,8 @@ pub fn lever_arms(robot: &Robot, q: &Vec5) -> [f64; N_JOINTS] {
     let h = cb.half_extents.abs();
     let cam: [Point3<f64>; 8] = std::array::from_fn(|k| {
         let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
-        frames[N_JOINTS] * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z))
+        frames[N_JOINTS]
+            * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z))
     });
     let mut r = [0.0; N_JOINTS];
     for (i, ri) in r.iter_mut().enumerate() {
@@ -123,7 +124,9 @@ pub fn lever_arms(robot: &Robot, q: &Vec5) -> [f64; N_JOINTS] {
         };
         let mut m: f64 = 0.0;
         for l in &robot.links {
-            if l.from_frame.max(l.to_frame) > i && l.from_frame <= N_JOINTS && l.to_frame <= N_JOINTS
+            if l.from_frame.max(l.to_frame) > i
+                && l.from_frame <= N_JOINTS
+                && l.to_frame <= N_JOINTS
             {
                 m = m.max(dist(&origin(l.from_frame)).max(dist(&origin(l.to_frame))) + l.radius);
             }
@@ -207,10 +210,17 @@ impl<'a> LocalPlanner<'a> {
                 ds = (ds * 0.5).max(MIN_PATH_STEP);
                 continue;
             }
+            let step = (q1 - q).amax();
             poly.push(q1);
             q = q1;
             s = s1;
-            ds = (ds * 2.0).min(1.0);
+            // aim the next step at 90 % of the joint step allowed
+            let grow = if step > 1e-12 {
+                (0.9 * MAX_JOINT_STEP / step).min(2.0)
+            } else {
+                2.0
+            };
+            ds = (ds * grow).clamp(MIN_PATH_STEP, 1.0);
         }
         if let Some(qb) = qb {
             if (q - qb).amax() > END_TOLERANCE {
@@ -336,20 +346,25 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let points = |q: &Vec5| -> Vec<Point3<f64>> {
             let f = robot.link_frames(q);
-            let mut v: Vec<Point3<f64>> =
-                (0..=N_JOINTS).map(|i| Point3::from(f[i].translation.vector)).collect();
+            let mut v: Vec<Point3<f64>> = (0..=N_JOINTS)
+                .map(|i| Point3::from(f[i].translation.vector))
+                .collect();
             let cb = &robot.camera_body;
             for k in 0..8 {
                 let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
                 let h = cb.half_extents;
-                v.push(f[N_JOINTS] * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z)));
+                v.push(
+                    f[N_JOINTS]
+                        * Point3::from(
+                            cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z),
+                        ),
+                );
             }
             v
         };
         for _ in 0..300 {
             let a = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..robot.upper[i]));
             let d = Vec5::from_fn(|_, _| rng.gen_range(-0.6..0.6));
-            let b = a + d;
             let tv: [f64; N_JOINTS] = std::array::from_fn(|i| d[i].abs());
             let bound = displacement_bound(&lever_arms(&robot, &a), &tv);
             let pa = points(&a);

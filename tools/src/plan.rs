@@ -1,9 +1,160 @@
-//! `vservo plan` (issue 3; being written).
+//! `vservo plan`: plan a reference (s*(t), Psi(t)) for a scenario with the PRM planner, or write a
+//! regulation-only reference for classical IBVS.
+
+use anyhow::Context;
+use model::Scenario;
+use planner::{inputs, Roadmap, RoadmapParams};
+use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `vservo plan`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Scenario file or built-in name.
+    #[arg(long)]
+    scenario: String,
+    /// Roadmap file built for this scenario (`vservo roadmap build`); without it one is built.
+    #[arg(long)]
+    roadmap: Option<PathBuf>,
+    /// Where to write the reference (JSON).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Write a reference holding only the desired image (classical IBVS).
+    #[arg(long)]
+    regulation_only: bool,
+    /// Number of roadmap nodes N (default: the scenario's `[planner] nodes`).
+    #[arg(long)]
+    nodes: Option<usize>,
+    /// Neighbours k per roadmap node (default: `[planner] neighbors_build`).
+    #[arg(long)]
+    neighbors: Option<usize>,
+    /// Sampler seed (default: `[planner] seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`vservo plan` is not implemented yet")
+fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
+    std::fs::write(path, r.to_json())
+        .with_context(|| format!("cannot write the reference to {}", path.display()))
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut sc = Scenario::resolve(&args.scenario)?;
+    crate::roadmap::apply_overrides(&mut sc, args.nodes, args.neighbors, args.seed)?;
+    let input = inputs::scenario_query(&sc).map_err(anyhow::Error::msg)?;
+    let image_size = (sc.camera.width_px, sc.camera.height_px);
+
+    if args.regulation_only {
+        let r = planner::query::regulation_only_reference(
+            &sc.robot,
+            &sc.scene,
+            image_size,
+            &sc.planner,
+            &sc.name,
+            &input,
+        )?;
+        write_reference(&args.out, &r)?;
+        if args.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "found": true, "reason": null, "regulation_only": true, "samples": 0,
+                    "duration_s": 0.0, "out": args.out.display().to_string(),
+                })
+            );
+        } else {
+            println!("regulation-only reference -> {}", args.out.display());
+        }
+        return Ok(());
+    }
+
+    let t0 = Instant::now();
+    let map = match &args.roadmap {
+        Some(p) => Roadmap::load(
+            p,
+            &sc.robot,
+            &sc.scene,
+            &RoadmapParams::from_config(&sc.planner),
+        )
+        .with_context(|| format!("roadmap {}", p.display()))?,
+        None => crate::roadmap::build_for(&sc, None)?,
+    };
+    let roadmap_s = t0.elapsed().as_secs_f64();
+    let planner = inputs::scenario_planner(&sc, &map);
+    match planner.plan(&sc.name, &input) {
+        Ok(plan) => {
+            write_reference(&args.out, &plan.reference)?;
+            let r = &plan.report;
+            if args.json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "found": true,
+                        "reason": null,
+                        "roadmap_nodes": r.roadmap_nodes,
+                        "roadmap_edges": map.edges.len(),
+                        "roadmap_s": roadmap_s,
+                        "path_nodes": r.path_nodes,
+                        "waypoints": r.waypoints,
+                        "samples": r.samples,
+                        "duration_s": r.duration_s,
+                        "min_fov_margin_px": r.min_fov_margin_px,
+                        "query_ms": r.query_ms,
+                        "post_ms": r.post_ms,
+                        "goal_blend_px": r.goal_blend_px,
+                        "goal_residual_m": r.goal_residual_m,
+                        "goal_residual_deg": r.goal_residual_rad.to_degrees(),
+                        "goal_image_error_px": r.goal_image_error_px,
+                        "q_goal_deg": r.q_goal.iter().map(|v| v.to_degrees()).collect::<Vec<_>>(),
+                        "smoothing": r.smoothing,
+                        "path_cost": r.path_cost,
+                        "expanded": r.search.expanded,
+                        "edges_checked": r.search.edges_checked,
+                        "edges_failed": r.search.edges_failed,
+                        "start_links": r.search.start_links,
+                        "goal_links": r.search.goal_links,
+                        "out": args.out.display().to_string(),
+                    })
+                );
+            } else {
+                println!(
+                    "planned: {} path nodes -> {} waypoints ({}), {} samples over {:.2} s, min FOV \
+                     margin {:.1} px, goal blend {:.2} px, query {:.1} ms -> {}",
+                    r.path_nodes,
+                    r.waypoints,
+                    r.smoothing,
+                    r.samples,
+                    r.duration_s,
+                    r.min_fov_margin_px,
+                    r.goal_blend_px,
+                    r.query_ms,
+                    args.out.display()
+                );
+            }
+            Ok(())
+        }
+        Err(e) => {
+            if args.json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "found": false,
+                        "reason": e.to_string(),
+                        "reason_code": e.kind.code(),
+                        "roadmap_nodes": map.len(),
+                        "roadmap_edges": map.edges.len(),
+                        "path_nodes": 0,
+                        "samples": 0,
+                        "duration_s": 0.0,
+                        "min_fov_margin_px": null,
+                        "query_ms": e.query_ms,
+                    })
+                );
+            }
+            Err(anyhow::anyhow!("no plan: {e}"))
+        }
+    }
 }

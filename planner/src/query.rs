@@ -1,0 +1,875 @@
+//! The query (Algorithms 3-5): from the initial and desired images to a constrained path.
+//!
+//! 1. **Goal.** `G = estimate(s*, s_i)` (Eq. 3.1), `H = C^-1 G C`, every decomposition that puts
+//!    the target in front of both cameras, a scaled reconstruction for each, the desired camera
+//!    pose `bT_* = FK(q_init) iT_*` and every IK branch inside the limits ([`Robot::ik_all`]). Each
+//!    (candidate, branch) is scored by what can be checked: its IK residual, the image it predicts
+//!    at the pose it really reaches compared with the measured desired image, and whether it is
+//!    collision-free and passes the view constraints. The valid ones are tried best first: those
+//!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first.
+//! 2. **Connect** `q_init` and `q_goal` to every one of their `neighbors_query` nearest roadmap
+//!    nodes within `range` that the local planner reaches under every constraint (the thesis stops
+//!    at the first; more links give A* more to choose from), and try the direct edge.
+//! 3. **A\*** ([`crate::search`]) with PRMCONSTRAINT evaluated lazily and memoised per edge. A
+//!    roadmap node whose own state fails the view constraints is never entered (memoised per
+//!    node): every edge into it would fail at its last state, and under the view constraints
+//!    that is most of the roadmap.
+//!
+//! ## PRMCONSTRAINT (Algorithm 5), on every configuration of the local path
+//! The local path's IK polyline is recomputed (it is deterministic), and every segment is split
+//! in joint space until no feature moves more than `fov_margin_px / 2` (at least 1 px) between two
+//! checked states; every checked state must pass [`View::check`]: all features inside the image
+//! by `fov_margin_px`, in front of the camera and of the target plane, and no occlusion. The
+//! roadmap's edges were collision-checked at build time; the query's own edges (to `q_init`,
+//! `q_goal`, shortcuts, the smoothed path) are collision-checked here with the same exact scheme.
+//! Between two checked states a feature moves at most the step along a nearly straight line and
+//! the border margin is concave along a straight line, so the margin holds between them up to the
+//! curvature of the image motion over a few pixels.
+
+use crate::local::{LocalFailure, LocalPlanner, LocalStats};
+use crate::post::{self, TimingOptions};
+use crate::roadmap::Roadmap;
+use crate::search::{SearchGraph, Step};
+use crate::view::{View, ViewFailure};
+use model::homography::{self, Reconstruction};
+use model::scenario::PlannerConfig;
+use model::{se3, Intrinsics, Reference, Robot, Scene, Vec5};
+use nalgebra::{Isometry3, Point2, Vector3};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// Goal branches whose predicted image is within this of the best one (px) are equally good.
+pub const GOAL_TIE_PX: f64 = 1.0;
+/// The query's nodes are linked to the roadmap by widening the neighbour search until this many
+/// links pass (or the widest search is done).
+pub const MIN_LINKS: usize = 5;
+/// Deepest bisection of a segment by the feature-motion rule (2^20 states).
+const MAX_VIEW_DEPTH: u32 = 20;
+
+/// What a query needs: pixels only, plus the start configuration and the estimated camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryInput {
+    /// The initial image `s_i` (px), measured at `q_init`.
+    pub s_init: Vec<Point2<f64>>,
+    /// The desired image `s*` (px).
+    pub s_desired: Vec<Point2<f64>>,
+    /// The arm's configuration when `s_init` was taken.
+    pub q_init: Vec5,
+    /// Estimated intrinsics `C^`.
+    pub intrinsics: Intrinsics,
+    /// Estimated desired depth `d^*` (m).
+    pub d_star: f64,
+}
+
+/// Why a query failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FailureKind {
+    /// The images or parameters are unusable.
+    InvalidInput,
+    /// `q_init` itself violates a constraint.
+    StartInvalid,
+    /// No decomposition and IK branch gives a goal the arm reaches under the constraints.
+    GoalUnreachable,
+    /// No roadmap node can be reached from `q_init` under the constraints.
+    StartNotConnectable,
+    /// No roadmap node reaches `q_goal` under the constraints.
+    GoalNotConnectable,
+    /// Start and goal are connected to the roadmap but no path satisfies the constraints.
+    NoPath,
+}
+
+impl FailureKind {
+    /// Short machine-readable code (`--json`'s `reason` starts with it).
+    pub fn code(&self) -> &'static str {
+        match self {
+            FailureKind::InvalidInput => "invalid_input",
+            FailureKind::StartInvalid => "start_invalid",
+            FailureKind::GoalUnreachable => "goal_unreachable",
+            FailureKind::StartNotConnectable => "start_not_connectable",
+            FailureKind::GoalNotConnectable => "goal_not_connectable",
+            FailureKind::NoPath => "no_path",
+        }
+    }
+}
+
+/// A failed query: what and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {message}", kind.code())]
+pub struct PlanError {
+    pub kind: FailureKind,
+    pub message: String,
+    /// Time spent before failing (ms).
+    pub query_ms: f64,
+}
+
+fn fail(kind: FailureKind, message: impl Into<String>) -> PlanError {
+    PlanError {
+        kind,
+        message: message.into(),
+        query_ms: 0.0,
+    }
+}
+
+/// One (homography candidate, IK branch) for the goal.
+#[derive(Debug, Clone)]
+pub struct GoalCandidate {
+    /// Index among the visible homography candidates.
+    pub homography: usize,
+    pub recon: Reconstruction,
+    /// The desired camera pose of the decomposition, in the base frame.
+    pub desired_pose: Isometry3<f64>,
+    /// The configuration IK reaches.
+    pub q: Vec5,
+    pub residual_m: f64,
+    pub residual_rad: f64,
+    /// Largest distance between the image predicted at `q` and the measured desired image (px).
+    pub image_error_px: f64,
+    /// Collision-free and passing the view constraints, or why not.
+    pub status: Result<(), String>,
+}
+
+/// Figures of a successful or failed search.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SearchStats {
+    pub goal_candidates: usize,
+    pub goals_tried: usize,
+    pub start_links: usize,
+    pub goal_links: usize,
+    pub expanded: usize,
+    pub edges_checked: usize,
+    pub edges_failed: usize,
+    pub checked_states: u64,
+}
+
+/// The report of a plan (`vservo plan --json` prints it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanReport {
+    pub roadmap_nodes: usize,
+    /// Nodes of the A* path, start and goal included.
+    pub path_nodes: usize,
+    /// Waypoints after smoothing, start and goal included.
+    pub waypoints: usize,
+    pub samples: usize,
+    pub duration_s: f64,
+    /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).
+    pub min_fov_margin_px: f64,
+    /// Goal selection, connection and A* (Algorithm 3), in ms.
+    pub query_ms: f64,
+    /// Post-processing and the reference, in ms.
+    pub post_ms: f64,
+    pub goal_blend_px: f64,
+    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`).
+    pub smoothing: String,
+    pub path_cost: f64,
+    pub q_goal: Vec5,
+    pub goal_residual_m: f64,
+    pub goal_residual_rad: f64,
+    pub goal_image_error_px: f64,
+    pub search: SearchStats,
+}
+
+/// A plan: the reference file and its report.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub reference: Reference,
+    pub report: PlanReport,
+    /// The certified joint path the reference follows (every vertex is a reference sample).
+    pub path: Vec<Vec5>,
+}
+
+/// The checks of one query: local planner, view model and step rule.
+pub struct Checker<'a> {
+    pub lp: LocalPlanner<'a>,
+    pub view: View,
+    /// Largest feature motion between two checked states (px).
+    pub step_px: f64,
+}
+
+/// Why a query-time local path failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PathFailure {
+    Local(LocalFailure),
+    View(ViewFailure),
+}
+
+impl std::fmt::Display for PathFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PathFailure::Local(l) => l.fmt(f),
+            PathFailure::View(v) => v.fmt(f),
+        }
+    }
+}
+
+fn max_motion(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max)
+}
+
+impl<'a> Checker<'a> {
+    /// The view check of one state.
+    fn state(&self, q: &Vec5, states: &mut u64) -> Result<(Vec<Point2<f64>>, f64), ViewFailure> {
+        *states += 1;
+        let pose = self.lp.robot.fk(q);
+        let (pred, res) = self.view.check(&pose);
+        res?;
+        Ok((pred.px, pred.min_margin))
+    }
+
+    /// PRMCONSTRAINT's view part on a joint polyline (module docs): the smallest margin seen.
+    pub fn view_check(&self, poly: &[Vec5], states: &mut u64) -> Result<f64, ViewFailure> {
+        let Some(first) = poly.first() else {
+            return Ok(f64::INFINITY);
+        };
+        let (mut prev, mut min_margin) = self.state(first, states)?;
+        for w in poly.windows(2) {
+            let (next, m) = self.state(&w[1], states)?;
+            min_margin = min_margin.min(m);
+            let mut stack = vec![(w[0], prev.clone(), w[1], next.clone(), 0u32)];
+            while let Some((qa, pa, qb, pb, depth)) = stack.pop() {
+                if max_motion(&pa, &pb) <= self.step_px {
+                    continue;
+                }
+                if depth >= MAX_VIEW_DEPTH {
+                    return Err(ViewFailure::Unresolved);
+                }
+                let qm = (qa + qb) * 0.5;
+                let (pm, m) = self.state(&qm, states)?;
+                min_margin = min_margin.min(m);
+                stack.push((qm, pm.clone(), qb, pb, depth + 1));
+                stack.push((qa, pa, qm, pm, depth + 1));
+            }
+            prev = next;
+        }
+        Ok(min_margin)
+    }
+
+    /// Every constraint on a new local path from `qa` to `qb`: IK polyline, exact collision
+    /// check, view check. Returns the polyline.
+    pub fn connect(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, PathFailure> {
+        let poly = self.lp.connect(qa, qb, stats).map_err(PathFailure::Local)?;
+        self.view_check(&poly, &mut stats.checked_states)
+            .map_err(PathFailure::View)?;
+        Ok(poly)
+    }
+
+    /// Collision and view checks of an arbitrary joint polyline (a smoothed path).
+    pub fn check_polyline(
+        &self,
+        poly: &[Vec5],
+        stats: &mut LocalStats,
+    ) -> Result<f64, PathFailure> {
+        if poly.iter().any(|q| !self.lp.robot.within_limits(q)) {
+            return Err(PathFailure::Local(LocalFailure::Limits));
+        }
+        self.lp.certify(poly, stats).map_err(PathFailure::Local)?;
+        self.view_check(poly, &mut stats.checked_states)
+            .map_err(PathFailure::View)
+    }
+}
+
+/// Checks a query's input.
+pub fn validate_input(robot: &Robot, input: &QueryInput) -> Result<(), PlanError> {
+    let n = input.s_init.len();
+    if n < 4 || n != input.s_desired.len() {
+        return Err(fail(
+            FailureKind::InvalidInput,
+            format!(
+                "need at least 4 matched features in both images, got {} and {}",
+                n,
+                input.s_desired.len()
+            ),
+        ));
+    }
+    if input
+        .s_init
+        .iter()
+        .chain(&input.s_desired)
+        .any(|p| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        return Err(fail(FailureKind::InvalidInput, "a pixel is not finite"));
+    }
+    let k = &input.intrinsics;
+    if !([k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) && k.fx > 0.0 && k.fy > 0.0) {
+        return Err(fail(
+            FailureKind::InvalidInput,
+            "intrinsics must be finite with fx, fy > 0",
+        ));
+    }
+    if !(input.d_star.is_finite() && input.d_star > 0.0) {
+        return Err(fail(
+            FailureKind::InvalidInput,
+            format!("d* must be positive, got {}", input.d_star),
+        ));
+    }
+    if input.q_init.iter().any(|v| !v.is_finite()) || !robot.within_limits(&input.q_init) {
+        return Err(fail(
+            FailureKind::StartInvalid,
+            "q_init is outside the joint limits",
+        ));
+    }
+    Ok(())
+}
+
+fn homogeneous(k: &Intrinsics, p: &[Point2<f64>]) -> Vec<Vector3<f64>> {
+    p.iter()
+        .map(|p| {
+            let m = k.normalize(p);
+            Vector3::new(m.x, m.y, 1.0)
+        })
+        .collect()
+}
+
+/// Levenberg-Marquardt on the joint angles: the configuration near `q0` (an IK branch of the
+/// decomposed desired pose) whose predicted image (Eq. 3.6) is closest, in the least-squares
+/// sense, to the measured desired image. When the decomposed pose is reachable this is `q0`
+/// itself; when it is not (a 5-DOF arm, wrong intrinsics), the IK's closest pose in SE(3) is in
+/// general not the closest in the image, and this shrinks the goal blend. Stays inside the
+/// joint limits.
+pub fn refine_goal(robot: &Robot, view: &View, q0: &Vec5, s_desired: &[Point2<f64>]) -> Vec5 {
+    let n = s_desired.len();
+    let resid = |q: &Vec5| -> Option<nalgebra::DVector<f64>> {
+        let pred = view.predict(&robot.fk(q));
+        if !pred.min_margin.is_finite() && pred.min_margin < 0.0 {
+            return None;
+        }
+        Some(nalgebra::DVector::from_fn(2 * n, |i, _| {
+            let (p, d) = (&pred.px[i / 2], &s_desired[i / 2]);
+            if i % 2 == 0 {
+                p.x - d.x
+            } else {
+                p.y - d.y
+            }
+        }))
+    };
+    let Some(mut r) = resid(q0) else {
+        return *q0;
+    };
+    let mut q = *q0;
+    let mut cost = r.norm_squared();
+    let mut mu = 1e-3;
+    for _ in 0..30 {
+        if cost < 1e-16 {
+            break;
+        }
+        let mut j = nalgebra::DMatrix::zeros(2 * n, 5);
+        let h = 1e-7;
+        for c in 0..5 {
+            let mut qh = q;
+            qh[c] += h;
+            let Some(rh) = resid(&qh) else {
+                return q;
+            };
+            j.set_column(c, &((rh - &r) / h));
+        }
+        let jt = j.transpose();
+        let a = &jt * &j;
+        let g = &jt * &r;
+        let mut improved = false;
+        for _ in 0..8 {
+            let mut m = a.clone();
+            for d in 0..5 {
+                m[(d, d)] += mu * (1.0 + a[(d, d)]);
+            }
+            let Some(step) = m.lu().solve(&(-&g)) else {
+                break;
+            };
+            let mut qn = q + Vec5::from_fn(|i, _| step[i]);
+            for i in 0..5 {
+                qn[i] = qn[i].clamp(robot.lower[i], robot.upper[i]);
+            }
+            if let Some(rn) = resid(&qn) {
+                let cn = rn.norm_squared();
+                if cn < cost {
+                    q = qn;
+                    r = rn;
+                    cost = cn;
+                    mu = (mu * 0.3).max(1e-12);
+                    improved = true;
+                    break;
+                }
+            }
+            mu *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    q
+}
+
+/// Every (visible homography candidate, IK branch) for the goal, scored (module docs), best
+/// first: valid ones before invalid ones, then by image error.
+pub fn goal_candidates(
+    robot: &Robot,
+    scene: &Scene,
+    image_size: (u32, u32),
+    config: &PlannerConfig,
+    input: &QueryInput,
+) -> Result<Vec<GoalCandidate>, PlanError> {
+    let k = &input.intrinsics;
+    let g = homography::estimate(&input.s_desired, &input.s_init)
+        .map_err(|e| fail(FailureKind::InvalidInput, e.to_string()))?;
+    let h = homography::euclidean(&g, k);
+    let cands = homography::decompose(&h);
+    let vis = homography::visible_candidates(
+        &cands,
+        &homogeneous(k, &input.s_desired),
+        &homogeneous(k, &input.s_init),
+    );
+    if vis.is_empty() {
+        return Err(fail(
+            FailureKind::GoalUnreachable,
+            format!(
+                "none of the {} homography decompositions puts the target in front of both cameras",
+                cands.len()
+            ),
+        ));
+    }
+    let b_t_i = robot.fk(&input.q_init);
+    let mut out = Vec::new();
+    for (hi, cand) in vis.iter().enumerate() {
+        let mut cand = *cand;
+        if cand.is_rotation_only() {
+            // the normal is not observable; any n gives the same H: take the initial optical axis
+            cand.n = cand.r.inverse() * Vector3::z();
+        }
+        let Ok(recon) = Reconstruction::new(&cand, input.d_star, k, &input.s_init) else {
+            continue;
+        };
+        let desired = b_t_i * recon.desired_pose_in_initial(); // bT_* = bT_i iT_*
+        let sols = match robot.ik_all(&desired, Some(robot.dh[0].theta(input.q_init[0]))) {
+            Ok(s) => s,
+            Err(_) => continue,
+        };
+        let view = View::new(
+            &recon,
+            &b_t_i,
+            image_size,
+            config.fov_margin_px,
+            &scene.obstacles,
+            config.geometric_verification,
+        );
+        for s in sols {
+            let q = refine_goal(robot, &view, &s.q, &input.s_desired);
+            let (residual_m, residual_rad) = se3::pose_residual(&robot.fk(&q), &desired);
+            let s = model::IkSolution {
+                q,
+                residual_m,
+                residual_rad,
+            };
+            let pose = robot.fk(&s.q);
+            let (pred, res) = view.check(&pose);
+            let err = max_motion(&pred.px, &input.s_desired);
+            let status = if let Some(c) = scene.first_contact(robot, &s.q) {
+                Err(format!("the arm collides there ({c:?})"))
+            } else {
+                res.map_err(|f| f.to_string())
+            };
+            out.push(GoalCandidate {
+                homography: hi,
+                recon: recon.clone(),
+                desired_pose: desired,
+                q: s.q,
+                residual_m: s.residual_m,
+                residual_rad: s.residual_rad,
+                image_error_px: if err.is_finite() { err } else { f64::INFINITY },
+                status,
+            });
+        }
+    }
+    out.sort_by(|a, b| {
+        a.status
+            .is_err()
+            .cmp(&b.status.is_err())
+            .then(a.image_error_px.total_cmp(&b.image_error_px))
+    });
+    Ok(out)
+}
+
+/// The query planner: a roadmap and the scene it was built for.
+pub struct Planner<'a> {
+    pub robot: &'a Robot,
+    pub scene: &'a Scene,
+    pub roadmap: &'a Roadmap,
+    pub config: &'a PlannerConfig,
+    /// Image size (px), for the view constraints.
+    pub image_size: (u32, u32),
+    pub timing: TimingOptions,
+}
+
+struct Link {
+    node: u32,
+    poly: Vec<Vec5>,
+    cost: f64,
+}
+
+fn summarize(failures: &BTreeMap<String, usize>) -> String {
+    failures
+        .iter()
+        .map(|(k, v)| format!("{v} {k}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl<'a> Planner<'a> {
+    fn checker(&self, recon: &Reconstruction, b_t_i: &Isometry3<f64>) -> Checker<'a> {
+        Checker {
+            lp: LocalPlanner::new(self.robot, self.scene),
+            view: View::new(
+                recon,
+                b_t_i,
+                self.image_size,
+                self.config.fov_margin_px,
+                &self.scene.obstacles,
+                self.config.geometric_verification,
+            ),
+            step_px: (0.5 * self.config.fov_margin_px).max(1.0),
+        }
+    }
+
+    /// Links of `q` to its nearest roadmap nodes; `forward` = from `q` to the node.
+    fn links(
+        &self,
+        checker: &Checker,
+        q: &Vec5,
+        failures: &mut BTreeMap<String, usize>,
+        states: &mut u64,
+    ) -> Vec<Link> {
+        // k nearest within D first (Algorithm 3); with fewer than MIN_LINKS links, up to 5k within 2D,
+        // then 21k within 3D (the thesis lets the query's k and D differ from the build's): under
+        // the view constraints only a few per cent of the roadmap is usable at all
+        let k = self.config.neighbors_query;
+        let mut near: Vec<(usize, f64)> = Vec::new();
+        let mut res: Vec<(usize, Result<Vec<Vec5>, PathFailure>, u64)> = Vec::new();
+        for (widen, reach) in [(1, 1.0), (5, 2.0), (21, 3.0)] {
+            let all = self
+                .roadmap
+                .nearest(q, k * widen, self.config.range * reach);
+            let fresh: Vec<(usize, f64)> = all[near.len().min(all.len())..].to_vec();
+            if fresh.is_empty() {
+                break;
+            }
+            res.extend(
+                fresh
+                    .par_iter()
+                    .map(|&(node, _)| {
+                        let mut st = LocalStats::default();
+                        let r = checker.connect(q, &self.roadmap.nodes[node], &mut st);
+                        (node, r, st.checked_states)
+                    })
+                    .collect::<Vec<_>>(),
+            );
+            near = all;
+            if res.iter().filter(|(_, r, _)| r.is_ok()).count() >= MIN_LINKS {
+                break;
+            }
+        }
+        let pose = self.robot.fk(q);
+        let mut out = Vec::new();
+        for (node, r, s) in res {
+            *states += s;
+            match r {
+                Ok(poly) => out.push(Link {
+                    node: node as u32,
+                    poly,
+                    cost: se3::workspace_distance(
+                        &pose,
+                        &self.roadmap.poses[node],
+                        self.config.w_t,
+                        self.config.w_r,
+                    ),
+                }),
+                Err(e) => *failures.entry(e.to_string()).or_default() += 1,
+            }
+        }
+        if near.is_empty() {
+            *failures
+                .entry(format!(
+                    "(no roadmap node within range {})",
+                    self.config.range
+                ))
+                .or_default() += 1;
+        }
+        out
+    }
+
+    /// Plans a reference for `input` (module docs). `scenario` names the reference.
+    pub fn plan(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
+        let t0 = Instant::now();
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        let with_time = |mut e: PlanError| {
+            e.query_ms = ms(t0);
+            e
+        };
+        validate_input(self.robot, input).map_err(with_time)?;
+        if let Some(c) = self.scene.first_contact(self.robot, &input.q_init) {
+            return Err(with_time(fail(
+                FailureKind::StartInvalid,
+                format!("the arm collides at q_init ({c:?})"),
+            )));
+        }
+        let cands = goal_candidates(self.robot, self.scene, self.image_size, self.config, input)
+            .map_err(with_time)?;
+        let mut stats = SearchStats {
+            goal_candidates: cands.len(),
+            ..SearchStats::default()
+        };
+        let Some(best) = cands.iter().find(|c| c.status.is_ok()) else {
+            let detail = cands
+                .iter()
+                .take(4)
+                .map(|c| {
+                    format!(
+                        "candidate {} at {:.1} mm / {:.2} deg from the decomposed pose, image \
+                         error {:.1} px: {}",
+                        c.homography,
+                        c.residual_m * 1e3,
+                        c.residual_rad.to_degrees(),
+                        c.image_error_px,
+                        c.status.as_ref().err().map_or("ok", |s| s.as_str())
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ");
+            return Err(with_time(fail(
+                FailureKind::GoalUnreachable,
+                if cands.is_empty() {
+                    "no IK branch inside the joint limits reaches the decomposed desired pose"
+                        .to_string()
+                } else {
+                    format!("no IK branch gives a valid goal configuration: {detail}")
+                },
+            )));
+        };
+        let tie = best.image_error_px + GOAL_TIE_PX;
+        let mut tries: Vec<&GoalCandidate> = cands
+            .iter()
+            .filter(|c| c.status.is_ok() && c.image_error_px <= tie)
+            .collect();
+        tries.sort_by(|a, b| {
+            let da = se3::cspace_distance(&a.q, &input.q_init, &self.config.joint_weights.into());
+            let db = se3::cspace_distance(&b.q, &input.q_init, &self.config.joint_weights.into());
+            da.total_cmp(&db)
+        });
+
+        let b_t_i = self.robot.fk(&input.q_init);
+        let mut first_error: Option<PlanError> = None;
+        for goal in tries {
+            stats.goals_tried += 1;
+            let checker = self.checker(&goal.recon, &b_t_i);
+            let mut states = 0u64;
+            // the start state itself
+            if let Err(f) = checker.view_check(&[input.q_init], &mut states) {
+                first_error
+                    .get_or_insert(fail(FailureKind::StartInvalid, format!("at q_init: {f}")));
+                continue;
+            }
+            let mut sf = BTreeMap::new();
+            let start_links = self.links(&checker, &input.q_init, &mut sf, &mut states);
+            let mut gf = BTreeMap::new();
+            let goal_links = self.links(&checker, &goal.q, &mut gf, &mut states);
+            let mut ls = LocalStats::default();
+            let direct = checker.connect(&input.q_init, &goal.q, &mut ls).ok();
+            states += ls.checked_states;
+            stats.start_links = start_links.len();
+            stats.goal_links = goal_links.len();
+            if direct.is_none() {
+                if start_links.is_empty() {
+                    first_error.get_or_insert(fail(
+                        FailureKind::StartNotConnectable,
+                        format!(
+                            "no roadmap node is reachable from q_init under the constraints: {}",
+                            summarize(&sf)
+                        ),
+                    ));
+                    stats.checked_states += states;
+                    continue;
+                }
+                if goal_links.is_empty() {
+                    first_error.get_or_insert(fail(
+                        FailureKind::GoalNotConnectable,
+                        format!(
+                            "no roadmap node reaches q_goal under the constraints: {}",
+                            summarize(&gf)
+                        ),
+                    ));
+                    stats.checked_states += states;
+                    continue;
+                }
+            }
+            let start_pose = b_t_i;
+            let goal_pose = self.robot.fk(&goal.q);
+            let (w_t, w_r) = (self.config.w_t, self.config.w_r);
+            let graph = SearchGraph::new(
+                self.roadmap,
+                start_pose,
+                goal_pose,
+                start_links.iter().map(|l| (l.node, l.cost)).collect(),
+                goal_links.iter().map(|l| (l.node, l.cost)).collect(),
+                direct
+                    .as_ref()
+                    .map(|_| se3::workspace_distance(&start_pose, &goal_pose, w_t, w_r)),
+                w_t,
+                w_r,
+            );
+            let mut memo = vec![0u8; self.roadmap.edges.len()];
+            let mut node_memo = vec![0u8; self.roadmap.len()];
+            let mut node_states = 0u64;
+            let mut node_ok = |i: usize| match node_memo[i] {
+                1 => true,
+                2 => false,
+                _ => {
+                    node_states += 1;
+                    let ok = checker.view.check(&self.roadmap.poses[i]).1.is_ok();
+                    node_memo[i] = if ok { 1 } else { 2 };
+                    ok
+                }
+            };
+            let (mut checked, mut failed) = (0usize, 0usize);
+            let result = graph.astar_filtered(&mut node_ok, &mut |e| match memo[e as usize] {
+                1 => true,
+                2 => false,
+                _ => {
+                    checked += 1;
+                    let [a, b] = self.roadmap.edges[e as usize];
+                    let mut st = LocalStats::default();
+                    let ok = checker
+                        .lp
+                        .ik_path(
+                            &self.roadmap.nodes[a as usize],
+                            &self.roadmap.nodes[b as usize],
+                            &mut st,
+                        )
+                        .ok()
+                        .and_then(|poly| checker.view_check(&poly, &mut states).ok())
+                        .is_some();
+                    if !ok {
+                        failed += 1;
+                    }
+                    memo[e as usize] = if ok { 1 } else { 2 };
+                    ok
+                }
+            });
+            stats.checked_states += node_states;
+            stats.edges_checked += checked;
+            stats.edges_failed += failed;
+            stats.checked_states += states;
+            let Some(found) = result else {
+                first_error.get_or_insert(fail(
+                    FailureKind::NoPath,
+                    format!(
+                        "q_init ({} links) and q_goal ({} links) are on the roadmap but no path \
+                         keeps the target in view, unoccluded and the arm free ({} edges \
+                         checked, {} failed)",
+                        start_links.len(),
+                        goal_links.len(),
+                        checked,
+                        failed
+                    ),
+                ));
+                continue;
+            };
+            stats.expanded = found.expanded;
+            let query_ms = ms(t0);
+
+            // the path's polylines, in travel order
+            let mut polys: Vec<Vec<Vec5>> = Vec::new();
+            for (i, step) in found.steps.iter().enumerate().skip(1) {
+                let from = found.nodes[i - 1];
+                let poly = match *step {
+                    Step::Roadmap(e) => {
+                        let [a, b] = self.roadmap.edges[e as usize];
+                        let mut st = LocalStats::default();
+                        let mut p = checker
+                            .lp
+                            .ik_path(
+                                &self.roadmap.nodes[a as usize],
+                                &self.roadmap.nodes[b as usize],
+                                &mut st,
+                            )
+                            .expect("edge passed its check");
+                        if from == b as usize {
+                            p.reverse();
+                        }
+                        p
+                    }
+                    Step::Start(l) => start_links[l].poly.clone(),
+                    Step::Goal(l) => {
+                        let mut p = goal_links[l].poly.clone();
+                        p.reverse();
+                        p
+                    }
+                    Step::Direct => direct.clone().expect("direct edge passed"),
+                    Step::Begin => unreachable!("only the first step begins"),
+                };
+                polys.push(poly);
+            }
+            let t_post = Instant::now();
+            let out = post::finish(
+                self,
+                &checker,
+                scenario,
+                input,
+                goal,
+                polys,
+                found.cost,
+                found.nodes.len(),
+                stats,
+                query_ms,
+            );
+            return match out {
+                Ok(mut plan) => {
+                    plan.report.post_ms = ms(t_post);
+                    Ok(plan)
+                }
+                Err(e) => Err(with_time(e)),
+            };
+        }
+        Err(with_time(first_error.unwrap_or_else(|| {
+            fail(FailureKind::GoalUnreachable, "no goal candidate to try")
+        })))
+    }
+}
+
+/// A regulation-only reference (classical IBVS): the desired image and its depth ratios from the
+/// best goal candidate's reconstruction (or the first visible decomposition when none is valid).
+pub fn regulation_only_reference(
+    robot: &Robot,
+    scene: &Scene,
+    image_size: (u32, u32),
+    config: &PlannerConfig,
+    scenario: &str,
+    input: &QueryInput,
+) -> Result<Reference, PlanError> {
+    validate_input(robot, input)?;
+    let cands = goal_candidates(robot, scene, image_size, config, input)?;
+    let c = cands.first().ok_or_else(|| {
+        fail(
+            FailureKind::GoalUnreachable,
+            "no IK branch reaches the decomposed desired pose",
+        )
+    })?;
+    let rho: Vec<f64> = c
+        .recon
+        .image_at(&c.recon.desired_pose_in_initial().inverse())
+        .iter()
+        .map(|(_, r)| *r)
+        .collect();
+    Ok(Reference::regulation_only(
+        scenario,
+        &input.intrinsics,
+        input.d_star,
+        input.s_init.iter().map(|p| [p.x, p.y]).collect(),
+        input.s_desired.iter().map(|p| [p.x, p.y]).collect(),
+        rho,
+    ))
+}

@@ -1,0 +1,464 @@
+//! What the camera sees at a pose, as far as the planner can know it: the target's image
+//! transferred from the scaled partial reconstruction (Eq. 3.3-3.6), and the obstacles projected
+//! with the estimated intrinsics (Eq. 3.7-3.9). The target's true geometry is never used.
+//!
+//! ## Transfer
+//! [`View`] holds the reconstructed target points in the base frame, `bM = bT_i iM` with
+//! `bT_i = FK(q_init)` and `iM` from [`Reconstruction::points_initial`]. At a camera pose `bT_k`
+//! the pixel is `C^ (kM / kZ)` with `kM = bT_k^-1 bM` and the depth ratio `rho = kZ / d*`; this is
+//! [`Reconstruction::image_at`] with `kT_i = bT_k^-1 bT_i` (Eq. 3.4 corrected), i.e. Eq. 3.6.
+//!
+//! ## Visibility (Algorithm 5, line 4)
+//! Every feature in front of the camera (`rho > 0`) and inside the image by `fov_margin_px`
+//! ([`model::Camera::border_margin`]); the camera on the visible side of the target plane.
+//!
+//! ## Occlusion (Sec. 3.4)
+//! Each obstacle box is first clipped to the part that can hide the target: in front of the
+//! near plane `Z = Z_NEAR` and on the camera's side of the target plane. Its vertices are the box
+//! corners inside both half-spaces, the box edges' crossings of either plane (inside the other),
+//! and the ends of the planes' common line inside the box. So an obstacle vertex behind the camera
+//! never projects to a mirrored pixel, and a box wholly behind the target plane is empty. The
+//! clipped vertices are projected (Eq. 3.9), their convex hull taken (Andrew's monotone chain, in
+//! place of Qhull), and:
+//! - **Method 1** (default, Sec. 3.4.1): the separating-axis test between that hull and the hull of
+//!   the transferred features, on the edge normals of both; touching counts as occluded.
+//! - **Method 2** (`geometric_verification = true`, Sec. 3.4.2): a feature inside or on the
+//!   obstacle's hull (signed triangle areas, Eq. 3.15) is occluded; the rest of the target may be
+//!   covered. Method 1's overlap test implies method 2's, so the option *relaxes* the check to the
+//!   features.
+//!
+//! Not modelled: the arm occluding its own camera (the camera looks away from the arm).
+
+use model::homography::Reconstruction;
+use model::scene::Obstacle;
+use model::Intrinsics;
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+
+/// Near plane of the occlusion clipping (m, camera frame).
+pub const Z_NEAR: f64 = 1e-3;
+
+/// The 12 edges of a box, as pairs of [`Obstacle::vertices`] indices (differing in one bit).
+const BOX_EDGES: [(usize, usize); 12] = [
+    (0, 1),
+    (2, 3),
+    (4, 5),
+    (6, 7),
+    (0, 2),
+    (1, 3),
+    (4, 6),
+    (5, 7),
+    (0, 4),
+    (1, 5),
+    (2, 6),
+    (3, 7),
+];
+
+/// Why a state fails the view constraints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ViewFailure {
+    /// A feature is behind the camera (or the camera behind the target plane).
+    Behind,
+    /// A feature is outside the image or closer to its border than the margin.
+    OutOfView,
+    /// An obstacle hides the target (index into the scene's obstacles).
+    Occluded(usize),
+    /// The features move too fast to check the path at the required step.
+    Unresolved,
+}
+
+impl std::fmt::Display for ViewFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ViewFailure::Behind => f.write_str("the target is behind the camera"),
+            ViewFailure::OutOfView => f.write_str("a feature leaves the image margin"),
+            ViewFailure::Occluded(i) => write!(f, "obstacle {i} occludes the target"),
+            ViewFailure::Unresolved => f.write_str("the image moves too fast to be checked"),
+        }
+    }
+}
+
+/// The image the planner predicts at one camera pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Predicted {
+    /// Pixels (Eq. 3.6).
+    pub px: Vec<Point2<f64>>,
+    /// Depth ratios `Z / d*` (Eq. 3.3).
+    pub rho: Vec<f64>,
+    /// Smallest distance of a feature inside the image border (px); `-inf` when one is behind.
+    pub min_margin: f64,
+}
+
+/// Clipped box as the projection sees it: obstacle corners and the box's frame.
+#[derive(Debug, Clone)]
+struct Box3 {
+    vertices: [Point3<f64>; 8],
+    pose: Isometry3<f64>,
+    half: Vector3<f64>,
+}
+
+/// The planner's model of the camera's view (module docs).
+#[derive(Debug, Clone)]
+pub struct View {
+    k: Intrinsics,
+    width: f64,
+    height: f64,
+    /// Required margin inside the image (px).
+    pub margin_px: f64,
+    /// Reconstructed target points in the base frame (m, scaled by the d* error).
+    points_b: Vec<Point3<f64>>,
+    /// Target plane in the base frame: `n . X = c`, `n` pointing away from the cameras.
+    plane_n: Vector3<f64>,
+    plane_c: f64,
+    d_star: f64,
+    boxes: Vec<Box3>,
+    geometric_verification: bool,
+}
+
+impl View {
+    /// The view for one reconstruction: `b_t_i` is the initial camera pose `FK(q_init)`.
+    pub fn new(
+        recon: &Reconstruction,
+        b_t_i: &Isometry3<f64>,
+        image_size: (u32, u32),
+        margin_px: f64,
+        obstacles: &[Obstacle],
+        geometric_verification: bool,
+    ) -> View {
+        let points_b = recon.points_initial().iter().map(|p| b_t_i * p).collect();
+        let (n_i, d_i) = recon.plane_initial();
+        let plane_n = b_t_i.rotation * n_i;
+        let plane_c = d_i + plane_n.dot(&b_t_i.translation.vector);
+        View {
+            k: *recon.intrinsics(),
+            width: f64::from(image_size.0),
+            height: f64::from(image_size.1),
+            margin_px,
+            points_b,
+            plane_n,
+            plane_c,
+            d_star: recon.d_star(),
+            boxes: obstacles
+                .iter()
+                .map(|o| Box3 {
+                    vertices: o.vertices(),
+                    pose: o.pose,
+                    half: o.half_extents,
+                })
+                .collect(),
+            geometric_verification,
+        }
+    }
+
+    /// Number of features.
+    pub fn n_features(&self) -> usize {
+        self.points_b.len()
+    }
+
+    fn border_margin(&self, p: &Point2<f64>) -> f64 {
+        p.x.min(self.width - p.x).min(p.y).min(self.height - p.y)
+    }
+
+    /// The predicted image at the camera pose `b_t_k` (module docs).
+    pub fn predict(&self, b_t_k: &Isometry3<f64>) -> Predicted {
+        let inv = b_t_k.inverse();
+        let mut px = Vec::with_capacity(self.points_b.len());
+        let mut rho = Vec::with_capacity(self.points_b.len());
+        let mut min_margin = f64::INFINITY;
+        for p in &self.points_b {
+            let m = inv * p;
+            let pix = self.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
+            if m.z > 0.0 {
+                min_margin = min_margin.min(self.border_margin(&pix));
+            } else {
+                min_margin = f64::NEG_INFINITY;
+            }
+            px.push(pix);
+            rho.push(m.z / self.d_star);
+        }
+        Predicted {
+            px,
+            rho,
+            min_margin,
+        }
+    }
+
+    /// Checks a state: features in view by the margin, camera in front of the target plane, no
+    /// occlusion. Returns the prediction either way.
+    pub fn check(&self, b_t_k: &Isometry3<f64>) -> (Predicted, Result<(), ViewFailure>) {
+        let pred = self.predict(b_t_k);
+        let res = self.check_predicted(b_t_k, &pred);
+        (pred, res)
+    }
+
+    /// [`Self::check`] for an already computed prediction at `b_t_k`.
+    pub fn check_predicted(
+        &self,
+        b_t_k: &Isometry3<f64>,
+        pred: &Predicted,
+    ) -> Result<(), ViewFailure> {
+        if pred.min_margin == f64::NEG_INFINITY {
+            return Err(ViewFailure::Behind);
+        }
+        // the camera centre must be on the cameras' side of the plane: n . t < c
+        let d_k = self.plane_c - self.plane_n.dot(&b_t_k.translation.vector);
+        if !(d_k > 0.0) {
+            return Err(ViewFailure::Behind);
+        }
+        if !(pred.min_margin >= self.margin_px) {
+            return Err(ViewFailure::OutOfView);
+        }
+        if let Some(i) = self.occluder(b_t_k, &pred.px) {
+            return Err(ViewFailure::Occluded(i));
+        }
+        Ok(())
+    }
+
+    /// The first obstacle whose clipped projection meets the target (module docs).
+    pub fn occluder(&self, b_t_k: &Isometry3<f64>, target_px: &[Point2<f64>]) -> Option<usize> {
+        if self.boxes.is_empty() {
+            return None;
+        }
+        let inv = b_t_k.inverse();
+        // target plane in the camera frame: n_k . M = d_k
+        let n_k = inv.rotation * self.plane_n;
+        let d_k = self.plane_c - self.plane_n.dot(&b_t_k.translation.vector);
+        let target = convex_hull(target_px);
+        let mut pts3: Vec<Point3<f64>> = Vec::with_capacity(40);
+        let mut pts2: Vec<Point2<f64>> = Vec::with_capacity(40);
+        for (bi, b) in self.boxes.iter().enumerate() {
+            pts3.clear();
+            clip_box(&inv, b, &n_k, d_k, &mut pts3);
+            if pts3.is_empty() {
+                continue;
+            }
+            pts2.clear();
+            pts2.extend(
+                pts3.iter()
+                    .map(|m| self.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
+            );
+            let hull = convex_hull(&pts2);
+            let hit = if self.geometric_verification {
+                target_px.iter().any(|p| point_in_convex(&hull, p))
+            } else {
+                !separated(&target, &hull)
+            };
+            if hit {
+                return Some(bi);
+            }
+        }
+        None
+    }
+}
+
+/// The vertices (camera frame) of `box ∩ {Z >= Z_NEAR} ∩ {n_k . M <= d_k}`.
+fn clip_box(
+    c_t_b: &Isometry3<f64>,
+    b: &Box3,
+    n_k: &Vector3<f64>,
+    d_k: f64,
+    out: &mut Vec<Point3<f64>>,
+) {
+    let v: [Point3<f64>; 8] = std::array::from_fn(|i| c_t_b * b.vertices[i]);
+    let f1 = |p: &Point3<f64>| p.z - Z_NEAR;
+    let f2 = |p: &Point3<f64>| d_k - n_k.dot(&p.coords);
+    let tol = 1e-12;
+    let mut any_inside = false;
+    let mut any_outside = false;
+    for p in &v {
+        if f1(p) >= 0.0 && f2(p) >= 0.0 {
+            out.push(*p);
+            any_inside = true;
+        } else {
+            any_outside = true;
+        }
+    }
+    if !any_outside {
+        return;
+    }
+    let _ = any_inside;
+    for (a, bb) in BOX_EDGES {
+        let (pa, pb) = (&v[a], &v[bb]);
+        for plane in 0..2 {
+            let (fa, fb) = if plane == 0 {
+                (f1(pa), f1(pb))
+            } else {
+                (f2(pa), f2(pb))
+            };
+            if (fa < 0.0) != (fb < 0.0) {
+                let t = fa / (fa - fb);
+                let x = pa + (pb - pa) * t;
+                let other = if plane == 0 { f2(&x) } else { f1(&x) };
+                if other >= -tol {
+                    out.push(x);
+                }
+            }
+        }
+    }
+    // the common line of the two planes, inside the box
+    let u = Vector3::z().cross(n_k);
+    let nxy2 = n_k.x * n_k.x + n_k.y * n_k.y;
+    if u.norm_squared() > 1e-18 && nxy2 > 1e-18 {
+        let s = (d_k - n_k.z * Z_NEAR) / nxy2;
+        let p0 = Point3::new(n_k.x * s, n_k.y * s, Z_NEAR);
+        // into the box frame: box pose in the camera frame
+        let c_t_o = c_t_b * b.pose;
+        let o_t_c = c_t_o.inverse();
+        let p0l = o_t_c * p0;
+        let ul = o_t_c.rotation * u;
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..3 {
+            let h = b.half[i];
+            if ul[i].abs() < 1e-15 {
+                if p0l[i].abs() > h {
+                    return;
+                }
+            } else {
+                let ta = (-h - p0l[i]) / ul[i];
+                let tb = (h - p0l[i]) / ul[i];
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+        }
+        if t0 <= t1 {
+            out.push(p0 + u * t0);
+            out.push(p0 + u * t1);
+        }
+    }
+}
+
+fn cross(o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>) -> f64 {
+    (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+}
+
+/// Convex hull, counter-clockwise in (x right, y up) terms, without collinear points (Andrew's
+/// monotone chain). 0, 1 or 2 points for degenerate input.
+pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    let mut p: Vec<Point2<f64>> = points.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Point2<f64>>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in iter {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    if hull.len() < 2 {
+        // all collinear: keep the extremes
+        return vec![p[0], p[p.len() - 1]];
+    }
+    hull
+}
+
+/// The separating-axis test (Eq. 3.10-3.14) of two convex polygons given as hulls (any vertex
+/// count >= 1): true when an edge normal of either separates them strictly.
+pub fn separated(a: &[Point2<f64>], b: &[Point2<f64>]) -> bool {
+    if a.is_empty() || b.is_empty() {
+        return true;
+    }
+    let axes = |poly: &[Point2<f64>]| -> Vec<nalgebra::Vector2<f64>> {
+        let n = poly.len();
+        if n < 2 {
+            return Vec::new();
+        }
+        let m = if n == 2 { 1 } else { n };
+        (0..m)
+            .map(|i| {
+                let e = poly[(i + 1) % n] - poly[i];
+                nalgebra::Vector2::new(e.y, -e.x) // (u, v)^perp = (v, -u)
+            })
+            .collect()
+    };
+    let mut all = axes(a);
+    all.extend(axes(b));
+    if a.len() < 2 && b.len() < 2 {
+        return a[0] != b[0];
+    }
+    if a.len() == 2 && b.len() == 2 {
+        // two segments: their directions too
+        all.push(a[1] - a[0]);
+        all.push(b[1] - b[0]);
+    }
+    all.iter().any(|axis| {
+        let (amin, amax) = interval(a, axis);
+        let (bmin, bmax) = interval(b, axis);
+        amin > bmax || amax < bmin // Eq. 3.11
+    })
+}
+
+fn interval(poly: &[Point2<f64>], axis: &nalgebra::Vector2<f64>) -> (f64, f64) {
+    poly.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let d = axis.dot(&p.coords);
+            (lo.min(d), hi.max(d))
+        })
+}
+
+/// Geometric verification (Eq. 3.15): `p` inside or on the convex hull `hull` (from
+/// [`convex_hull`]): every signed triangle area with consecutive hull vertices is `>= 0`.
+pub fn point_in_convex(hull: &[Point2<f64>], p: &Point2<f64>) -> bool {
+    match hull.len() {
+        0 => false,
+        1 => hull[0] == *p,
+        2 => {
+            cross(&hull[0], &hull[1], p).abs() <= 1e-12 * (hull[1] - hull[0]).norm_squared()
+                && (p - hull[0]).dot(&(hull[1] - hull[0])) >= 0.0
+                && (p - hull[1]).dot(&(hull[0] - hull[1])) >= 0.0
+        }
+        n => (0..n).all(|i| cross(&hull[i], &hull[(i + 1) % n], p) >= 0.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sq(x: f64, y: f64, s: f64) -> Vec<Point2<f64>> {
+        convex_hull(&[
+            Point2::new(x, y),
+            Point2::new(x + s, y),
+            Point2::new(x + s, y + s),
+            Point2::new(x, y + s),
+            Point2::new(x + 0.5 * s, y + 0.5 * s),
+        ])
+    }
+
+    #[test]
+    fn hull_and_sat() {
+        let a = sq(0.0, 0.0, 1.0);
+        assert_eq!(a.len(), 4);
+        assert!(!separated(&a, &sq(0.5, 0.5, 1.0)));
+        assert!(separated(&a, &sq(1.5, 0.0, 1.0)));
+        // touching counts as overlapping
+        assert!(!separated(&a, &sq(1.0, 0.0, 1.0)));
+        // diagonal gap: separated only along an edge normal of a rotated square
+        let d = convex_hull(&[
+            Point2::new(1.6, 0.9),
+            Point2::new(2.3, 1.6),
+            Point2::new(1.6, 2.3),
+            Point2::new(0.9, 1.6),
+        ]);
+        assert!(separated(&a, &d));
+        assert!(point_in_convex(&a, &Point2::new(0.3, 0.7)));
+        assert!(!point_in_convex(&a, &Point2::new(1.3, 0.7)));
+        // a segment crossing the square, and one beside it
+        let s = convex_hull(&[Point2::new(-1.0, 0.5), Point2::new(2.0, 0.6)]);
+        assert!(!separated(&a, &s));
+        let s2 = convex_hull(&[Point2::new(-1.0, 1.5), Point2::new(2.0, 1.6)]);
+        assert!(separated(&a, &s2));
+    }
+}
