@@ -103,6 +103,10 @@ pub struct FeatureFrame {
     pub frame: u64,
     /// Capture time on the run clock (s).
     pub capture_s: f64,
+    /// When the daemon last received a feature message, on the run clock (s). Older than the
+    /// staleness bound: the stream is lost (no messages); else an old `capture_s` means a
+    /// frozen camera (stale).
+    pub received_s: f64,
     /// Number of features in the message.
     pub n: usize,
     /// Pixels `[u, v]`.
@@ -116,6 +120,7 @@ impl Default for FeatureFrame {
         FeatureFrame {
             frame: 0,
             capture_s: 0.0,
+            received_s: 0.0,
             n: 0,
             px: [[0.0; 2]; MAX_FEATURES],
             state: [FeatState::Missing; MAX_FEATURES],
@@ -397,6 +402,20 @@ impl Default for Outputs {
     }
 }
 
+/// How strong kinematic control maps the 6-D twist of the law onto the 5 twists the arm can
+/// make.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Projection {
+    /// In the image: the twist `J (I J)^+ (-kappa e + ds*/dt)`, the realisable twist whose image
+    /// motion is nearest the demanded one (least squares in pixels). The default.
+    Image,
+    /// In SE(3), literally: integrate `I^+ (...)` and let IK drop what the arm cannot do (the
+    /// "closest reachable" pose of `Robot::ik_nearest`). Loses stability under calibration error
+    /// on this arm (see the README).
+    Euclidean,
+}
+
 /// The controller's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
@@ -422,6 +441,8 @@ pub struct ControllerConfig {
     pub ik_jump_rad: f64,
     /// Image size (px), for the visibility check of measured features.
     pub image_size_px: [f64; 2],
+    /// Twist projection of strong kinematic control.
+    pub strong_projection: Projection,
 }
 
 impl ControllerConfig {
@@ -437,7 +458,11 @@ impl ControllerConfig {
             max_dt_s: 0.010,
             pinv_threshold: 1e-6,
             ik_jump_rad: 0.2,
-            image_size_px: [f64::from(sc.camera.width_px), f64::from(sc.camera.height_px)],
+            image_size_px: [
+                f64::from(sc.camera.width_px),
+                f64::from(sc.camera.height_px),
+            ],
+            strong_projection: Projection::Image,
         }
     }
 
@@ -540,10 +565,15 @@ impl Controller {
         }
     }
 
+    /// Distance (px) of a pixel inside the image border (negative outside).
+    pub fn border_margin(&self, p: &Point2<f64>) -> f64 {
+        let [w, h] = self.cfg.image_size_px;
+        p.x.min(w - p.x).min(p.y).min(h - p.y)
+    }
+
     /// A new run starting from the measured joints `q_meas`.
     pub fn start(&self, q_meas: [f64; 5]) -> State {
-        let first = if self.cfg.control.law == Law::Classical || self.reference.regulation_only()
-        {
+        let first = if self.cfg.control.law == Law::Classical || self.reference.regulation_only() {
             Mode::Regulating
         } else {
             Mode::Tracking
@@ -591,7 +621,7 @@ impl Controller {
             st.nan_inputs += 1;
             return Err(Fault::NanJointState);
         }
-        if inp.now_s - j.time_s > self.cfg.joint_stale_s {
+        if inp.now_s - j.time_s > self.cfg.joint_stale_s + 1e-6 {
             return Err(Fault::StaleJointState);
         }
         let q = v5(&j.q);
@@ -599,7 +629,13 @@ impl Controller {
             st.lost_features += 1;
             return Err(Fault::LostFeatures);
         };
-        if inp.now_s - f.capture_s > self.cfg.feature_stale_s() || !f.capture_s.is_finite() {
+        // 1 us of tolerance: run-clock seconds are differences of large floats.
+        let bound = self.cfg.feature_stale_s() + 1e-6;
+        if inp.now_s - f.received_s > bound {
+            st.lost_features += 1;
+            return Err(Fault::LostFeatures);
+        }
+        if inp.now_s - f.capture_s > bound || !f.capture_s.is_finite() {
             st.stale_features += 1;
             return Err(Fault::StaleFeatures);
         }
@@ -758,11 +794,20 @@ impl Controller {
             st.mode = Mode::Regulating;
         }
         if tracking {
-            let sp = self.reference.spline.as_ref().expect("tracking has a spline");
+            let sp = self
+                .reference
+                .spline
+                .as_ref()
+                .expect("tracking has a spline");
             let mut val = [0.0; 3 * MAX_FEATURES];
             let mut dval = [0.0; 3 * MAX_FEATURES];
             // s*, Psi at the capture time; ds*/dt now (Eq. 3.30).
-            sp.eval_into_cached((st.t_ref_s - age).max(0.0), &mut st.cursor, &mut val[..3 * n], &mut []);
+            sp.eval_into_cached(
+                (st.t_ref_s - age).max(0.0),
+                &mut st.cursor,
+                &mut val[..3 * n],
+                &mut [],
+            );
             let mut c2 = st.cursor;
             sp.eval_into_cached(st.t_ref_s, &mut c2, &mut [], &mut dval[..3 * n]);
             out.s_star[..2 * n].copy_from_slice(&val[..2 * n]);
@@ -838,7 +883,9 @@ impl Controller {
                         (l, lp)
                     }
                     _ => match cfg.control.interaction {
-                        Interaction::Desired => (self.l_desired.clone(), self.l_desired_pinv.clone()),
+                        Interaction::Desired => {
+                            (self.l_desired.clone(), self.l_desired_pinv.clone())
+                        }
                         Interaction::Current | Interaction::Mean => {
                             let (l, ok) = self.current_interaction(&frame, st);
                             if !ok {
@@ -860,11 +907,47 @@ impl Controller {
                     Kinematics::Strong | Kinematics::ResolvedRate => {
                         // Eq. 3.29 / 2.24: r_dot = I^+ (-kappa e + ds*/dt).
                         let tw = &l_pinv * &demand;
-                        let twist = Twist::from_column_slice(tw.as_slice());
+                        let wanted = Twist::from_column_slice(tw.as_slice());
                         if kin == Kinematics::Strong {
-                            self.strong(&q0, &twist, dt)
+                            let j = self.robot.jacobian_camera(&q0);
+                            let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
+                            // The joint rates of the twist (first order): exact for the image
+                            // projection, J^+ of the twist for the literal one.
+                            let qd = match cfg.strong_projection {
+                                Projection::Euclidean => {
+                                    pinv(&jd, cfg.pinv_threshold)
+                                        * DVector::from_column_slice(wanted.as_slice())
+                                }
+                                // The realisable twist that best makes the demanded image
+                                // motion: J (I J)^+ (-kappa e + ds*/dt).
+                                Projection::Image => {
+                                    pinv(&(&l_mat * &jd), cfg.pinv_threshold) * &demand
+                                }
+                            };
+                            let qd = Vec5::from_column_slice(qd.as_slice());
+                            let mut twist = match cfg.strong_projection {
+                                Projection::Euclidean => wanted,
+                                Projection::Image => j * qd,
+                            };
+                            // Scale the twist to the speed limits before integrating, so IK
+                            // never has to jump (the step is limited again after IK).
+                            let sv = (0..5)
+                                .map(|i| qd[i].abs() / self.robot.max_velocity[i])
+                                .fold(0.0, f64::max);
+                            if sv > 1.0 {
+                                twist /= sv;
+                                out.limited |= limited::VELOCITY;
+                            }
+                            self.strong(&q0, &st.qdot_cmd, &twist, dt).map(|(q, _, _)| {
+                                let realised = if dt > 0.0 {
+                                    se3::log_body(&self.robot.fk(&q0), &self.robot.fk(&q)) / dt
+                                } else {
+                                    Twist::zeros()
+                                };
+                                (q, twist, wanted - realised)
+                            })
                         } else {
-                            self.resolved_rate(&q0, &twist, dt)
+                            self.resolved_rate(&q0, &wanted, dt)
                         }
                     }
                 }
@@ -948,16 +1031,40 @@ impl Controller {
     }
 
     /// Strong kinematic control (Eq. 2.32): integrate on SE(3) from `FK(q0)`, then IK.
-    fn strong(&self, q0: &Vec5, twist: &Twist, dt: f64) -> Result<(Vec5, Twist, Twist), Fault> {
+    fn strong(
+        &self,
+        q0: &Vec5,
+        qdot0: &Vec5,
+        twist: &Twist,
+        dt: f64,
+    ) -> Result<(Vec5, Twist, Twist), Fault> {
         let t0 = self.robot.fk(q0);
         let tb = se3::twist_camera_to_base(&t0, twist); // Eq. 2.25, corrected
         let target = se3::integrate_spatial(&t0, &tb, dt);
-        let ik = self
+        // The branch: the nearest IK answer to the predicted position on the elbow branch of q0.
+        // A switch of elbow branch is only possible through the stretched-elbow singularity,
+        // where both branches meet and the nearest answer flips back and forth with every
+        // perturbation; staying on the branch keeps the command continuous (the arm stays
+        // stretched and the rest is reported as unrealised). Both branches give the same camera
+        // poses, so the image task is unaffected.
+        let seed = q0 + qdot0 * dt;
+        let elbow = |q: &Vec5| self.robot.dh[2].theta(q[2]);
+        let e0 = elbow(q0);
+        let sols = self
             .robot
-            .ik_nearest(&target, q0)
+            .ik_all(&target, Some(self.robot.dh[0].theta(q0[0])))
             .map_err(|_| Fault::IkFailure)?;
+        let ik = sols
+            .iter()
+            .filter(|s| e0.abs() < 1e-9 || elbow(&s.q) * e0 >= 0.0)
+            .min_by(|a, b| {
+                (a.q - seed)
+                    .norm_squared()
+                    .total_cmp(&(b.q - seed).norm_squared())
+            })
+            .ok_or(Fault::IkFailure)?;
         let jump = (ik.q - q0).amax();
-        if !(jump <= self.cfg.ik_jump_rad) {
+        if jump.is_nan() || jump > self.cfg.ik_jump_rad {
             // The nearest branch left the limits; IK jumped to another one.
             return Err(Fault::IkFailure);
         }
@@ -1010,7 +1117,9 @@ impl Controller {
     fn current_interaction(&self, f: &FeatureFrame, st: &mut State) -> (DMatrix<f64>, bool) {
         let n = self.reference.n;
         let k = &self.reference.intrinsics;
-        let cur: Vec<Point2<f64>> = (0..n).map(|j| Point2::new(f.px[j][0], f.px[j][1])).collect();
+        let cur: Vec<Point2<f64>> = (0..n)
+            .map(|j| Point2::new(f.px[j][0], f.px[j][1]))
+            .collect();
         let ok = match estimate_depths(
             k,
             &self.reference.s_desired_px,
@@ -1040,7 +1149,10 @@ pub fn estimate_depths(
     d_star_m: f64,
     normal_desired: &Vector3<f64>,
 ) -> Option<Vec<f64>> {
-    let star: Vec<Point2<f64>> = s_desired_px.iter().map(|p| Point2::new(p[0], p[1])).collect();
+    let star: Vec<Point2<f64>> = s_desired_px
+        .iter()
+        .map(|p| Point2::new(p[0], p[1]))
+        .collect();
     let g = homography::estimate(&star, current_px).ok()?;
     let h = homography::euclidean(&g, k);
     let cands = homography::decompose(&h);

@@ -1,1 +1,4 @@
-fn main() {}
+//! `vservo-daemon`: see `daemon::app` and `vservo-daemon --help`.
+fn main() {
+    std::process::exit(daemon::app::main());
+}

@@ -102,49 +102,96 @@ pub struct CycleRecord {
     pub timing: Option<Timing>,
 }
 
-fn finite<const N: usize>(a: &[f64; N]) -> Option<[f64; N]> {
-    a.iter().all(|v| v.is_finite()).then_some(*a)
+/// Rounds to a multiple of `q` (a power of ten below 1), so JSON prints few digits.
+fn rnd(v: f64, q: f64) -> f64 {
+    let p = 10f64.powi((-q.log10()).round() as i32);
+    (v * p).round() / p
 }
 
-fn fin(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
+fn rnd_n<const N: usize>(a: &[f64; N], q: f64) -> [f64; N] {
+    a.map(|v| rnd(v, q))
 }
+
+fn finite<const N: usize>(a: &[f64; N], q: f64) -> Option<[f64; N]> {
+    a.iter().all(|v| v.is_finite()).then(|| rnd_n(a, q))
+}
+
+fn fin(v: f64, q: f64) -> Option<f64> {
+    v.is_finite().then(|| rnd(v, q))
+}
+
+/// Resolution of the logged pixels (px).
+pub const RES_PX: f64 = 1e-4;
+/// Resolution of logged times (s).
+pub const RES_S: f64 = 1e-9;
+/// Resolution of logged joint angles and speeds (rad, rad/s) and twists (m/s, rad/s).
+pub const RES_RAD: f64 = 1e-9;
+/// Resolution of logged errors (px).
+pub const RES_ERR_PX: f64 = 1e-6;
 
 impl CycleRecord {
-    /// The record of a cycle, from the controller's inputs and outputs.
+    /// The record of a cycle, from the controller's inputs and outputs. Numbers are rounded to
+    /// the resolutions [`RES_PX`] (pixels, px/s), [`RES_ERR_PX`] (errors), [`RES_RAD`] (joints,
+    /// joint speeds, twists) and [`RES_S`] (times), far below what the loop can resolve, so the
+    /// JSON stays short.
     pub fn new(cycle: u64, inp: &Inputs, out: &Outputs, timing: Option<Timing>) -> CycleRecord {
         let n = out.n;
         let f = inp.features.unwrap_or_default();
         let fs: String = (0..n)
-            .map(|j| if j < f.n { f.state[j] } else { FeatState::Missing }.letter())
+            .map(|j| {
+                if j < f.n {
+                    f.state[j]
+                } else {
+                    FeatState::Missing
+                }
+                .letter()
+            })
             .collect();
         let s_px = (0..n)
-            .map(|j| if j < f.n { finite(&f.px[j]) } else { None })
+            .map(|j| {
+                if j < f.n {
+                    finite(&f.px[j], RES_PX)
+                } else {
+                    None
+                }
+            })
             .collect();
-        let pair = |a: &[f64], j: usize| [a[2 * j], a[2 * j + 1]];
+        let pair = |a: &[f64], j: usize| [rnd(a[2 * j], RES_PX), rnd(a[2 * j + 1], RES_PX)];
         let usable = out.error_norm_px.is_finite();
         CycleRecord {
             cycle,
             tick: inp.plant.tick,
-            t_s: out.t_run_s,
-            t_ref_s: out.t_ref_s,
-            dt_s: out.dt_meas_s,
+            t_s: rnd(out.t_run_s, RES_S),
+            t_ref_s: rnd(out.t_ref_s, RES_S),
+            dt_s: rnd(out.dt_meas_s, RES_S),
             mode: out.mode,
             fault: out.fault,
             law: out.law,
             frame: f.frame,
-            age_s: if inp.features.is_some() { (inp.now_s - f.capture_s).max(0.0) } else { 0.0 },
+            age_s: if inp.features.is_some() {
+                rnd((inp.now_s - f.capture_s).max(0.0), RES_S)
+            } else {
+                0.0
+            },
             fs,
             s_px,
             s_star_px: (0..n).map(|j| pair(&out.s_star, j)).collect(),
             s_star_dot_px_s: (0..n).map(|j| pair(&out.s_star_dot, j)).collect(),
-            err_max_px: if usable { fin(out.max_error_px) } else { None },
-            err_norm_px: if usable { fin(out.error_norm_px) } else { None },
-            twist: out.twist,
-            twist_unrealised: out.twist_unrealised,
-            q: inp.joints.and_then(|j| finite(&j.q)),
-            q_cmd: out.command.q,
-            qdot_cmd: out.command.qdot,
+            err_max_px: if usable {
+                fin(out.max_error_px, RES_ERR_PX)
+            } else {
+                None
+            },
+            err_norm_px: if usable {
+                fin(out.error_norm_px, RES_ERR_PX)
+            } else {
+                None
+            },
+            twist: rnd_n(&out.twist, RES_RAD),
+            twist_unrealised: rnd_n(&out.twist_unrealised, RES_RAD),
+            q: inp.joints.and_then(|j| finite(&j.q, RES_RAD)),
+            q_cmd: rnd_n(&out.command.q, RES_RAD),
+            qdot_cmd: rnd_n(&out.command.qdot, RES_RAD),
             cmd: out.command.mode,
             limited: out.limited,
             plant_state: inp.plant.state,

@@ -52,6 +52,8 @@ pub struct RunReference {
     pub normal_desired: Vector3<f64>,
     /// The file form, when the reference came from a file or was converted to one.
     pub file: model::Reference,
+    /// `file` as compact JSON, made once (the log attaches it to every file).
+    pub json: std::sync::Arc<str>,
 }
 
 impl RunReference {
@@ -64,11 +66,7 @@ impl RunReference {
         } else {
             Some(r.spline().map_err(|e| RunReferenceError(e.to_string()))?)
         };
-        Self::build(
-            wire.header.reference_id,
-            r.clone(),
-            spline,
-        )
+        Self::build(wire.header.reference_id, r.clone(), spline)
     }
 
     /// From the shared-memory form (already copied out and validated by ipc-schema).
@@ -76,7 +74,8 @@ impl RunReference {
         w.validate().map_err(|e| RunReferenceError(e.to_string()))?;
         let h = &w.header;
         let n = w.n_features();
-        let px = |a: &[f64]| -> Vec<[f64; 2]> { (0..n).map(|j| [a[2 * j], a[2 * j + 1]]).collect() };
+        let px =
+            |a: &[f64]| -> Vec<[f64; 2]> { (0..n).map(|j| [a[2 * j], a[2 * j + 1]]).collect() };
         let regulation_only = w.is_regulation_only();
         let spline = if regulation_only || w.segments.is_empty() {
             None
@@ -138,13 +137,17 @@ impl RunReference {
         }
         if let Some(sp) = &spline {
             if sp.dim() != 3 * n {
-                return rerr(format!("spline has {} components, expected {}", sp.dim(), 3 * n));
+                return rerr(format!(
+                    "spline has {} components, expected {}",
+                    sp.dim(),
+                    3 * n
+                ));
             }
             if sp.t_start().abs() > 1e-9 {
                 return rerr("the spline must start at t = 0");
             }
         }
-        if file.rho_desired.iter().any(|r| !(*r > 0.0)) {
+        if file.rho_desired.iter().any(|r| r.is_nan() || *r <= 0.0) {
             return rerr("rho_desired must be positive (points in front of the camera)");
         }
         let k = file.intrinsics();
@@ -172,6 +175,9 @@ impl RunReference {
             spline,
             duration_s,
             normal_desired,
+            json: serde_json::to_string(&file)
+                .map_err(|e| RunReferenceError(e.to_string()))?
+                .into(),
             file,
         })
     }
@@ -195,7 +201,7 @@ fn plane_normal_towards_plane(pts: &[Point3<f64>]) -> Option<Vector3<f64>> {
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))?;
     let mut n = Vector3::new(vt[(imin, 0)], vt[(imin, 1)], vt[(imin, 2)]);
-    if !(n.norm() > 0.0) {
+    if n.norm().is_nan() || n.norm() <= 0.0 {
         return None;
     }
     if n.dot(&c) < 0.0 {
@@ -210,7 +216,10 @@ fn plane_normal_towards_plane(pts: &[Point3<f64>]) -> Option<Vector3<f64>> {
 pub fn to_wire(r: &model::Reference) -> Result<OwnedReference, RunReferenceError> {
     let n = r.n_features();
     if n == 0 || n > ipc_schema::MAX_FEATURES {
-        return rerr(format!("{n} features, at most {}", ipc_schema::MAX_FEATURES));
+        return rerr(format!(
+            "{n} features, at most {}",
+            ipc_schema::MAX_FEATURES
+        ));
     }
     let mut h = ReferenceHeader {
         n_features: n as u32,

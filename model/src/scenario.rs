@@ -131,7 +131,9 @@ pub struct PlannerConfig {
     pub max_speed_m_s: f64,
     pub max_rot_speed_deg_s: f64,
     pub seed: u64,
-    /// Check occlusion with the geometric verification (Sec. 3.4.2) as well as the SAT.
+    /// Check occlusion with the geometric verification of Sec. 3.4.2 (is a target feature inside
+    /// an obstacle's projected hull?) instead of the separating-axis test of Sec. 3.4.1 (do the
+    /// hulls overlap?); the SAT is the stricter of the two.
     pub geometric_verification: bool,
 }
 

@@ -3,7 +3,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod export;
+mod inspect;
 mod kin;
+mod logfile;
 mod plan;
 mod roadmap;
 
@@ -30,6 +33,10 @@ enum Command {
     Roadmap(roadmap::Args),
     /// Plan a reference (s*(t), Psi(t)) for a scenario.
     Plan(plan::Args),
+    /// Summarise a run from its MCAP log alone (recomputed from the per-cycle records).
+    Inspect(inspect::Args),
+    /// Export a run's MCAP log as CSV files (cycles, poses, events) with its attachments.
+    Export(export::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -38,6 +45,8 @@ fn main() -> std::process::ExitCode {
         Command::Kin(a) => kin::run(a),
         Command::Roadmap(a) => roadmap::run(a),
         Command::Plan(a) => plan::run(a),
+        Command::Inspect(a) => inspect::run(a),
+        Command::Export(a) => export::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,65 @@
+//! Controller update time over a closed-loop run (dev tool):
+//! `cargo run -p daemon --example bench_update`.
+#[path = "../tests/support/sim.rs"]
+mod sim;
+
+use daemon::testkit::{joint_line_reference, regulation_reference, PlantModel};
+use daemon::{Controller, ControllerConfig, RunReference};
+use model::scenario::{Interaction, Kinematics, Law};
+use model::Scenario;
+use std::time::Instant;
+
+fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
+    let ctrl = Controller::new(
+        ControllerConfig::from_scenario(sc),
+        sc.robot.clone(),
+        RunReference::from_model(r).unwrap(),
+    );
+    let mut plant = sim::SimPlant::new(sc, vec![]);
+    let mut inp = plant.observe();
+    let mut st = ctrl.start(inp.joints.unwrap().q);
+    let mut t = Vec::with_capacity(10_000);
+    for _ in 0..10_000 {
+        let t0 = Instant::now();
+        let out = ctrl.update(&inp, &mut st);
+        t.push(t0.elapsed().as_nanos() as u64);
+        plant.apply(&out.command);
+        inp = plant.observe();
+    }
+    t.sort_unstable();
+    let q = |p: f64| t[((p * t.len() as f64) as usize).min(t.len() - 1)] as f64 / 1e3;
+    println!(
+        "{name:40} p50 {:6.1} us  p99 {:6.1} us  max {:7.1} us  (final mode {:?})",
+        q(0.5),
+        q(0.99),
+        *t.last().unwrap() as f64 / 1e3,
+        st.mode
+    );
+}
+
+fn main() {
+    let mut sc = Scenario::resolve("thesis-visibility").unwrap();
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .unwrap()
+        .q;
+    sc.control.gain = 100.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    for kin in [
+        Kinematics::Strong,
+        Kinematics::ResolvedRate,
+        Kinematics::JointSpace,
+    ] {
+        let mut s = sc.clone();
+        s.control.kinematics = kin;
+        bench(&format!("tracking + terminal, {kin:?}"), &s, &r);
+    }
+    let mut s = sc.clone();
+    s.control.law = Law::Classical;
+    s.control.interaction = Interaction::Mean;
+    s.control.gain = 1.0;
+    let goal = s.q_goal;
+    let rr = regulation_reference(&s, &goal).unwrap();
+    bench("classical, mean (homography depths), Strong", &s, &rr);
+}

@@ -1,0 +1,17 @@
+//! Writes the test reference of a scenario (joint line to the goal branch nearest q_init) as
+//! JSON: `cargo run -p daemon --example make_reference -- SCENARIO OUT.json [intrinsics_error]`.
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let mut sc = model::Scenario::resolve(&a[1]).expect("scenario");
+    if let Some(e) = a.get(3) {
+        sc.estimated_intrinsics = sc.camera.intrinsics.scaled(e.parse().unwrap());
+    }
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .unwrap()
+        .q;
+    let r = daemon::testkit::joint_line_reference(&sc, 0.0).expect("reference");
+    std::fs::write(&a[2], r.to_json()).unwrap();
+    eprintln!("{} s", r.duration_s);
+}

@@ -1,0 +1,1042 @@
+//! The `vservo-daemon` process: iceoryx2 ports, the realtime and lockstep loops, the control
+//! service, signals, sd_notify and the log. `main.rs` only calls [`main`].
+
+use crate::controller::{Controller, ControllerConfig, Fault, Mode, State};
+use crate::log::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
+use crate::record::{CycleRecord, EventRecord, PoseInFrame, Timing, POSE_EVERY};
+use crate::reference::RunReference;
+use crate::rt::{self, LoopSummary, Ticker};
+use crate::wire::{self, Latch};
+use anyhow::Context;
+use clap::Parser;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use ipc_schema::clock::monotonic_ns;
+use ipc_schema::conn::{Pub, Sub, Svc};
+use ipc_schema::{
+    plant_flags, service, CameraFeatures, ControlError, ControlKind, ControlRequest,
+    ControlResponse, ControlServer, ControllerState, ControllerStatus, Header, Ipc, JointCommand,
+    JointState, OwnedReference, PlantStatus, Prefix, ReferenceSegment,
+};
+use model::Scenario;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Who drives time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// The daemon's own 1 kHz loop on absolute deadlines.
+    Realtime,
+    /// One cycle per plant tick (the daemon answers each tick; reproducible).
+    Lockstep,
+}
+
+/// The vservo control daemon: tracks the planned image trajectory at 1 kHz, drives the arm
+/// through iceoryx2 and records every cycle in an MCAP log.
+///
+/// It subscribes to <prefix>/plant/{joint_state,features,status}, publishes
+/// <prefix>/daemon/{command,status} and serves <prefix>/daemon/control (load a reference, start,
+/// stop, status, clear a fault). SIGTERM/SIGINT hold the arm, finish the log and exit 0; SIGHUP
+/// re-reads the scenario file and --reference for the next run.
+#[derive(Debug, Clone, Parser)]
+#[command(name = "vservo-daemon", version)]
+pub struct Args {
+    /// Scenario: a TOML file or a built-in name (robot, camera, [control] parameters).
+    #[arg(long, default_value = "thesis-visibility", value_name = "FILE|NAME")]
+    pub scenario: String,
+    /// Prefix of every service name [env: VSERVO_PREFIX; default: vservo].
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Who drives time.
+    #[arg(long, value_enum, default_value_t = Clock::Realtime)]
+    pub clock: Clock,
+    /// Load this reference file (JSON) at start (SIGHUP re-reads it).
+    #[arg(long, value_name = "FILE")]
+    pub reference: Option<PathBuf>,
+    /// Start a run as soon as a reference is loaded and the plant's joint state arrived.
+    #[arg(long)]
+    pub start: bool,
+    /// Exit when the run ends: converged for --settle-s (exit 0), or a fault that does not clear
+    /// by itself held for --settle-s, or a timeout (exit 2).
+    #[arg(long)]
+    pub exit_after_run: bool,
+    /// How long a run stays converged (or in a lasting fault) before --exit-after-run ends it.
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    pub settle_s: f64,
+    /// Directory of the MCAP logs (one file per run, `<run_id>_NNN.mcap`).
+    #[arg(long, value_name = "DIR", default_value = "vservo-logs")]
+    pub log_dir: PathBuf,
+    /// Do not log.
+    #[arg(long)]
+    pub no_log: bool,
+    /// Size cap of one log file (MiB); a full file is finished and the run goes on in a new one.
+    #[arg(long, value_name = "MIB", default_value_t = 512)]
+    pub log_max_mib: u64,
+    /// Interval at which the log's chunk is finished and flushed (ms, at most 1000).
+    #[arg(long, value_name = "MS", default_value_t = 500)]
+    pub log_flush_ms: u64,
+    /// Capacity of the channel to the log writer (records).
+    #[arg(long, value_name = "N", default_value_t = 8192)]
+    pub log_capacity: usize,
+    /// Run identifier (file-name stem of the log); default `<scenario>-<unix s>-<pid>-<run>`.
+    #[arg(long, value_name = "ID")]
+    pub run_id: Option<String>,
+    /// SCHED_FIFO priority of the loop thread in realtime (0 = do not ask).
+    #[arg(long, value_name = "PRIO", default_value_t = 50)]
+    pub rt_priority: i32,
+    /// Pin the loop thread to this CPU.
+    #[arg(long, value_name = "CPU")]
+    pub cpu: Option<usize>,
+    /// Do not lock memory (mlockall).
+    #[arg(long)]
+    pub no_mlock: bool,
+    /// Measure a bare 1 kHz absolute-deadline loop for this many seconds, print its lateness as
+    /// JSON and exit (the machine's lateness, beside the daemon's).
+    #[arg(long, value_name = "S")]
+    pub bench_loop: Option<f64>,
+    /// Write the timing and log statistics as JSON to this file at exit.
+    #[arg(long, value_name = "FILE")]
+    pub stats_json: Option<PathBuf>,
+    /// Exit after this many seconds (for benchmarks).
+    #[arg(long, value_name = "S")]
+    pub duration_s: Option<f64>,
+}
+
+/// Entry point; returns the exit code.
+pub fn main() -> i32 {
+    let args = Args::parse();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("VSERVO_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+    if let Some(s) = args.bench_loop {
+        let _ = rt_setup(&args);
+        let sum = rt::bench_loop(1000.0, s);
+        println!("{}", serde_json::to_string_pretty(&sum).unwrap_or_default());
+        return 0;
+    }
+    match run(args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("vservo-daemon: {e:#}");
+            1
+        }
+    }
+}
+
+fn rt_setup(args: &Args) -> rt::RtReport {
+    let prio = (args.rt_priority > 0).then_some(args.rt_priority);
+    let r = rt::setup(prio, args.cpu, !args.no_mlock);
+    for (what, res) in [
+        ("mlockall", &r.mlockall),
+        ("SCHED_FIFO", &r.sched_fifo),
+        ("CPU affinity", &r.affinity),
+    ] {
+        match res {
+            Ok(()) => tracing::info!("{what}: on"),
+            Err(e) if e == "not asked" => {}
+            Err(e) => tracing::warn!("{what} not permitted ({e}); running without it"),
+        }
+    }
+    r
+}
+
+/// sd_notify, when NOTIFY_SOCKET is set.
+struct Notify {
+    enabled: bool,
+    watchdog_ns: Option<u64>,
+    last_watchdog: u64,
+    last_status: u64,
+}
+
+impl Notify {
+    fn new() -> Notify {
+        let enabled = std::env::var_os("NOTIFY_SOCKET").is_some();
+        // sd_watchdog_enabled(3): WATCHDOG_USEC, and WATCHDOG_PID when set must be ours (the
+        // sd-notify crate also requires WATCHDOG_PID to be set)
+        let usec = std::env::var("WATCHDOG_USEC")
+            .ok()
+            .and_then(|s| s.parse::<u64>().ok())
+            .filter(|&u| u > 0);
+        let pid_ok = std::env::var("WATCHDOG_PID")
+            .ok()
+            .is_none_or(|p| p.parse::<u32>().ok() == Some(std::process::id()));
+        let watchdog_ns = usec.filter(|_| enabled && pid_ok).map(|u| u * 1000);
+        Notify {
+            enabled,
+            watchdog_ns,
+            last_watchdog: 0,
+            last_status: 0,
+        }
+    }
+
+    fn send(&self, s: &[sd_notify::NotifyState]) {
+        if self.enabled {
+            if let Err(e) = sd_notify::notify(false, s) {
+                tracing::warn!("sd_notify: {e}");
+            }
+        }
+    }
+
+    /// WATCHDOG at half the watchdog interval, STATUS every second.
+    fn tick(&mut self, now: u64, status: impl FnOnce() -> String) {
+        if !self.enabled {
+            return;
+        }
+        if let Some(wd) = self.watchdog_ns {
+            if now >= self.last_watchdog + wd / 2 {
+                self.send(&[sd_notify::NotifyState::Watchdog]);
+                self.last_watchdog = now;
+            }
+        }
+        if now >= self.last_status + 1_000_000_000 {
+            let s = status();
+            self.send(&[sd_notify::NotifyState::Status(&s)]);
+            self.last_status = now;
+        }
+    }
+}
+
+/// The complete data of one plant tick (lockstep).
+struct Tick {
+    js: JointState,
+    features: Option<CameraFeatures>,
+    status: PlantStatus,
+}
+
+struct Ports {
+    js: Sub<JointState>,
+    feat: Sub<CameraFeatures>,
+    status: Sub<PlantStatus>,
+    cmd: Pub<JointCommand>,
+    ctl_status: Pub<ControllerStatus>,
+    tick_out: Notifier<Svc>,
+    tick_in: Listener<Svc>,
+    server: Option<ControlServer>,
+}
+
+struct Run {
+    ctrl: Controller,
+    st: State,
+    log: Option<LogWriter>,
+    cycle: u64,
+    id: String,
+    last_mode: Mode,
+    last_fault: Option<Fault>,
+    /// Cycles the run has been converged or in a lasting fault.
+    ending_for: u64,
+}
+
+/// Statistics written at exit.
+#[derive(Debug, Clone, Serialize, Default)]
+struct ExitStats {
+    clock: Option<Clock>,
+    cycles: u64,
+    runs: u64,
+    outcome: Option<String>,
+    loop_timing: Option<LoopSummary>,
+    log_files: Vec<PathBuf>,
+    log_cycles: u64,
+    log_file_bytes: u64,
+    log_bytes_per_cycle: f64,
+    log_dropped: u64,
+    log_writer_cpu_s: f64,
+    log_writer_cpu_percent: f64,
+    run_wall_s: f64,
+}
+
+struct App {
+    args: Args,
+    scenario: Scenario,
+    staged_scenario: Option<Scenario>,
+    ipc: Ipc,
+    ports: Ports,
+    latch: Latch,
+    reference: Option<RunReference>,
+    staged_reference: Option<RunReference>,
+    run: Option<Run>,
+    idle: ControllerState,
+    runs: u64,
+    cycles: u64,
+    cmd_seq: u64,
+    status_seq: u64,
+    epoch_ns: u64,
+    last_answered: Option<u64>,
+    last_features: Option<CameraFeatures>,
+    last_status: Option<PlantStatus>,
+    deadline_misses: u64,
+    max_late_ns: u64,
+    last_compute_ns: u64,
+    notify: Notify,
+    exit: Option<i32>,
+    stats: ExitStats,
+    run_start_mono: u64,
+}
+
+fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the reference {}", path.display()))?;
+    let r = model::Reference::from_json(&text).with_context(|| path.display().to_string())?;
+    RunReference::from_model(&r).with_context(|| path.display().to_string())
+}
+
+fn check_reference(sc: &Scenario, r: &RunReference) -> Result<(), String> {
+    if r.n != sc.target_corners_m.len() {
+        return Err(format!(
+            "the reference has {} features, the scenario's target {} corners",
+            r.n,
+            sc.target_corners_m.len()
+        ));
+    }
+    if !r.scenario.is_empty() && r.scenario != sc.name {
+        return Err(format!(
+            "the reference is for scenario \"{}\", the daemon runs \"{}\"",
+            r.scenario, sc.name
+        ));
+    }
+    Ok(())
+}
+
+fn run(args: Args) -> anyhow::Result<i32> {
+    let term = Arc::new(AtomicBool::new(false));
+    let hup = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, term.clone())?;
+    }
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, hup.clone())?;
+
+    let scenario = Scenario::resolve(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let prefix = Prefix::resolve(args.prefix.as_deref())?;
+    Ipc::init_logging();
+    let ipc = Ipc::builder(&prefix, "vservo-daemon").create()?;
+    let ports = Ports {
+        js: ipc.subscriber()?,
+        feat: ipc.subscriber()?,
+        status: ipc.subscriber()?,
+        cmd: ipc.publisher()?,
+        ctl_status: ipc.publisher()?,
+        tick_out: ipc.notifier(service::DAEMON_TICK)?,
+        tick_in: ipc.listener(service::PLANT_TICK)?,
+        server: Some(ipc.control_server()?),
+    };
+    let reference = match &args.reference {
+        Some(p) => {
+            let r = load_reference_file(p)?;
+            check_reference(&scenario, &r).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            Some(r)
+        }
+        None => None,
+    };
+    let idle = if reference.is_some() {
+        ControllerState::Ready
+    } else {
+        ControllerState::Idle
+    };
+    let mut app = App {
+        args: args.clone(),
+        scenario,
+        staged_scenario: None,
+        ipc,
+        ports,
+        latch: Latch::default(),
+        reference,
+        staged_reference: None,
+        run: None,
+        idle,
+        runs: 0,
+        cycles: 0,
+        cmd_seq: 0,
+        status_seq: 0,
+        epoch_ns: 0,
+        last_answered: None,
+        last_features: None,
+        last_status: None,
+        deadline_misses: 0,
+        max_late_ns: 0,
+        last_compute_ns: 0,
+        notify: Notify::new(),
+        exit: None,
+        stats: ExitStats {
+            clock: Some(args.clock),
+            ..ExitStats::default()
+        },
+        run_start_mono: 0,
+    };
+    tracing::info!(
+        "vservo-daemon on prefix {} ({:?}), scenario {}",
+        app.ipc.prefix(),
+        args.clock,
+        app.scenario.name
+    );
+    let until = args.duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+    app.notify.send(&[
+        sd_notify::NotifyState::Ready,
+        sd_notify::NotifyState::Status("ready"),
+    ]);
+    let result = match args.clock {
+        Clock::Realtime => app.realtime(&term, &hup, until),
+        Clock::Lockstep => app.lockstep(&term, &hup, until),
+    };
+    app.notify.send(&[sd_notify::NotifyState::Stopping]);
+    // Hold the arm and finish the log, whatever happened.
+    app.end_run("exit");
+    app.publish_hold();
+    app.publish_status();
+    if let Some(p) = &app.args.stats_json {
+        let text = serde_json::to_string_pretty(&app.stats).unwrap_or_default();
+        if let Err(e) = std::fs::write(p, text) {
+            tracing::warn!("cannot write {}: {e}", p.display());
+        }
+    }
+    tracing::info!(
+        "exit: {} cycles, {} runs, log {} records, {:.1} B/cycle, {} dropped",
+        app.stats.cycles,
+        app.stats.runs,
+        app.stats.log_cycles,
+        app.stats.log_bytes_per_cycle,
+        app.stats.log_dropped
+    );
+    result?;
+    Ok(app.exit.unwrap_or(0))
+}
+
+impl App {
+    fn mode(&self) -> ControllerState {
+        match &self.run {
+            Some(r) => r.st.mode.state(),
+            None => self.idle,
+        }
+    }
+
+    fn status_msg(&self) -> ControllerStatus {
+        let mut s = ControllerStatus {
+            header: Header::new(
+                self.status_seq,
+                self.latch.joints.map_or(0, |j| j.header.tick),
+                monotonic_ns(),
+            ),
+            reference_id: self.reference.as_ref().map_or(0, |r| r.id),
+            runs: self.runs,
+            cycles: self.cycles,
+            deadline_misses: self.deadline_misses,
+            log_dropped: self
+                .run
+                .as_ref()
+                .and_then(|r| r.log.as_ref())
+                .map_or(0, |l| l.dropped()),
+            last_compute_ns: self.last_compute_ns,
+            max_lateness_ns: self.max_late_ns,
+            ..ControllerStatus::default()
+        };
+        match &self.run {
+            Some(r) => wire::fill_status(&mut s, r.st.mode, Some(&r.st), None),
+            None => s.state = self.idle.as_u32(),
+        }
+        if let Some(r) = &self.run {
+            s.reference_id = r.ctrl.reference.id;
+        }
+        s
+    }
+
+    fn publish_status(&mut self) {
+        let s = self.status_msg();
+        self.status_seq += 1;
+        if let Err(e) = self.ports.ctl_status.send_copy(s) {
+            tracing::warn!("publish status: {e:?}");
+        }
+    }
+
+    fn publish_cmd(&mut self, m: JointCommand) {
+        self.cmd_seq += 1;
+        let mut m = m;
+        m.header.sent_ns = monotonic_ns();
+        if let Err(e) = self.ports.cmd.send_copy(m) {
+            tracing::warn!("publish command: {e:?}");
+        }
+        if self.args.clock == Clock::Lockstep {
+            let _ = self.ports.tick_out.notify();
+        }
+    }
+
+    fn publish_hold(&mut self) {
+        let tick = self.latch.joints.map_or(0, |j| j.header.tick);
+        let m = wire::hold_to_wire(self.cmd_seq, tick, monotonic_ns());
+        self.publish_cmd(m);
+    }
+
+    /// Realtime: drains every subscriber, keeping the latest of each.
+    fn drain(&mut self, now_ns: u64) {
+        let mut js = None;
+        let mut feat = None;
+        let mut status = None;
+        while let Ok(Some(s)) = self.ports.js.receive() {
+            js = Some(*s);
+        }
+        while let Ok(Some(s)) = self.ports.feat.receive() {
+            feat = Some(*s);
+        }
+        while let Ok(Some(s)) = self.ports.status.receive() {
+            status = Some(*s);
+        }
+        self.latch
+            .update(now_ns, js.as_ref(), feat.as_ref(), status.as_ref());
+    }
+
+    /// Lockstep: the next complete tick not answered yet, or `None` after `timeout`.
+    fn wait_tick(&mut self, timeout: Duration) -> Option<Tick> {
+        let start = monotonic_ns();
+        loop {
+            let _ = self.ports.tick_in.try_wait(|_| {});
+            while let Ok(Some(s)) = self.ports.js.receive() {
+                let js = *s;
+                drop(s);
+                let tick = js.header.tick;
+                let restart = tick == 0 && self.last_answered.is_some_and(|t| t > 0);
+                if !(restart || self.last_answered.is_none_or(|t| tick > t)) {
+                    continue; // a repeat of a tick already answered
+                }
+                while let Ok(Some(f)) = self.ports.feat.receive() {
+                    self.last_features = Some(*f);
+                }
+                while let Ok(Some(f)) = self.ports.status.receive() {
+                    self.last_status = Some(*f);
+                }
+                let features = self.last_features.filter(|f| f.header.tick == tick);
+                let status = self.last_status.filter(|f| f.header.tick == tick);
+                let no_features = js.flags & plant_flags::NO_FEATURES != 0;
+                let Some(status) = status else { continue };
+                if features.is_none() && !no_features {
+                    continue; // joined mid-tick: wait for the repeat
+                }
+                if restart {
+                    tracing::warn!(
+                        "the plant restarted (tick 0 after tick {:?})",
+                        self.last_answered
+                    );
+                    self.last_answered = None;
+                }
+                return Some(Tick {
+                    js,
+                    features,
+                    status,
+                });
+            }
+            let elapsed = monotonic_ns() - start;
+            let left = (timeout.as_nanos() as u64).saturating_sub(elapsed);
+            if left == 0 {
+                return None;
+            }
+            let _ = self
+                .ports
+                .tick_in
+                .timed_wait(|_| {}, Duration::from_nanos(left.min(5_000_000)));
+        }
+    }
+
+    fn serve_control(&mut self) {
+        let Some(server) = self.ports.server.take() else {
+            return;
+        };
+        let status = self.status_msg();
+        let res = server.poll(status, |req, segs| self.handle(req, segs));
+        self.ports.server = Some(server);
+        if let Err(e) = res {
+            tracing::warn!("control service: {e}");
+        }
+    }
+
+    fn reply_ok(&self, req: &ControlRequest, msg: &str) -> ControlResponse {
+        ControlResponse::ok(req.request_id, self.status_msg(), msg)
+    }
+
+    fn reply_err(&self, req: &ControlRequest, e: ControlError, msg: &str) -> ControlResponse {
+        ControlResponse::error(req.request_id, e, self.status_msg(), msg)
+    }
+
+    fn handle(&mut self, req: &ControlRequest, segs: &[ReferenceSegment]) -> ControlResponse {
+        match req.kind() {
+            ControlKind::Status => self.reply_ok(req, "status"),
+            ControlKind::LoadReference => {
+                if self.run.is_some() {
+                    return self.reply_err(
+                        req,
+                        ControlError::Busy,
+                        "a run is active: a new reference replaces the old one only between runs",
+                    );
+                }
+                let r = OwnedReference::from_wire(&req.reference, segs)
+                    .map_err(|e| e.to_string())
+                    .and_then(|w| RunReference::from_wire(&w).map_err(|e| e.to_string()))
+                    .and_then(|r| check_reference(&self.scenario, &r).map(|()| r));
+                match r {
+                    Ok(r) => {
+                        let msg = format!(
+                            "reference {:#018x} loaded: {} features, {:.2} s",
+                            r.id, r.n, r.duration_s
+                        );
+                        tracing::info!("{msg}");
+                        self.reference = Some(r);
+                        self.idle = ControllerState::Ready;
+                        self.reply_ok(req, &msg)
+                    }
+                    Err(e) => self.reply_err(req, ControlError::InvalidReference, &e),
+                }
+            }
+            ControlKind::Start => match self.start_run() {
+                Ok(id) => self.reply_ok(req, &format!("run {id} started")),
+                Err((code, msg)) => self.reply_err(req, code, &msg),
+            },
+            ControlKind::Stop => {
+                if self.run.is_some() {
+                    self.end_run("stop");
+                    self.idle = ControllerState::Stopped;
+                    self.reply_ok(req, "stopped; the arm holds")
+                } else {
+                    self.reply_ok(req, "no run to stop")
+                }
+            }
+            ControlKind::ClearFault => match &mut self.run {
+                Some(r) if r.st.mode == Mode::Fault => {
+                    r.ctrl.clear_fault(&mut r.st);
+                    self.reply_ok(
+                        req,
+                        "fault cleared; the run resumes when the inputs are valid",
+                    )
+                }
+                _ => self.reply_err(req, ControlError::InFault, "not in FAULT"),
+            },
+            ControlKind::Unknown => {
+                self.reply_err(req, ControlError::UnknownRequest, "unknown request kind")
+            }
+        }
+    }
+
+    fn start_run(&mut self) -> Result<String, (ControlError, String)> {
+        if self.run.is_some() {
+            return Err((ControlError::Busy, "a run is active".into()));
+        }
+        if let Some(sc) = self.staged_scenario.take() {
+            self.scenario = sc;
+        }
+        if let Some(r) = self.staged_reference.take() {
+            self.reference = Some(r);
+        }
+        let Some(reference) = self.reference.clone() else {
+            return Err((ControlError::NoReference, "no reference loaded".into()));
+        };
+        let Some(js) = self.latch.joints else {
+            return Err((
+                ControlError::Internal,
+                "no joint state from the plant yet".into(),
+            ));
+        };
+        if js.q.iter().any(|v| !v.is_finite()) {
+            return Err((ControlError::Internal, "the joint state holds NaN".into()));
+        }
+        let sc = &self.scenario;
+        let cfg = ControllerConfig::from_scenario(sc);
+        let ctrl = Controller::new(cfg, sc.robot.clone(), reference.clone());
+        let st = ctrl.start(js.q);
+        self.runs += 1;
+        let id = self.args.run_id.clone().map_or_else(
+            || {
+                format!(
+                    "{}-{}-{}-{}",
+                    sc.name,
+                    unix_ns() / 1_000_000_000,
+                    std::process::id(),
+                    self.runs
+                )
+            },
+            |id| {
+                if self.runs > 1 {
+                    format!("{id}-{}", self.runs)
+                } else {
+                    id
+                }
+            },
+        );
+        let log = if self.args.no_log {
+            None
+        } else {
+            let cfg = LogConfig {
+                dir: self.args.log_dir.clone(),
+                max_bytes: self.args.log_max_mib * 1024 * 1024,
+                flush_interval: Duration::from_millis(self.args.log_flush_ms.clamp(10, 1000)),
+                capacity: self.args.log_capacity,
+                zstd_level: 3,
+            };
+            let info = self.run_info(&id, &reference);
+            match LogWriter::start(&cfg, info, self.args.clock == Clock::Lockstep) {
+                Ok(w) => Some(w),
+                Err(e) => {
+                    return Err((
+                        ControlError::Internal,
+                        format!("cannot open the log in {}: {e}", cfg.dir.display()),
+                    ))
+                }
+            }
+        };
+        tracing::info!("run {id} started on reference {:#018x}", reference.id);
+        self.run_start_mono = monotonic_ns();
+        let mut run = Run {
+            last_mode: st.mode,
+            ctrl,
+            st,
+            log,
+            cycle: 0,
+            id: id.clone(),
+            last_fault: None,
+            ending_for: 0,
+        };
+        event(
+            &mut run,
+            0.0,
+            "start",
+            &format!("reference {:#018x}", reference.id),
+        );
+        self.run = Some(run);
+        Ok(id)
+    }
+
+    fn run_info(&self, id: &str, r: &RunReference) -> RunInfo {
+        let sc = &self.scenario;
+        let c = &sc.control;
+        let rb = &sc.robot;
+        let v = |x: &model::Vec5| serde_json::to_string(&x.as_slice()).unwrap_or_default();
+        let mut md = std::collections::BTreeMap::new();
+        let mut put = |k: &str, v: String| {
+            md.insert(k.to_string(), v);
+        };
+        put("scenario", sc.name.clone());
+        put("scenario_origin", sc.origin.clone());
+        put("image_width_px", sc.camera.width_px.to_string());
+        put("image_height_px", sc.camera.height_px.to_string());
+        let k = sc.camera.intrinsics;
+        put(
+            "intrinsics_true_px",
+            format!("[{},{},{},{}]", k.fx, k.fy, k.cx, k.cy),
+        );
+        let e = r.intrinsics;
+        put(
+            "intrinsics_estimated_px",
+            format!("[{},{},{},{}]", e.fx, e.fy, e.cx, e.cy),
+        );
+        put("d_star_estimated_m", r.d_star_m.to_string());
+        put("joint_lower_rad", v(&rb.lower));
+        put("joint_upper_rad", v(&rb.upper));
+        put("max_velocity_rad_s", v(&rb.max_velocity));
+        put("max_acceleration_rad_s2", v(&rb.max_acceleration));
+        put("law", format!("{:?}", c.law).to_lowercase());
+        put("interaction", format!("{:?}", c.interaction).to_lowercase());
+        put("kinematics", format!("{:?}", c.kinematics).to_lowercase());
+        put("gain", c.gain.to_string());
+        put("terminal_gain", c.terminal_gain.to_string());
+        put("converge_px", c.converge_px.to_string());
+        put("rate_hz", c.rate_hz.to_string());
+        put("clock", format!("{:?}", self.args.clock).to_lowercase());
+        put("reference_id", format!("{:#018x}", r.id));
+        put("reference_duration_s", r.duration_s.to_string());
+        put("prefix", self.ipc.prefix().to_string());
+        put("pose_every", POSE_EVERY.to_string());
+        put("daemon_version", env!("CARGO_PKG_VERSION").to_string());
+        RunInfo {
+            run_id: id.to_string(),
+            scenario_toml: sc.text.clone(),
+            reference_json: r.json.clone(),
+            metadata: md,
+            start_unix_ns: unix_ns(),
+        }
+    }
+
+    fn end_run(&mut self, why: &str) {
+        let Some(mut run) = self.run.take() else {
+            return;
+        };
+        let t = run.st.t_run_s;
+        let outcome = match (run.st.mode, run.st.fault) {
+            (Mode::Converged, _) => "converged".to_string(),
+            (Mode::Fault, Some(f)) => f.name().to_string(),
+            (m, _) => format!("{m:?}").to_lowercase(),
+        };
+        event(&mut run, t, "end", &format!("{why}; outcome {outcome}"));
+        tracing::info!("run {} ended ({why}): {outcome} after {:.3} s", run.id, t);
+        self.stats.outcome = Some(outcome);
+        self.stats.run_wall_s += (monotonic_ns() - self.run_start_mono) as f64 * 1e-9;
+        if let Some(log) = run.log.take() {
+            match log.finish() {
+                Ok(s) => self.add_log_stats(&s),
+                Err(e) => tracing::error!("log: {e}"),
+            }
+        }
+        if let Some(sc) = self.staged_scenario.take() {
+            self.scenario = sc;
+        }
+        if let Some(r) = self.staged_reference.take() {
+            self.reference = Some(r);
+        }
+        self.idle = if self.reference.is_some() {
+            ControllerState::Ready
+        } else {
+            ControllerState::Idle
+        };
+    }
+
+    fn add_log_stats(&mut self, s: &LogStats) {
+        let st = &mut self.stats;
+        st.log_files.extend(s.files.iter().cloned());
+        st.log_cycles += s.cycles;
+        st.log_file_bytes += s.file_bytes;
+        st.log_dropped += s.dropped;
+        st.log_writer_cpu_s += s.cpu_ns as f64 * 1e-9;
+        if st.log_cycles > 0 {
+            st.log_bytes_per_cycle = st.log_file_bytes as f64 / st.log_cycles as f64;
+        }
+        if st.run_wall_s > 0.0 {
+            st.log_writer_cpu_percent = 100.0 * st.log_writer_cpu_s / st.run_wall_s;
+        }
+    }
+
+    fn reload(&mut self) {
+        tracing::info!("SIGHUP: re-reading the configuration for the next run");
+        match Scenario::resolve(&self.args.scenario) {
+            Ok(sc) => {
+                if self.run.is_some() {
+                    self.staged_scenario = Some(sc);
+                } else {
+                    self.scenario = sc;
+                }
+            }
+            Err(e) => tracing::error!("SIGHUP: scenario: {e}; keeping the old one"),
+        }
+        if let Some(p) = self.args.reference.clone() {
+            match load_reference_file(&p).and_then(|r| {
+                check_reference(&self.scenario, &r).map_err(anyhow::Error::msg)?;
+                Ok(r)
+            }) {
+                Ok(r) => {
+                    if self.run.is_some() {
+                        self.staged_reference = Some(r);
+                    } else {
+                        self.reference = Some(r);
+                        self.idle = ControllerState::Ready;
+                    }
+                }
+                Err(e) => tracing::error!("SIGHUP: reference: {e:#}; keeping the old one"),
+            }
+        }
+    }
+
+    /// The housekeeping of every loop turn: control requests, SIGHUP, autostart, sd_notify.
+    fn housekeeping(&mut self, hup: &AtomicBool) {
+        self.serve_control();
+        if hup.swap(false, Ordering::Relaxed) {
+            self.reload();
+        }
+        if self.args.start
+            && self.runs == 0
+            && self.run.is_none()
+            && self.reference.is_some()
+            && self.latch.joints.is_some()
+        {
+            if let Err((_, e)) = self.start_run() {
+                tracing::error!("cannot start: {e}");
+                self.exit = Some(1);
+            }
+        }
+        let now = monotonic_ns();
+        let mode = self.mode();
+        let misses = self.deadline_misses;
+        let cycles = self.cycles;
+        let err = self
+            .run
+            .as_ref()
+            .map(|r| r.st.max_error_px)
+            .unwrap_or(f64::NAN);
+        self.notify.tick(now, || {
+            format!(
+                "{} cycles={cycles} misses={misses} max_err={err:.3}px",
+                mode.name()
+            )
+        });
+    }
+
+    /// One control cycle of the active run; `now_ns` on the run clock.
+    fn cycle(&mut self, now_ns: u64, tick: u64, wake: Option<&rt::Wake>) {
+        self.cycles += 1;
+        let epoch = self.epoch_ns;
+        let Some(run) = self.run.as_mut() else {
+            return;
+        };
+        let inp = self.latch.inputs(now_ns, epoch);
+        let out = run.ctrl.update(&inp, &mut run.st);
+        let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &out.command);
+        // events
+        let t = run.st.t_run_s;
+        if out.fault_now {
+            let f = out.fault.map_or("?", |f| f.name());
+            event(run, t, "fault", f);
+        } else if run.last_mode == Mode::Fault && out.mode != Mode::Fault {
+            event(
+                run,
+                t,
+                "recovered",
+                &format!("{:?}", out.mode).to_lowercase(),
+            );
+        } else if out.fault != run.last_fault && out.mode == Mode::Fault {
+            let f = out.fault.map_or("?", |f| f.name());
+            event(run, t, "fault", f);
+        }
+        if out.converged_now {
+            event(
+                run,
+                t,
+                "converged",
+                &format!("error {:.4} px", out.max_error_px),
+            );
+        }
+        run.last_mode = out.mode;
+        run.last_fault = out.fault;
+        // end of the run for --exit-after-run
+        let lasting_fault = out.mode == Mode::Fault
+            && out
+                .fault
+                .is_some_and(|f| !f.recoverable() || !run.ctrl.cfg.control.recover);
+        if out.mode == Mode::Converged || lasting_fault {
+            run.ending_for += 1;
+        } else {
+            run.ending_for = 0;
+        }
+        let timing = wake.map(|w| Timing {
+            late_ns: w.late_ns,
+            period_ns: w.period_ns,
+            compute_ns: monotonic_ns().saturating_sub(w.now_ns),
+            miss: w.miss,
+        });
+        let rec = CycleRecord::new(run.cycle, &inp, &out, timing);
+        let cycle = run.cycle;
+        run.cycle += 1;
+        let pose = cycle
+            .is_multiple_of(POSE_EVERY)
+            .then_some(rec.q)
+            .flatten()
+            .map(|q| run.ctrl.robot.fk(&model::Vec5::from(q)));
+        if let Some(log) = &run.log {
+            let t_ns = (rec.t_s * 1e9).round() as u64;
+            log.cycle(rec);
+            if let Some(p) = pose {
+                log.pose(t_ns, PoseInFrame::from_isometry(t_ns, &p));
+            }
+        }
+        let settle = (self.args.settle_s * run.ctrl.cfg.control.rate_hz).ceil() as u64;
+        let end = self.args.exit_after_run && run.ending_for > settle.max(1);
+        let converged = out.mode == Mode::Converged;
+        self.publish_cmd(m);
+        if cycle.is_multiple_of(10) {
+            self.publish_status();
+        }
+        if end {
+            self.end_run(if converged { "converged" } else { "fault" });
+            self.exit = Some(if converged { 0 } else { 2 });
+        }
+    }
+
+    fn realtime(
+        &mut self,
+        term: &AtomicBool,
+        hup: &AtomicBool,
+        until: Option<u64>,
+    ) -> anyhow::Result<()> {
+        let report = rt_setup(&self.args);
+        let _ = report;
+        let rate = self.scenario.control.rate_hz;
+        let mut ticker = Ticker::new((1e9 / rate).round() as u64);
+        self.epoch_ns = monotonic_ns();
+        while !term.load(Ordering::Relaxed) && self.exit.is_none() {
+            let w = ticker.wait();
+            if w.miss {
+                self.deadline_misses += 1;
+            }
+            self.max_late_ns = self.max_late_ns.max(w.late_ns.max(0) as u64);
+            self.drain(w.now_ns);
+            self.housekeeping(hup);
+            if self.run.is_some() {
+                let tick = self.latch.joints.map_or(0, |j| j.header.tick);
+                self.cycle(w.now_ns, tick, Some(&w));
+            } else {
+                self.publish_hold();
+                if self.cycles.is_multiple_of(10) {
+                    self.publish_status();
+                }
+                self.cycles += 1;
+            }
+            self.last_compute_ns = ticker.done(&w);
+            if until.is_some_and(|u| w.now_ns >= u) {
+                break;
+            }
+        }
+        self.stats.cycles = self.cycles;
+        self.stats.runs = self.runs;
+        self.stats.loop_timing = Some(ticker.stats.summary(ticker.period_ns));
+        Ok(())
+    }
+
+    fn lockstep(
+        &mut self,
+        term: &AtomicBool,
+        hup: &AtomicBool,
+        until: Option<u64>,
+    ) -> anyhow::Result<()> {
+        self.epoch_ns = 0;
+        let mut last_status = 0;
+        while !term.load(Ordering::Relaxed) && self.exit.is_none() {
+            self.housekeeping(hup);
+            if until.is_some_and(|u| monotonic_ns() >= u) {
+                break;
+            }
+            let Some(t) = self.wait_tick(Duration::from_millis(5)) else {
+                continue;
+            };
+            let now_ns = t.js.header.time_ns;
+            let tick = t.js.header.tick;
+            self.latch
+                .update(now_ns, Some(&t.js), t.features.as_ref(), Some(&t.status));
+            if self.run.is_none() {
+                // autostart needs the joint state: try now, on this very tick
+                self.housekeeping(hup);
+            }
+            if self.run.is_some() {
+                self.cycle(now_ns, tick, None);
+                self.last_answered = Some(tick);
+            } else {
+                // idle: leave the tick unanswered (plant time stands still)
+                let now = monotonic_ns();
+                if now > last_status + 100_000_000 {
+                    self.publish_status();
+                    last_status = now;
+                }
+            }
+        }
+        self.stats.cycles = self.cycles;
+        self.stats.runs = self.runs;
+        Ok(())
+    }
+}
+
+fn event(run: &mut Run, t_s: f64, what: &str, detail: &str) {
+    if let Some(log) = &run.log {
+        log.event(EventRecord {
+            t_s,
+            cycle: run.cycle,
+            event: what.to_string(),
+            detail: detail.to_string(),
+        });
+    }
+}

@@ -1,0 +1,239 @@
+//! The MCAP writer and reader: completeness, truncation, size cap, drops.
+
+#[path = "support/sim.rs"]
+mod sim;
+
+use daemon::log::{read_log, LogConfig, LogWriter, RunInfo};
+use daemon::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
+use daemon::testkit::{joint_line_reference, run_closed_loop};
+use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
+use model::Scenario;
+use std::path::PathBuf;
+use std::time::Duration;
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "vservo-log-{tag}-{}-{}",
+        std::process::id(),
+        ipc_schema::clock::monotonic_ns()
+    ));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Records of a real closed-loop run (2 s of thesis-visibility).
+fn records(n: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
+    let mut sc = Scenario::resolve("thesis-visibility").unwrap();
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .unwrap()
+        .q;
+    sc.control.gain = 100.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    let ctrl = Controller::new(
+        ControllerConfig::from_scenario(&sc),
+        sc.robot.clone(),
+        RunReference::from_model(&r).unwrap(),
+    );
+    let mut plant = sim::SimPlant::new(&sc, vec![]);
+    let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, 1, true);
+    (sc, r, recs)
+}
+
+fn run_info(sc: &Scenario, r: &model::Reference) -> RunInfo {
+    let mut md = std::collections::BTreeMap::new();
+    md.insert("scenario".into(), sc.name.clone());
+    md.insert("image_width_px".into(), sc.camera.width_px.to_string());
+    RunInfo {
+        run_id: "test-run".into(),
+        scenario_toml: sc.text.clone(),
+        reference_json: r.to_json().into(),
+        metadata: md,
+        start_unix_ns: 1_700_000_000_000_000_000,
+    }
+}
+
+#[test]
+fn a_finished_file_is_complete_and_holds_every_record() {
+    let (sc, r, recs) = records(3000);
+    let dir = tmpdir("complete");
+    let w = LogWriter::start(
+        &LogConfig {
+            dir: dir.clone(),
+            ..LogConfig::default()
+        },
+        run_info(&sc, &r),
+        true,
+    )
+    .unwrap();
+    for rec in &recs {
+        assert!(w.cycle(rec.clone()));
+        if rec.cycle % 10 == 0 {
+            let q = model::Vec5::from(rec.q.unwrap());
+            w.pose(
+                (rec.t_s * 1e9) as u64,
+                PoseInFrame::from_isometry((rec.t_s * 1e9) as u64, &sc.robot.fk(&q)),
+            );
+        }
+    }
+    w.event(EventRecord {
+        t_s: 0.0,
+        cycle: 0,
+        event: "start".into(),
+        detail: String::new(),
+    });
+    let stats = w.finish().unwrap();
+    assert_eq!(stats.cycles, 3000);
+    assert_eq!(stats.dropped, 0);
+    assert_eq!(stats.files.len(), 1);
+    let c = read_log(&stats.files[0]).unwrap();
+    assert!(c.complete && c.truncated.is_none());
+    assert_eq!(c.cycles.len(), 3000);
+    assert_eq!(records_hash(&c.cycles), records_hash(&recs));
+    assert_eq!(c.poses.len(), 300);
+    assert_eq!(c.events.len(), 1);
+    assert_eq!(
+        c.metadata.get("scenario").map(String::as_str),
+        Some("thesis-visibility")
+    );
+    assert_eq!(c.metadata.get("part").map(String::as_str), Some("0"));
+    assert_eq!(
+        c.attachments.get("scenario.toml").unwrap(),
+        sc.text.as_bytes()
+    );
+    let back =
+        model::Reference::from_json(std::str::from_utf8(&c.attachments["reference.json"]).unwrap())
+            .unwrap();
+    assert_eq!(back, r);
+    // bytes per cycle: this file minus one with the same header and no messages
+    let empty_dir = tmpdir("empty");
+    let w = LogWriter::start(
+        &LogConfig {
+            dir: empty_dir,
+            ..LogConfig::default()
+        },
+        run_info(&sc, &r),
+        true,
+    )
+    .unwrap();
+    let empty = w.finish().unwrap().file_bytes;
+    let per_cycle = (stats.file_bytes - empty) as f64 / 3000.0;
+    let json = stats.cycle_json_bytes as f64 / 3000.0;
+    eprintln!("bytes per cycle: {per_cycle:.1} on disk (with a pose every 10th), {json:.1} of JSON; header {empty} bytes");
+    assert!(per_cycle < json / 2.0, "zstd must compress");
+}
+
+#[test]
+fn schema_names_every_field_of_the_record() {
+    let (_, _, recs) = records(2);
+    let v = serde_json::to_value(&recs[1]).unwrap();
+    let schema: serde_json::Value = serde_json::from_str(CYCLE_SCHEMA).unwrap();
+    let props = schema["properties"].as_object().unwrap();
+    let keys: Vec<_> = v.as_object().unwrap().keys().cloned().collect();
+    for k in &keys {
+        assert!(props.contains_key(k), "field {k} missing in the schema");
+    }
+    assert_eq!(
+        props.len(),
+        keys.len(),
+        "schema has fields the record lacks"
+    );
+    // round trip
+    let back: CycleRecord = serde_json::from_value(v).unwrap();
+    assert_eq!(back, recs[1]);
+}
+
+#[test]
+fn a_file_cut_short_reads_up_to_the_last_flush() {
+    let (sc, r, recs) = records(2000);
+    let dir = tmpdir("cut");
+    let cfg = LogConfig {
+        dir: dir.clone(),
+        flush_interval: Duration::from_millis(100),
+        ..LogConfig::default()
+    };
+    let w = LogWriter::start(&cfg, run_info(&sc, &r), true).unwrap();
+    for rec in &recs[..1000] {
+        w.cycle(rec.clone());
+    }
+    std::thread::sleep(Duration::from_millis(400));
+    // what a SIGKILL now would leave on disk
+    let snapshot = std::fs::read(dir.join("test-run_000.mcap")).unwrap();
+    for rec in &recs[1000..] {
+        w.cycle(rec.clone());
+    }
+    let _ = w.finish().unwrap();
+    let c = daemon::log::read_log_bytes(&snapshot).unwrap();
+    assert!(!c.complete);
+    assert_eq!(
+        c.cycles.len(),
+        1000,
+        "every record older than a flush interval"
+    );
+    assert!(
+        c.cycles[..] == recs[..1000],
+        "records differ after the round trip"
+    );
+    assert!(c.attachments.contains_key("scenario.toml"));
+}
+
+#[test]
+fn the_size_cap_starts_new_files() {
+    let (sc, r, recs) = records(3000);
+    let dir = tmpdir("cap");
+    let cfg = LogConfig {
+        dir: dir.clone(),
+        flush_interval: Duration::from_millis(20),
+        max_bytes: 30_000,
+        ..LogConfig::default()
+    };
+    let w = LogWriter::start(&cfg, run_info(&sc, &r), true).unwrap();
+    for chunk in recs.chunks(200) {
+        for rec in chunk {
+            w.cycle(rec.clone());
+        }
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    let stats = w.finish().unwrap();
+    assert!(stats.files.len() >= 2, "{:?}", stats.files);
+    let mut all = Vec::new();
+    for (i, f) in stats.files.iter().enumerate() {
+        let c = read_log(f).unwrap();
+        assert!(c.complete);
+        assert_eq!(c.metadata["part"], i.to_string());
+        assert!(c.attachments.contains_key("reference.json"));
+        all.extend(c.cycles);
+    }
+    assert_eq!(records_hash(&all), records_hash(&recs));
+}
+
+#[test]
+fn realtime_never_blocks_and_counts_drops() {
+    let (sc, r, recs) = records(500);
+    let dir = tmpdir("drop");
+    let cfg = LogConfig {
+        dir: dir.clone(),
+        capacity: 16,
+        ..LogConfig::default()
+    };
+    let w = LogWriter::start(&cfg, run_info(&sc, &r), false).unwrap();
+    let mut sent = 0;
+    for _ in 0..20 {
+        for rec in &recs {
+            if w.cycle(rec.clone()) {
+                sent += 1;
+            }
+        }
+    }
+    let dropped = w.dropped();
+    let stats = w.finish().unwrap();
+    assert!(
+        dropped > 0,
+        "a 16-deep channel fed 10000 records at once must drop"
+    );
+    assert_eq!(stats.cycles, sent);
+    assert_eq!(stats.cycles + stats.dropped, 10_000);
+    let c = read_log(&stats.files[0]).unwrap();
+    assert!(c.events.iter().any(|e| e.event == "log_dropped"));
+}

@@ -1,0 +1,258 @@
+//! `vservo-daemon` as a process: SIGTERM and SIGKILL leave readable logs, SIGHUP re-reads the
+//! reference, sd_notify reaches a NOTIFY_SOCKET, the unit files verify. Every test uses its own
+//! iceoryx2 prefix.
+
+mod daemon_support;
+
+use daemon::log::read_log;
+use daemon_support::*;
+use ipc_schema::{Ipc, Prefix};
+use std::os::unix::net::UnixDatagram;
+use std::time::{Duration, Instant};
+
+fn realtime_daemon(prefix: &Prefix, dir: &std::path::Path, rpath: &std::path::Path) -> Proc {
+    let args: Vec<String> = [
+        "--prefix",
+        prefix.as_str(),
+        "--clock",
+        "realtime",
+        "--reference",
+        &rpath.display().to_string(),
+        "--start",
+        "--rt-priority",
+        "0",
+        "--no-mlock",
+        "--log-flush-ms",
+        "200",
+        "--log-dir",
+        &dir.join("logs").display().to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    Proc::spawn("vservo-daemon", &args, &[], dir)
+}
+
+#[test]
+fn sigterm_leaves_a_complete_log_with_one_message_per_cycle() {
+    let dir = tmpdir("dterm");
+    let prefix = Prefix::unique("dterm");
+    let sc = scenario();
+    let (rpath, _) = write_reference(&sc, &dir);
+    let _plant = Proc::plant(&prefix, "realtime", &[], &dir);
+    let mut d = realtime_daemon(&prefix, &dir, &rpath);
+    wait_until(Duration::from_secs(20), "the log file", || {
+        !mcap_files(&dir.join("logs")).is_empty()
+    });
+    std::thread::sleep(Duration::from_millis(1500));
+    d.signal(libc::SIGTERM);
+    let st = d.expect_exit(Duration::from_secs(10));
+    assert_eq!(st.code(), Some(0), "{}", d.log_text());
+    let files = mcap_files(&dir.join("logs"));
+    assert_eq!(files.len(), 1);
+    let bytes = std::fs::read(&files[0]).unwrap();
+    // the mcap crate's own reader: a complete file with a summary
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary: the file is complete");
+    let log = read_log(&files[0]).unwrap();
+    assert!(log.complete && log.truncated.is_none());
+    let n = log.cycles.len();
+    assert!(n > 1000, "{n} cycles in 1.5 s");
+    // one cycle message per cycle: numbered 0..n without gaps or repeats
+    assert!(log
+        .cycles
+        .iter()
+        .enumerate()
+        .all(|(i, r)| r.cycle == i as u64));
+    let stats = summary.stats.expect("statistics");
+    let cycle_channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == daemon::record::TOPIC_CYCLE)
+        .unwrap()
+        .id;
+    assert_eq!(stats.channel_message_counts[&cycle_channel], n as u64);
+    // realtime records carry their timing
+    assert!(log.cycles.iter().all(|r| r.timing.is_some()));
+    assert!(log.events.iter().any(|e| e.event == "end"));
+}
+
+#[test]
+fn sigkill_after_n_seconds_leaves_at_least_n_minus_1_seconds() {
+    let n_s = 3.0;
+    let dir = tmpdir("dkill");
+    let prefix = Prefix::unique("dkill");
+    let sc = scenario();
+    let (rpath, _) = write_reference(&sc, &dir);
+    let _plant = Proc::plant(&prefix, "realtime", &[], &dir);
+    let mut d = realtime_daemon(&prefix, &dir, &rpath);
+    wait_until(Duration::from_secs(20), "the log file", || {
+        !mcap_files(&dir.join("logs")).is_empty()
+    });
+    std::thread::sleep(Duration::from_secs_f64(n_s));
+    d.signal(libc::SIGKILL);
+    let _ = d.expect_exit(Duration::from_secs(5));
+    let files = mcap_files(&dir.join("logs"));
+    let log = read_log(&files[0]).unwrap();
+    assert!(!log.complete);
+    let last = log.cycles.last().expect("cycles").t_s;
+    assert!(
+        last >= n_s - 1.0,
+        "only {last:.3} s readable after a SIGKILL at {n_s} s"
+    );
+    assert!(log.attachments.contains_key("reference.json"));
+}
+
+#[test]
+fn sighup_rereads_the_reference_for_the_next_run() {
+    let dir = tmpdir("dhup");
+    let prefix = Prefix::unique("dhup");
+    let sc = scenario();
+    let (rpath, r1) = write_reference(&sc, &dir);
+    let args: Vec<String> = [
+        "--prefix",
+        prefix.as_str(),
+        "--clock",
+        "lockstep",
+        "--no-log",
+        "--reference",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([rpath.display().to_string()])
+    .collect();
+    let mut d = Proc::spawn("vservo-daemon", &args, &[], &dir);
+    let ipc = Ipc::builder(&prefix, "test-client")
+        .cleanup_stale(false)
+        .create()
+        .unwrap();
+    let mut client = ipc.control_client().unwrap();
+    let t = Duration::from_secs(5);
+    let id_of = |r: &model::Reference| daemon::reference::to_wire(r).unwrap().header.reference_id;
+    let mut id = 0;
+    wait_until(Duration::from_secs(20), "the daemon", || {
+        client.status(t).map(|r| id = r.status.reference_id).is_ok()
+    });
+    assert_eq!(id, id_of(&r1));
+    // another reference in the same file, then SIGHUP
+    let mut r2 = r1.clone();
+    r2.d_star_m *= 1.1;
+    std::fs::write(&rpath, r2.to_json()).unwrap();
+    d.signal(libc::SIGHUP);
+    wait_until(Duration::from_secs(10), "the new reference", || {
+        client
+            .status(t)
+            .map(|r| r.status.reference_id == id_of(&r2))
+            .unwrap_or(false)
+    });
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.expect_exit(Duration::from_secs(10)).code(), Some(0));
+}
+
+#[test]
+fn sd_notify_sends_ready_status_watchdog_and_stopping() {
+    let dir = tmpdir("dnotify");
+    let prefix = Prefix::unique("dnotify");
+    let sock_path = dir.join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let args: Vec<String> = [
+        "--prefix",
+        prefix.as_str(),
+        "--clock",
+        "lockstep",
+        "--no-log",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut d = Proc::spawn(
+        "vservo-daemon",
+        &args,
+        &[
+            ("NOTIFY_SOCKET", sock_path.display().to_string()),
+            ("WATCHDOG_USEC", "200000".to_string()),
+        ],
+        &dir,
+    );
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    let start = Instant::now();
+    let mut stopped = false;
+    while start.elapsed() < Duration::from_secs(10) {
+        if let Ok(n) = sock.recv(&mut buf) {
+            got.push(String::from_utf8_lossy(&buf[..n]).to_string());
+        }
+        let all = got.join("\n");
+        if !stopped
+            && all.contains("READY=1")
+            && all.contains("WATCHDOG=1")
+            && all.contains("STATUS=")
+            && start.elapsed() > Duration::from_millis(1200)
+        {
+            d.signal(libc::SIGTERM);
+            stopped = true;
+        }
+        if all.contains("STOPPING=1") {
+            break;
+        }
+    }
+    let all = got.join("\n");
+    assert!(all.contains("READY=1"), "{all}");
+    assert!(all.contains("STATUS="), "{all}");
+    assert!(all.matches("WATCHDOG=1").count() >= 3, "{all}");
+    assert!(all.contains("STOPPING=1"), "{all}");
+    assert_eq!(d.expect_exit(Duration::from_secs(10)).code(), Some(0));
+}
+
+#[test]
+fn unit_files_pass_systemd_analyze_verify() {
+    let Ok(out) = std::process::Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+    else {
+        eprintln!("systemd-analyze is not installed: skipped");
+        return;
+    };
+    if !out.status.success() {
+        eprintln!("systemd-analyze does not run here: skipped");
+        return;
+    }
+    let dir = tmpdir("units");
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/systemd");
+    let mut paths = Vec::new();
+    for name in ["vservo-daemon.service", "vservo-plant.service"] {
+        let text = std::fs::read_to_string(src.join(name)).unwrap();
+        // verify needs the executables to exist: point at the built ones
+        let text = text
+            .replace(
+                "/usr/local/bin/vservo-daemon",
+                &bin("vservo-daemon").display().to_string(),
+            )
+            .replace(
+                "/usr/local/bin/vservo-plant",
+                &bin("vservo-plant").display().to_string(),
+            );
+        for required in ["Type=notify", "WatchdogSec=", "User=vservo"] {
+            assert!(text.contains(required), "{name} lacks {required}");
+        }
+        for forbidden in ["DynamicUser=yes", "PrivateTmp=yes"] {
+            assert!(!text.contains(forbidden), "{name} has {forbidden}");
+        }
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        paths.push(p);
+    }
+    let out = std::process::Command::new("systemd-analyze")
+        .arg("verify")
+        .args(&paths)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success() && out.stderr.is_empty(),
+        "systemd-analyze verify: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -1,0 +1,171 @@
+//! Shared by the `daemon_*` end-to-end tests: binaries, processes, temporary directories, the
+//! test reference, and the in-process loop the processes are compared with.
+
+#![allow(dead_code)]
+
+#[path = "../../../daemon/tests/support/sim.rs"]
+pub mod sim;
+
+use ipc_schema::Prefix;
+use model::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+/// A built binary of the workspace: next to this test's profile directory, else
+/// `$CARGO_TARGET_DIR` or `<workspace>/target`, `debug` then `release`.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let target = std::env::var("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join("target"));
+    for d in profile_dir
+        .into_iter()
+        .chain([target.join("debug"), target.join("release")])
+    {
+        let c = d.join(name);
+        if c.is_file() {
+            return c;
+        }
+    }
+    panic!("{name} is not built: run `cargo build --workspace --bins` first");
+}
+
+/// A fresh temporary directory.
+pub fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "vservo-{tag}-{}-{}",
+        std::process::id(),
+        ipc_schema::clock::monotonic_ns()
+    ));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// A child process, killed (by its pid) when dropped.
+pub struct Proc {
+    pub child: Child,
+    pub log: PathBuf,
+    pub name: String,
+}
+
+impl Proc {
+    pub fn spawn(bin_name: &str, args: &[String], envs: &[(&str, String)], dir: &Path) -> Proc {
+        let log = dir.join(format!(
+            "{bin_name}-{}.log",
+            ipc_schema::clock::monotonic_ns()
+        ));
+        let err = std::fs::File::create(&log).expect("log file");
+        let mut cmd = std::process::Command::new(bin(bin_name));
+        cmd.args(args).stdout(Stdio::null()).stderr(err);
+        for (k, v) in envs {
+            cmd.env(k, v);
+        }
+        let child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {bin_name}: {e}"));
+        Proc {
+            child,
+            log,
+            name: bin_name.to_string(),
+        }
+    }
+
+    /// The plant on `prefix` with extra arguments.
+    pub fn plant(prefix: &Prefix, clock: &str, extra: &[&str], dir: &Path) -> Proc {
+        let mut a: Vec<String> = vec![
+            "--prefix".into(),
+            prefix.to_string(),
+            "--clock".into(),
+            clock.into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        Proc::spawn("vservo-plant", &a, &[], dir)
+    }
+
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, sig) };
+    }
+
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        None
+    }
+
+    /// Waits for the exit or panics with the log.
+    pub fn expect_exit(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        match self.wait_exit(timeout) {
+            Some(s) => s,
+            None => panic!(
+                "{} did not exit in {timeout:?}; log:\n{}",
+                self.name,
+                self.log_text()
+            ),
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            self.signal(libc::SIGKILL);
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// thesis-visibility with the goal on the elbow branch of q_init (the test reference's goal).
+pub fn scenario() -> Scenario {
+    let mut sc = Scenario::resolve("thesis-visibility").expect("scenario");
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .expect("ik")
+        .q;
+    sc
+}
+
+/// Writes the test reference (`daemon::testkit::joint_line_reference`) into `dir`.
+pub fn write_reference(sc: &Scenario, dir: &Path) -> (PathBuf, model::Reference) {
+    let r = daemon::testkit::joint_line_reference(sc, 0.0).expect("reference");
+    let p = dir.join("reference.json");
+    std::fs::write(&p, r.to_json()).expect("write reference");
+    // what the daemon will read
+    let back = model::Reference::from_json(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    (p, back)
+}
+
+/// The only `.mcap` files in `dir`, sorted.
+pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Waits until `f` is true (panics after `timeout`).
+pub fn wait_until(timeout: Duration, what: &str, mut f: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !f() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

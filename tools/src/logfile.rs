@@ -1,0 +1,476 @@
+//! Reading a daemon MCAP log fast, complete or cut short.
+//!
+//! The records are `daemon::record`'s types, parsed with serde from the JSON messages. The file is
+//! scanned once, record by record (the MCAP framing: opcode, length, body; each body parsed by
+//! the mcap crate's `parse_record`, borrowing from the file, so the compressed chunks are never
+//! copied). The chunks are then decompressed (zstd in one call; other compressions through the mcap
+//! crate's `ChunkReader`), their records framed and parsed by `parse_record`, and their messages
+//! handed to a parser in parallel with rayon, in batches so memory stays bounded, and the results
+//! come back in file order.
+//!
+//! A file cut short (the daemon killed with SIGKILL) has no data-end record, summary, footer or
+//! end magic and may end inside a record: the scan stops at the last whole record (chunks are
+//! written whole, so at the last whole chunk), and [`Scan::truncated`] says why.
+
+use anyhow::Context;
+use daemon::record::{CycleRecord, EventRecord, PoseInFrame, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE};
+use mcap::read::ChunkReader;
+use mcap::records::{op, ChunkHeader, Record};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The topic of a channel, as the tools know it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Cycle,
+    Pose,
+    Event,
+    Other,
+}
+
+fn kind_of(topic: &str) -> Kind {
+    match topic {
+        TOPIC_CYCLE => Kind::Cycle,
+        TOPIC_POSE => Kind::Pose,
+        TOPIC_EVENT => Kind::Event,
+        _ => Kind::Other,
+    }
+}
+
+/// A message outside any chunk (unchunked files).
+struct Loose<'a> {
+    channel: u16,
+    log_time: u64,
+    data: &'a [u8],
+}
+
+/// Everything but the chunks' contents: what one pass over the file finds.
+pub struct Scan<'a> {
+    /// Size of the file (bytes).
+    pub bytes: u64,
+    /// The `vservo` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    /// Attachments by name (`scenario.toml`, `reference.json`).
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    /// The file ends with its data-end record, footer and end magic (a clean finish).
+    pub complete: bool,
+    /// Why reading stopped before the end of a complete file, if it did.
+    pub truncated: Option<String>,
+    chunks: Vec<(ChunkHeader, &'a [u8])>,
+    loose: Vec<Loose<'a>>,
+    /// Channels declared outside chunks.
+    kinds: BTreeMap<u16, Kind>,
+}
+
+impl Scan<'_> {
+    /// Chunks found.
+    pub fn chunks(&self) -> usize {
+        self.chunks.len()
+    }
+}
+
+/// Scans an MCAP file in memory (see the module docs).
+pub fn scan(buf: &[u8]) -> anyhow::Result<Scan<'_>> {
+    if !buf.starts_with(mcap::MAGIC) {
+        anyhow::bail!("not an MCAP file (no MCAP magic at the start)");
+    }
+    let mut s = Scan {
+        bytes: buf.len() as u64,
+        metadata: BTreeMap::new(),
+        attachments: BTreeMap::new(),
+        complete: false,
+        truncated: None,
+        chunks: Vec::new(),
+        loose: Vec::new(),
+        kinds: BTreeMap::new(),
+    };
+    let mut pos = mcap::MAGIC.len();
+    let mut saw_end = false;
+    loop {
+        if pos == buf.len() {
+            break;
+        }
+        if pos + 9 > buf.len() {
+            s.truncated = Some(format!("the file ends inside a record header at byte {pos}"));
+            break;
+        }
+        let opcode = buf[pos];
+        let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        let start = pos + 9;
+        let Some(end) = usize::try_from(len).ok().and_then(|l| start.checked_add(l)).filter(|e| *e <= buf.len()) else {
+            s.truncated = Some(format!(
+                "the file ends inside a record (opcode {opcode:#04x}, {len} bytes) at byte {pos}"
+            ));
+            break;
+        };
+        let body = &buf[start..end];
+        pos = end;
+        if opcode == op::DATA_END {
+            saw_end = true;
+            break; // the summary section holds nothing the tools need
+        }
+        match opcode {
+            op::CHANNEL | op::MESSAGE | op::CHUNK | op::ATTACHMENT | op::METADATA => {}
+            _ => continue, // headers, schemas, indexes: skipped unparsed
+        }
+        match mcap::parse_record(opcode, body) {
+            Ok(Record::Channel(c)) => {
+                s.kinds.insert(c.id, kind_of(&c.topic));
+            }
+            Ok(Record::Chunk { header, data }) => {
+                let std::borrow::Cow::Borrowed(d) = data else {
+                    unreachable!("parse_record borrows")
+                };
+                s.chunks.push((header, d));
+            }
+            Ok(Record::Message { header, data }) => {
+                let std::borrow::Cow::Borrowed(d) = data else {
+                    unreachable!("parse_record borrows")
+                };
+                s.loose.push(Loose {
+                    channel: header.channel_id,
+                    log_time: header.log_time,
+                    data: d,
+                });
+            }
+            Ok(Record::Attachment { header, data, .. }) => {
+                s.attachments.insert(header.name, data.into_owned());
+            }
+            Ok(Record::Metadata(m)) if m.name == "vservo" => s.metadata = m.metadata,
+            Ok(_) => {}
+            Err(e) => {
+                s.truncated = Some(format!("a damaged record (opcode {opcode:#04x}): {e}"));
+                break;
+            }
+        }
+    }
+    if s.truncated.is_none() && !saw_end {
+        s.truncated = Some("the file ends before its data-end record (cut short)".into());
+    }
+    s.complete = saw_end && s.truncated.is_none() && buf.len() >= 16 && buf.ends_with(mcap::MAGIC);
+    if saw_end && !s.complete && s.truncated.is_none() {
+        s.truncated = Some("the summary, footer or end magic is missing (cut short)".into());
+    }
+    Ok(s)
+}
+
+/// One chunk's result: what the parser built, or the chunk needs the channels of the chunks
+/// before it (reprocessed in order).
+enum ChunkResult<T> {
+    Done(T, Vec<(u16, Kind)>),
+    NeedsChannels,
+    Damaged(String),
+    /// A message the parser refused (not a damaged file: a wrong record layout).
+    Parse(String),
+}
+
+fn run_chunk<T: Default, F>(
+    h: &ChunkHeader,
+    data: &[u8],
+    global: &BTreeMap<u16, Kind>,
+    strict: bool,
+    f: &F,
+) -> ChunkResult<T>
+where
+    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), String>,
+{
+    let mut out = T::default();
+    let mut local: Vec<(u16, Kind)> = Vec::new();
+    let mut on_record = |r: Record<'_>| -> Option<ChunkResult<T>> {
+        match r {
+            Record::Channel(c) => local.push((c.id, kind_of(&c.topic))),
+            Record::Message { header, data } => {
+                let id = header.channel_id;
+                let k = local
+                    .iter()
+                    .rev()
+                    .find(|(i, _)| *i == id)
+                    .map(|(_, k)| *k)
+                    .or_else(|| global.get(&id).copied());
+                let k = match k {
+                    Some(k) => k,
+                    None if strict => Kind::Other,
+                    None => return Some(ChunkResult::NeedsChannels),
+                };
+                if let Err(e) = f(&mut out, k, header.log_time, &data) {
+                    return Some(ChunkResult::Parse(e));
+                }
+            }
+            _ => {}
+        }
+        None
+    };
+    let mut guard = None;
+    let records: &[u8] = match h.compression.as_str() {
+        "" => data,
+        "zstd" => {
+            // into a buffer reused per thread, no CRC (the framing below checks every length)
+            let g = guard.insert(ZSTD.with(|z| z.take()));
+            let (dec, buf) = g;
+            let want = h.uncompressed_size as usize;
+            buf.clear();
+            buf.reserve(want);
+            let dec = match dec {
+                Some(d) => d,
+                None => match zstd::bulk::Decompressor::new() {
+                    Ok(d) => dec.insert(d),
+                    Err(e) => return ChunkResult::Damaged(format!("zstd: {e}")),
+                },
+            };
+            match dec.decompress_to_buffer(data, buf) {
+                Ok(n) if n == want => &buf[..],
+                Ok(n) => {
+                    return ChunkResult::Damaged(format!("{n} bytes decompressed, {want} expected"))
+                }
+                Err(e) => return ChunkResult::Damaged(format!("zstd: {e}")),
+            }
+        }
+        _ => {
+            // other compressions (lz4): the mcap crate's chunk reader
+            let rd = match ChunkReader::new(h.clone(), data) {
+                Ok(r) => r,
+                Err(e) => return ChunkResult::Damaged(e.to_string()),
+            };
+            for r in rd {
+                match r {
+                    Ok(r) => {
+                        if let Some(x) = on_record(r) {
+                            return x;
+                        }
+                    }
+                    Err(e) => return ChunkResult::Damaged(e.to_string()),
+                }
+            }
+            return ChunkResult::Done(out, local);
+        }
+    };
+    let mut pos = 0usize;
+    while pos < records.len() {
+        if pos + 9 > records.len() {
+            return ChunkResult::Damaged("a record header is cut".into());
+        }
+        let opcode = records[pos];
+        let len = u64::from_le_bytes(records[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| (pos + 9).checked_add(l))
+            .filter(|e| *e <= records.len())
+        else {
+            return ChunkResult::Damaged("a record is cut".into());
+        };
+        let body = &records[pos + 9..end];
+        pos = end;
+        if opcode != op::MESSAGE && opcode != op::CHANNEL {
+            continue;
+        }
+        match mcap::parse_record(opcode, body) {
+            Ok(r) => {
+                if let Some(x) = on_record(r) {
+                    return x;
+                }
+            }
+            Err(e) => return ChunkResult::Damaged(e.to_string()),
+        }
+    }
+    drop(on_record);
+    if let Some(g) = guard {
+        ZSTD.with(|z| z.replace(g));
+    }
+    ChunkResult::Done(out, local)
+}
+
+type ZstdState = (Option<zstd::bulk::Decompressor<'static>>, Vec<u8>);
+
+thread_local! {
+    /// A zstd context and output buffer per thread, reused across chunks.
+    static ZSTD: std::cell::RefCell<ZstdState> = const { std::cell::RefCell::new((None, Vec::new())) };
+}
+
+/// Chunks decompressed and parsed at once (per batch, in parallel).
+const BATCH: usize = 16;
+
+/// Hands every message to `f` (kind, log time in ns, JSON bytes), one `T` per chunk built in
+/// parallel, and gives the `T`s to `sink` in file order. Messages outside chunks come last.
+/// A damaged chunk ends the reading there: the reason goes into `truncated`.
+pub fn process<T, F, S>(s: &mut Scan<'_>, f: F, mut sink: S) -> anyhow::Result<()>
+where
+    T: Default + Send,
+    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), String> + Sync,
+    S: FnMut(T),
+{
+    let mut global = s.kinds.clone();
+    let chunks = std::mem::take(&mut s.chunks);
+    let mut done = 0usize;
+    'outer: for batch in chunks.chunks(BATCH) {
+        let results: Vec<ChunkResult<T>> = batch
+            .par_iter()
+            .map(|(h, d)| run_chunk(h, d, &global, false, &f))
+            .collect();
+        for (i, r) in results.into_iter().enumerate() {
+            let r = match r {
+                ChunkResult::NeedsChannels => {
+                    // the chunks before it are in `global` now: redo it in order
+                    let (h, d) = &batch[i];
+                    run_chunk(h, d, &global, true, &f)
+                }
+                r => r,
+            };
+            match r {
+                ChunkResult::Done(t, chans) => {
+                    global.extend(chans);
+                    sink(t);
+                    done += 1;
+                }
+                ChunkResult::Damaged(e) => {
+                    s.truncated = Some(format!("chunk {} is damaged: {e}", done));
+                    s.complete = false;
+                    break 'outer;
+                }
+                ChunkResult::Parse(e) => anyhow::bail!("{e}"),
+                ChunkResult::NeedsChannels => unreachable!("strict mode"),
+            }
+        }
+    }
+    s.chunks = chunks;
+    let mut t = T::default();
+    for m in &s.loose {
+        let k = global.get(&m.channel).copied().unwrap_or(Kind::Other);
+        f(&mut t, k, m.log_time, m.data).map_err(anyhow::Error::msg)?;
+    }
+    sink(t);
+    Ok(())
+}
+
+/// Which topics [`read_log`] parses (the others are skipped without parsing their JSON).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Topics {
+    pub cycles: bool,
+    pub poses: bool,
+    pub events: bool,
+}
+
+impl Topics {
+    /// Every topic.
+    pub const ALL: Topics = Topics {
+        cycles: true,
+        poses: true,
+        events: true,
+    };
+}
+
+/// What a log file holds, every record parsed.
+#[derive(Debug, Clone, Default)]
+pub struct LogFile {
+    pub path: PathBuf,
+    /// Size of the file (bytes).
+    pub bytes: u64,
+    /// The `vservo` metadata record.
+    pub metadata: BTreeMap<String, String>,
+    /// Attachments by name (`scenario.toml`, `reference.json`).
+    pub attachments: BTreeMap<String, Vec<u8>>,
+    /// Cycle records in file order.
+    pub cycles: Vec<CycleRecord>,
+    /// Camera poses with their log time (ns).
+    pub poses: Vec<(u64, PoseInFrame)>,
+    /// Events in file order.
+    pub events: Vec<EventRecord>,
+    /// The file ends with its footer and end magic (written by a clean finish).
+    pub complete: bool,
+    /// Why reading stopped before the end of a complete file, if it did.
+    pub truncated: Option<String>,
+    /// Chunks in the file.
+    pub chunks: usize,
+}
+
+/// The attachment `name` as text.
+pub fn attachment_text(att: &BTreeMap<String, Vec<u8>>, name: &str) -> Option<String> {
+    att.get(name).map(|b| String::from_utf8_lossy(b).into_owned())
+}
+
+/// The scenario stored in a log's attachments, if there is one and it parses.
+pub fn stored_scenario(
+    att: &BTreeMap<String, Vec<u8>>,
+    md: &BTreeMap<String, String>,
+) -> anyhow::Result<model::Scenario> {
+    let text = attachment_text(att, "scenario.toml").context("the log holds no scenario.toml attachment")?;
+    let origin = md
+        .get("scenario_origin")
+        .cloned()
+        .unwrap_or_else(|| "scenario.toml (log attachment)".into());
+    model::Scenario::from_toml_str(&text, &origin)
+        .map_err(|e| anyhow::anyhow!("the scenario stored in the log: {e}"))
+}
+
+/// A metadata value parsed as JSON (numbers, arrays).
+pub fn meta<T: serde::de::DeserializeOwned>(md: &BTreeMap<String, String>, key: &str) -> Option<T> {
+    md.get(key).and_then(|v| serde_json::from_str(v).ok())
+}
+
+impl LogFile {
+    /// The scenario stored in the log.
+    pub fn scenario(&self) -> anyhow::Result<model::Scenario> {
+        stored_scenario(&self.attachments, &self.metadata)
+    }
+
+    /// The reference stored in the log, if there is one and it parses.
+    pub fn reference(&self) -> anyhow::Result<model::Reference> {
+        let text = attachment_text(&self.attachments, "reference.json")
+            .context("the log holds no reference.json attachment")?;
+        model::Reference::from_json(&text)
+            .map_err(|e| anyhow::anyhow!("the reference stored in the log: {e}"))
+    }
+}
+
+#[derive(Default)]
+struct ChunkOut {
+    cycles: Vec<CycleRecord>,
+    poses: Vec<(u64, PoseInFrame)>,
+    events: Vec<EventRecord>,
+}
+
+/// Reads the whole file into memory.
+pub fn read_bytes(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+}
+
+/// Reads a log file with every record parsed (see the module docs). A file that is not MCAP at
+/// all is an error; a file cut short is read to its last whole chunk and flagged in
+/// [`LogFile::truncated`].
+pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
+    let buf = read_bytes(path)?;
+    let mut s = scan(&buf).with_context(|| path.display().to_string())?;
+    let mut log = LogFile {
+        path: path.to_path_buf(),
+        bytes: s.bytes,
+        chunks: s.chunks(),
+        ..LogFile::default()
+    };
+    let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), String> {
+        match k {
+            Kind::Cycle if topics.cycles => out.cycles.push(
+                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_CYCLE} message: {e}"))?,
+            ),
+            Kind::Pose if topics.poses => out.poses.push((
+                t,
+                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_POSE} message: {e}"))?,
+            )),
+            Kind::Event if topics.events => out.events.push(
+                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_EVENT} message: {e}"))?,
+            ),
+            _ => {}
+        }
+        Ok(())
+    };
+    process(&mut s, parse, |c: ChunkOut| {
+        log.cycles.extend(c.cycles);
+        log.poses.extend(c.poses);
+        log.events.extend(c.events);
+    })
+    .with_context(|| path.display().to_string())?;
+    log.metadata = std::mem::take(&mut s.metadata);
+    log.attachments = std::mem::take(&mut s.attachments);
+    log.complete = s.complete;
+    log.truncated = s.truncated.take();
+    Ok(log)
+}
