@@ -164,7 +164,10 @@ impl Default for PlannerConfig {
 pub struct ControlConfig {
     pub law: Law,
     pub interaction: Interaction,
-    /// kappa of Eq. 3.29 (1/s).
+    /// kappa of Eq. 3.29 (1/s). The default 100 keeps the tracking error under about 1 px at 45 %
+    /// calibration error with the 1 kHz camera; the tracking error falls as 1/kappa, and the
+    /// 1 ms sampling with one tick of delay makes the loop unstable near kappa = 900. A 15 frames/s
+    /// camera with a frame of latency needs kappa <= 10 (see daemon/README.md).
     pub gain: f64,
     pub kinematics: Kinematics,
     pub rate_hz: f64,
@@ -184,7 +187,7 @@ impl Default for ControlConfig {
         ControlConfig {
             law: Law::Tracking,
             interaction: Interaction::Desired,
-            gain: 30.0,
+            gain: 100.0,
             kinematics: Kinematics::Strong,
             rate_hz: 1000.0,
             max_duration_s: 30.0,
@@ -233,6 +236,10 @@ pub struct Expect {
     pub final_error_px: Option<f64>,
     pub min_fov_margin_px: Option<f64>,
     pub occluded_feature_cycles: Option<u64>,
+    /// What the thesis reports for this case (free text, e.g. "Fig. 4.9: under 10 px"); only
+    /// printed beside the result by `vservo eval`.
+    #[serde(default)]
+    pub thesis: Option<String>,
 }
 
 /// A loaded, validated scenario. Angles are in radians and lengths in metres here.

@@ -16,7 +16,7 @@ cy_px = 519.0
 corners_m = [[0.330762, -0.056748, 0.0], [0.427355, -0.030866, 0.0], [0.409238, 0.036748, 0.0], [0.312645, 0.010866, 0.0]]
 [task]
 q_init_deg = [12.0, 10.0, 26.0, -54.0, -1.0]
-q_goal_deg = [20.0, 100.0, -20.0, -62.0, -42.0]
+q_goal_deg = [20.0, 80.0, 20.0, -82.0, -42.0]
 "#;
 
 fn err(text: &str) -> model::scenario::ScenarioError {
@@ -45,7 +45,7 @@ fn defaults_apply() {
     assert_eq!(s.planner.joint_weights, [1.0, 0.8, 0.8, 0.35, 0.2]);
     assert_eq!(s.planner.smoothing, Smoothing::Shortcut);
     assert_eq!(s.control.law, Law::Tracking);
-    assert_eq!(s.control.gain, 30.0);
+    assert_eq!(s.control.gain, 100.0);
     assert_eq!(s.camera_rate_hz, 1000.0);
     assert_eq!(s.scene.floor_z, Some(0.0));
     assert!((s.focal_length_m - 0.008).abs() < 1e-15);
@@ -129,8 +129,8 @@ fn configuration_outside_limits() {
 fn corner_not_in_image() {
     // the camera looks elsewhere at this goal
     let e = err(&GOOD.replace(
-        "[20.0, 100.0, -20.0, -62.0, -42.0]",
-        "[60.0, 100.0, -20.0, -62.0, -42.0]",
+        "[20.0, 80.0, 20.0, -82.0, -42.0]",
+        "[60.0, 80.0, 20.0, -82.0, -42.0]",
     ));
     assert_eq!(e.key, "task.q_goal_deg");
     assert!(
