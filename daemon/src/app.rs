@@ -148,62 +148,6 @@ fn rt_setup(args: &Args) -> rt::RtReport {
     r
 }
 
-/// sd_notify, when NOTIFY_SOCKET is set.
-struct Notify {
-    enabled: bool,
-    watchdog_ns: Option<u64>,
-    last_watchdog: u64,
-    last_status: u64,
-}
-
-impl Notify {
-    fn new() -> Notify {
-        let enabled = std::env::var_os("NOTIFY_SOCKET").is_some();
-        // sd_watchdog_enabled(3): WATCHDOG_USEC, and WATCHDOG_PID when set must be ours (the
-        // sd-notify crate also requires WATCHDOG_PID to be set)
-        let usec = std::env::var("WATCHDOG_USEC")
-            .ok()
-            .and_then(|s| s.parse::<u64>().ok())
-            .filter(|&u| u > 0);
-        let pid_ok = std::env::var("WATCHDOG_PID")
-            .ok()
-            .is_none_or(|p| p.parse::<u32>().ok() == Some(std::process::id()));
-        let watchdog_ns = usec.filter(|_| enabled && pid_ok).map(|u| u * 1000);
-        Notify {
-            enabled,
-            watchdog_ns,
-            last_watchdog: 0,
-            last_status: 0,
-        }
-    }
-
-    fn send(&self, s: &[sd_notify::NotifyState]) {
-        if self.enabled {
-            if let Err(e) = sd_notify::notify(false, s) {
-                tracing::warn!("sd_notify: {e}");
-            }
-        }
-    }
-
-    /// WATCHDOG at half the watchdog interval, STATUS every second.
-    fn tick(&mut self, now: u64, status: impl FnOnce() -> String) {
-        if !self.enabled {
-            return;
-        }
-        if let Some(wd) = self.watchdog_ns {
-            if now >= self.last_watchdog + wd / 2 {
-                self.send(&[sd_notify::NotifyState::Watchdog]);
-                self.last_watchdog = now;
-            }
-        }
-        if now >= self.last_status + 1_000_000_000 {
-            let s = status();
-            self.send(&[sd_notify::NotifyState::Status(&s)]);
-            self.last_status = now;
-        }
-    }
-}
-
 /// The complete data of one plant tick (lockstep).
 struct Tick {
     js: JointState,
@@ -274,7 +218,7 @@ struct App {
     deadline_misses: u64,
     max_late_ns: u64,
     last_compute_ns: u64,
-    notify: Notify,
+    notify: ipc_schema::notify::SdNotify,
     exit: Option<i32>,
     stats: ExitStats,
     run_start_mono: u64,
@@ -361,7 +305,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
         deadline_misses: 0,
         max_late_ns: 0,
         last_compute_ns: 0,
-        notify: Notify::new(),
+        notify: ipc_schema::notify::SdNotify::from_env(),
         exit: None,
         stats: ExitStats {
             clock: Some(args.clock),
@@ -377,14 +321,15 @@ fn run(args: Args) -> anyhow::Result<i32> {
     );
     let until = args.duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     app.notify.send(&[
-        sd_notify::NotifyState::Ready,
-        sd_notify::NotifyState::Status("ready"),
+        ipc_schema::notify::NotifyState::Ready,
+        ipc_schema::notify::NotifyState::Status("ready"),
     ]);
     let result = match args.clock {
         Clock::Realtime => app.realtime(&term, &hup, until),
         Clock::Lockstep => app.lockstep(&term, &hup, until),
     };
-    app.notify.send(&[sd_notify::NotifyState::Stopping]);
+    app.notify
+        .send(&[ipc_schema::notify::NotifyState::Stopping]);
     // Hold the arm and finish the log, whatever happened.
     app.end_run("exit");
     app.publish_hold();

@@ -39,6 +39,7 @@ pub mod clock;
 pub mod conn;
 pub mod control;
 pub mod msg;
+pub mod notify;
 pub mod reference;
 
 pub use conn::{

@@ -9,6 +9,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use ipc_schema::clock::{monotonic_ns, sleep_until_ns};
 use ipc_schema::conn::{Pub, Sub, Svc};
+use ipc_schema::notify::{NotifyState, SdNotify};
 use ipc_schema::{
     service, CameraFeatures, CleanupReport, ClockMode, ControlError, Ipc, JointCommand, JointState,
     PlantControlKind, PlantControlResponse, PlantControlServer, PlantCounters, PlantStatus, Prefix,
@@ -280,10 +281,13 @@ pub fn run(cfg: RunConfig, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         last: None,
         out,
     };
+    let mut notify = SdNotify::from_env();
+    notify.send(&[NotifyState::Ready, NotifyState::Status("ready")]);
     match cfg.clock {
-        ClockMode::Lockstep => lockstep(&mut p, &cfg, stop)?,
-        _ => realtime(&mut p, &cfg, stop)?,
+        ClockMode::Lockstep => lockstep(&mut p, &cfg, stop, &mut notify)?,
+        _ => realtime(&mut p, &cfg, stop, &mut notify)?,
     }
+    notify.send(&[NotifyState::Stopping]);
     let counters = p.status().counters;
     tracing::info!(
         "vservo-plant: stopped after {} ticks ({} commands, {} rejected, {} stale, {} lost, {} \
@@ -310,13 +314,21 @@ fn done(p: &Process, cfg: &RunConfig, stop: &AtomicBool) -> bool {
 }
 
 /// The daemon drives: one tick per command of the current tick; repeats while waiting.
-fn lockstep(p: &mut Process, cfg: &RunConfig, stop: &AtomicBool) -> anyhow::Result<()> {
+fn lockstep(
+    p: &mut Process,
+    cfg: &RunConfig,
+    stop: &AtomicBool,
+    notify: &mut SdNotify,
+) -> anyhow::Result<()> {
     p.epoch_ns = 0;
     p.publish_new()?;
     let repeat_ns = (cfg.lockstep_repeat_ms.max(0.1) * 1e6) as u64;
     let mut last_pub = monotonic_ns();
     while !done(p, cfg, stop) {
         p.serve_control()?;
+        notify.tick(monotonic_ns(), || {
+            format!("lockstep, tick {}", p.plant.tick())
+        });
         // events first, so one that comes after the queue check below still wakes the wait
         let _ = p.ports.tick_in.try_wait(|_| {});
         let mut taken: Option<JointCommand> = None;
@@ -369,7 +381,12 @@ fn lockstep(p: &mut Process, cfg: &RunConfig, stop: &AtomicBool) -> anyhow::Resu
 }
 
 /// The plant's own absolute-deadline 1 kHz loop; publishes its latest state each tick.
-fn realtime(p: &mut Process, cfg: &RunConfig, stop: &AtomicBool) -> anyhow::Result<()> {
+fn realtime(
+    p: &mut Process,
+    cfg: &RunConfig,
+    stop: &AtomicBool,
+    notify: &mut SdNotify,
+) -> anyhow::Result<()> {
     p.epoch_ns = monotonic_ns();
     p.publish_new()?;
     while !done(p, cfg, stop) {
@@ -418,6 +435,7 @@ fn realtime(p: &mut Process, cfg: &RunConfig, stop: &AtomicBool) -> anyhow::Resu
         }
         p.publish_new()?;
         p.serve_control()?;
+        notify.tick(now, || format!("realtime, tick {}", p.plant.tick()));
     }
     Ok(())
 }

@@ -152,24 +152,40 @@ fn sighup_rereads_the_reference_for_the_next_run() {
 
 #[test]
 fn sd_notify_sends_ready_status_watchdog_and_stopping() {
-    let dir = tmpdir("dnotify");
     let prefix = Prefix::unique("dnotify");
+    notify_round_trip(
+        "vservo-daemon",
+        &[
+            "--prefix",
+            prefix.as_str(),
+            "--clock",
+            "lockstep",
+            "--no-log",
+        ],
+    );
+}
+
+/// The plant's unit is `Type=notify` too: it must speak the same protocol.
+#[test]
+fn plant_sd_notify_sends_ready_status_watchdog_and_stopping() {
+    let prefix = Prefix::unique("pnotify");
+    notify_round_trip(
+        "vservo-plant",
+        &["--prefix", prefix.as_str(), "--clock", "lockstep"],
+    );
+}
+
+/// Starts `bin` with a NOTIFY_SOCKET this test owns and a 200 ms watchdog, waits for READY,
+/// STATUS and WATCHDOG, stops it with SIGTERM and expects STOPPING and exit code 0.
+fn notify_round_trip(bin: &str, args: &[&str]) {
+    let dir = tmpdir(bin);
     let sock_path = dir.join("notify.sock");
     let sock = UnixDatagram::bind(&sock_path).unwrap();
     sock.set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
-    let args: Vec<String> = [
-        "--prefix",
-        prefix.as_str(),
-        "--clock",
-        "lockstep",
-        "--no-log",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
     let mut d = Proc::spawn(
-        "vservo-daemon",
+        bin,
         &args,
         &[
             ("NOTIFY_SOCKET", sock_path.display().to_string()),
