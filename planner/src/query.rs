@@ -36,7 +36,7 @@ use model::scenario::PlannerConfig;
 use model::{se3, Intrinsics, Reference, Robot, Scene, Vec5};
 use nalgebra::{Isometry3, Point2, Vector3};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::time::Instant;
 
 /// Goal branches whose predicted image is within this of the best one (px) are equally good.
@@ -520,6 +520,11 @@ fn summarize(failures: &BTreeMap<String, usize>) -> String {
         .join(", ")
 }
 
+/// `summarize` of failure counts keyed by their kind (sorted by the message).
+fn tally<K: std::fmt::Display>(why: &HashMap<K, usize>) -> String {
+    summarize(&why.iter().map(|(k, v)| (k.to_string(), *v)).collect())
+}
+
 impl<'a> Planner<'a> {
     fn checker(&self, recon: &Reconstruction, b_t_i: &Isometry3<f64>) -> Checker<'a> {
         Checker {
@@ -724,14 +729,20 @@ impl<'a> Planner<'a> {
             let mut memo = vec![0u8; self.roadmap.edges.len()];
             let mut node_memo = vec![0u8; self.roadmap.len()];
             let mut node_states = 0u64;
+            // why the search was blocked, for a NoPath message (tallied, formatted only then)
+            let mut node_why: HashMap<ViewFailure, usize> = HashMap::new();
+            let mut edge_why: HashMap<PathFailure, usize> = HashMap::new();
             let mut node_ok = |i: usize| match node_memo[i] {
                 1 => true,
                 2 => false,
                 _ => {
                     node_states += 1;
-                    let ok = checker.view.check(&self.roadmap.poses[i]).1.is_ok();
-                    node_memo[i] = if ok { 1 } else { 2 };
-                    ok
+                    let res = checker.view.check(&self.roadmap.poses[i]).1;
+                    if let Err(f) = res {
+                        *node_why.entry(f).or_default() += 1;
+                    }
+                    node_memo[i] = if res.is_ok() { 1 } else { 2 };
+                    res.is_ok()
                 }
             };
             let (mut checked, mut failed) = (0usize, 0usize);
@@ -742,18 +753,23 @@ impl<'a> Planner<'a> {
                     checked += 1;
                     let [a, b] = self.roadmap.edges[e as usize];
                     let mut st = LocalStats::default();
-                    let ok = checker
+                    let res = checker
                         .lp
                         .ik_path(
                             &self.roadmap.nodes[a as usize],
                             &self.roadmap.nodes[b as usize],
                             &mut st,
                         )
-                        .ok()
-                        .and_then(|poly| checker.view_check(&poly, &mut states).ok())
-                        .is_some();
-                    if !ok {
+                        .map_err(PathFailure::Local)
+                        .and_then(|poly| {
+                            checker
+                                .view_check(&poly, &mut states)
+                                .map_err(PathFailure::View)
+                        });
+                    let ok = res.is_ok();
+                    if let Err(f) = res {
                         failed += 1;
+                        *edge_why.entry(f).or_default() += 1;
                     }
                     memo[e as usize] = if ok { 1 } else { 2 };
                     ok
@@ -764,16 +780,28 @@ impl<'a> Planner<'a> {
             stats.edges_failed += failed;
             stats.checked_states += states;
             let Some(found) = result else {
+                let mut blocked = String::new();
+                let nodes_out: usize = node_why.values().sum();
+                if nodes_out > 0 {
+                    blocked += &format!(
+                        "; {nodes_out} roadmap nodes next to the search fail: {}",
+                        tally(&node_why)
+                    );
+                }
+                if failed > 0 {
+                    blocked += &format!("; failed edges: {}", tally(&edge_why));
+                }
                 first_error.get_or_insert(fail(
                     FailureKind::NoPath,
                     format!(
                         "q_init ({} links) and q_goal ({} links) are on the roadmap but no path \
                          keeps the target in view, unoccluded and the arm free ({} edges \
-                         checked, {} failed)",
+                         checked, {} failed){}",
                         start_links.len(),
                         goal_links.len(),
                         checked,
-                        failed
+                        failed,
+                        blocked
                     ),
                 ));
                 continue;
