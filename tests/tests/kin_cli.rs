@@ -5,28 +5,25 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn vservo() -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = std::env::var("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target"));
-    profile_dir
-        .into_iter()
-        .chain([target.join("debug"), target.join("release")])
-        .map(|d| d.join("vservo"))
-        .find(|c| c.is_file())
-        .expect("vservo binary not built: run `cargo build --workspace --bins` first")
+    tests::bin("vservo")
 }
 
 fn run_json(args: &[&str]) -> serde_json::Value {
     let out = Command::new(vservo()).args(args).output().expect("runs");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("JSON on stdout")
 }
 
 fn f(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 #[test]
@@ -44,11 +41,21 @@ fn fk_golden_q_zero() {
 #[test]
 fn ik_inverts_fk_through_the_cli() {
     let q = ["15", "40", "-60", "-25", "30"];
-    let mut args = vec!["kin", "fk", "--json", "--scenario", "thesis-visibility", "--deg"];
+    let mut args = vec![
+        "kin",
+        "fk",
+        "--json",
+        "--scenario",
+        "thesis-visibility",
+        "--deg",
+    ];
     args.extend(q);
     let fk = run_json(&args);
     let p: Vec<String> = f(&fk["position_m"]).iter().map(|x| x.to_string()).collect();
-    let qu: Vec<String> = f(&fk["quaternion_wxyz"]).iter().map(|x| x.to_string()).collect();
+    let qu: Vec<String> = f(&fk["quaternion_wxyz"])
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
     let mut args: Vec<&str> = vec!["kin", "ik", "--json", "--position-m"];
     args.extend(p.iter().map(String::as_str));
     args.push("--quaternion-wxyz");
@@ -71,14 +78,40 @@ fn bad_input_is_a_clear_error() {
         .unwrap();
     assert!(!out.status.success());
     let out = Command::new(vservo())
-        .args(["kin", "fk", "--deg", "0", "0", "0", "0", "0", "--scenario", "/no/such.toml"])
+        .args([
+            "kin",
+            "fk",
+            "--deg",
+            "0",
+            "0",
+            "0",
+            "0",
+            "0",
+            "--scenario",
+            "/no/such.toml",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("/no/such.toml") && err.contains("no such file"), "{err}");
+    assert!(
+        err.contains("/no/such.toml") && err.contains("no such file"),
+        "{err}"
+    );
     let out = Command::new(vservo())
-        .args(["kin", "ik", "--position-m", "0.4", "0", "0.3", "--quaternion-wxyz", "0", "0", "0", "0"])
+        .args([
+            "kin",
+            "ik",
+            "--position-m",
+            "0.4",
+            "0",
+            "0.3",
+            "--quaternion-wxyz",
+            "0",
+            "0",
+            "0",
+            "0",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());

@@ -11,18 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 const NODES: &str = "3000";
 
 fn vservo() -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = std::env::var("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target"));
-    profile_dir
-        .into_iter()
-        .chain([target.join("debug"), target.join("release")])
-        .map(|d| d.join("vservo"))
-        .find(|c| c.is_file())
-        .expect("vservo binary not built: run `cargo build --workspace --bins` first")
+    tests::bin("vservo")
 }
 
 /// A temporary file path, unique to this process and call, removed when dropped.

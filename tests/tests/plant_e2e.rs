@@ -19,26 +19,7 @@ use std::time::{Duration, Instant};
 const WAIT: Duration = Duration::from_secs(10);
 
 fn plant_bin() -> PathBuf {
-    if let Ok(p) = std::env::var("VSERVO_PLANT_BIN") {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().expect("test exe");
-    // <target>/<profile>/deps/<test> -> <target>/<profile>
-    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = std::env::var("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target"));
-    let candidates = profile_dir
-        .into_iter()
-        .chain([target.join("debug"), target.join("release")])
-        .map(|d| d.join("vservo-plant"));
-    for c in candidates {
-        if c.is_file() {
-            return c;
-        }
-    }
-    panic!("vservo-plant is not built: run `cargo build -p sim-plant` (or set VSERVO_PLANT_BIN)");
+    tests::bin("vservo-plant")
 }
 
 /// A running plant; killed when dropped.

@@ -15,22 +15,7 @@ use std::time::{Duration, Instant};
 /// A built binary of the workspace: next to this test's profile directory, else
 /// `$CARGO_TARGET_DIR` or `<workspace>/target`, `debug` then `release`.
 pub fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = std::env::var("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target"));
-    for d in profile_dir
-        .into_iter()
-        .chain([target.join("debug"), target.join("release")])
-    {
-        let c = d.join(name);
-        if c.is_file() {
-            return c;
-        }
-    }
-    panic!("{name} is not built: run `cargo build --workspace --bins` first");
+    tests::bin(name)
 }
 
 /// A fresh temporary directory.
