@@ -272,3 +272,62 @@ fn unit_files_pass_systemd_analyze_verify() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `vservo plan --publish` hands the reference to a running daemon, which acknowledges it; with
+/// no daemon on the prefix it is a clear error, not a hang.
+#[test]
+fn plan_publish_hands_the_reference_to_the_daemon() {
+    let dir = tmpdir("dpublish");
+    let prefix = Prefix::unique("dpublish");
+    let args: Vec<String> = [
+        "--prefix",
+        prefix.as_str(),
+        "--clock",
+        "lockstep",
+        "--no-log",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut d = Proc::spawn("vservo-daemon", &args, &[], &dir);
+    let out_ref = dir.join("reg.json");
+    let plan = |prefix: &str, timeout: &str| {
+        std::process::Command::new(bin("vservo"))
+            .args([
+                "plan",
+                "--scenario",
+                "thesis-visibility",
+                "--regulation-only",
+                "--out",
+            ])
+            .arg(&out_ref)
+            .args([
+                "--publish",
+                "--prefix",
+                prefix,
+                "--publish-timeout-s",
+                timeout,
+            ])
+            .output()
+            .unwrap()
+    };
+    // the daemon may still be starting: retry until it answers
+    let start = Instant::now();
+    let out = loop {
+        let out = plan(prefix.as_str(), "2");
+        if out.status.success() || start.elapsed() > Duration::from_secs(20) {
+            break out;
+        }
+    };
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("acknowledged reference"), "{err}");
+    d.signal(libc::SIGTERM);
+    assert_eq!(d.expect_exit(Duration::from_secs(10)).code(), Some(0));
+    // nobody listens on this prefix
+    let lonely = Prefix::unique("dpublish-none");
+    let out = plan(lonely.as_str(), "0.3");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no answer from a vservo-daemon"), "{err}");
+}

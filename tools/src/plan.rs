@@ -34,6 +34,51 @@ pub struct Args {
     /// Sampler seed (default: `[planner] seed`).
     #[arg(long)]
     seed: Option<u64>,
+    /// Also hand the reference to the running vservo-daemon through its control service; the
+    /// daemon answers with an acknowledgement or an error (and keeps its own copy).
+    #[arg(long)]
+    publish: bool,
+    /// iceoryx2 service-name prefix of the daemon (default: $VSERVO_PREFIX, else `vservo`).
+    #[arg(long, requires = "publish")]
+    prefix: Option<String>,
+    /// How long to wait for the daemon's answer (s).
+    #[arg(long, default_value_t = 5.0, requires = "publish")]
+    publish_timeout_s: f64,
+}
+
+/// Hands a reference to the daemon's control service and waits for its answer.
+fn publish(r: &model::Reference, prefix: Option<&str>, timeout_s: f64) -> anyhow::Result<String> {
+    let prefix = ipc_schema::Prefix::resolve(prefix)?;
+    let wire = daemon::reference::to_wire(r).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ipc = ipc_schema::Ipc::builder(&prefix, "vservo-plan")
+        .cleanup_stale(false)
+        .create()
+        .context("iceoryx2 node")?;
+    let mut client = ipc.control_client()?;
+    let timeout = std::time::Duration::from_secs_f64(timeout_s.max(0.01));
+    let resp = client.load_reference(&wire, timeout).with_context(|| {
+        format!("no answer from a vservo-daemon on prefix `{prefix}` within {timeout_s} s")
+    })?;
+    if resp.is_ok() {
+        Ok(format!(
+            "published: the daemon on prefix `{prefix}` acknowledged reference {:016x}",
+            resp.status.reference_id
+        ))
+    } else {
+        anyhow::bail!(
+            "the daemon on prefix `{prefix}` refused the reference: {} ({:?})",
+            resp.message(),
+            resp.error_code()
+        )
+    }
+}
+
+fn maybe_publish(args: &Args, r: &model::Reference) -> anyhow::Result<()> {
+    if args.publish {
+        let msg = publish(r, args.prefix.as_deref(), args.publish_timeout_s)?;
+        eprintln!("{msg}");
+    }
+    Ok(())
 }
 
 fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
@@ -57,6 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &input,
         )?;
         write_reference(&args.out, &r)?;
+        maybe_publish(&args, &r)?;
         if args.json {
             println!(
                 "{}",
@@ -87,6 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match planner.plan(&sc.name, &input) {
         Ok(plan) => {
             write_reference(&args.out, &plan.reference)?;
+            maybe_publish(&args, &plan.reference)?;
             let r = &plan.report;
             if args.json {
                 println!(
