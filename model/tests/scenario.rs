@@ -214,10 +214,17 @@ fn mangled_input_never_panics() {
         let _ = Scenario::from_toml_str(&text, "mangled.toml");
     }
     for bad in ["nan", "inf", "-inf", "1e308", "0.0", "-0.0"] {
-        for key in ["fx_px = 1240.0", "cy_px = 519.0", "12.0, 10.0", "[0.409238, 0.036748, 0.0]"] {
+        for key in [
+            "fx_px = 1240.0",
+            "cy_px = 519.0",
+            "12.0, 10.0",
+            "[0.409238, 0.036748, 0.0]",
+        ] {
             let text = match key {
                 "12.0, 10.0" => GOOD.replace(key, &format!("{bad}, 10.0")),
-                "[0.409238, 0.036748, 0.0]" => GOOD.replace(key, &format!("[0.409238, {bad}, 0.0]")),
+                "[0.409238, 0.036748, 0.0]" => {
+                    GOOD.replace(key, &format!("[0.409238, {bad}, 0.0]"))
+                }
                 _ => GOOD.replace(key, &format!("{} = {bad}", key.split(' ').next().unwrap())),
             };
             let _ = Scenario::from_toml_str(&text, "numbers.toml");

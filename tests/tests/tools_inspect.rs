@@ -71,7 +71,8 @@ fn inspect_json(path: &std::path::Path) -> Value {
 }
 
 fn f(v: &Value, k: &str) -> f64 {
-    v[k].as_f64().unwrap_or_else(|| panic!("{k} is not a number: {v}"))
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("{k} is not a number: {v}"))
 }
 
 fn close(a: f64, b: f64) -> bool {
@@ -89,7 +90,14 @@ fn a_known_log_gives_known_numbers() {
         detail: "10 records dropped so far (writer too slow)".into(),
     };
     let recs = known_records(&sc);
-    let path = write_log(&dir, run_info(&sc, "{}", "realtime"), &recs, &[dropped], 0, Duration::ZERO);
+    let path = write_log(
+        &dir,
+        run_info(&sc, "{}", "realtime"),
+        &recs,
+        &[dropped],
+        0,
+        Duration::ZERO,
+    );
     let j = inspect_json(&path);
     // the keys the issue asks for
     for k in [
@@ -128,9 +136,15 @@ fn a_known_log_gives_known_numbers() {
     assert_eq!(j["deadline_misses"], 1);
     let p = &j["period_jitter_us"];
     assert!(close(f(p, "p50"), 0.0) && close(f(p, "p99"), 0.0), "{p}");
-    assert!(close(f(p, "p999"), 1000.0) && close(f(p, "max"), 1000.0), "{p}");
+    assert!(
+        close(f(p, "p999"), 1000.0) && close(f(p, "max"), 1000.0),
+        "{p}"
+    );
     let c = &j["compute_us"];
-    assert!(close(f(c, "p50"), 20.0) && close(f(c, "p99"), 20.0) && close(f(c, "max"), 90.0), "{c}");
+    assert!(
+        close(f(c, "p50"), 20.0) && close(f(c, "p99"), 20.0) && close(f(c, "max"), 90.0),
+        "{c}"
+    );
     assert!(close(f(&j["late_us"], "max"), 1500.0));
     assert_eq!(j["dropped_log_records"], 10);
     assert_eq!(j["dropped_log_records_reported"], 10);
@@ -155,7 +169,14 @@ fn the_outcome_names_the_first_failure() {
             r.plant_flags |= plant_flags::COLLISION;
         }
     }
-    let p = write_log(&dir.join("a"), run_info(&sc, "{}", "lockstep"), &recs, &[], 0, Duration::ZERO);
+    let p = write_log(
+        &dir.join("a"),
+        run_info(&sc, "{}", "lockstep"),
+        &recs,
+        &[],
+        0,
+        Duration::ZERO,
+    );
     let j = inspect_json(&p);
     assert_eq!(j["collisions"], 2);
     assert_eq!(j["outcome"], "collision");
@@ -167,19 +188,36 @@ fn the_outcome_names_the_first_failure() {
         r.fs = "vvvo".into();
         r.err_max_px = None;
     }
-    let p = write_log(&dir.join("b"), run_info(&sc, "{}", "lockstep"), &recs, &[], 0, Duration::ZERO);
+    let p = write_log(
+        &dir.join("b"),
+        run_info(&sc, "{}", "lockstep"),
+        &recs,
+        &[],
+        0,
+        Duration::ZERO,
+    );
     let j = inspect_json(&p);
     assert_eq!(j["outcome"], "feature_lost");
     assert_eq!(j["converged"], false);
     assert_eq!(j["fault_cycles"], 200);
-    assert!(close(f(&j, "final_error_px"), 1.0), "the last usable error (cycle 799): {j}");
+    assert!(
+        close(f(&j, "final_error_px"), 1.0),
+        "the last usable error (cycle 799): {j}"
+    );
     // a joint at its stop before any feature is lost: joint_limit
     let mut recs = known_records(&sc);
     for r in recs.iter_mut().filter(|r| r.cycle >= 150) {
         r.plant_flags |= plant_flags::AT_STOP;
         r.mode = Mode::Tracking;
     }
-    let p = write_log(&dir.join("c"), run_info(&sc, "{}", "lockstep"), &recs, &[], 0, Duration::ZERO);
+    let p = write_log(
+        &dir.join("c"),
+        run_info(&sc, "{}", "lockstep"),
+        &recs,
+        &[],
+        0,
+        Duration::ZERO,
+    );
     let j = inspect_json(&p);
     assert_eq!(j["outcome"], "joint_limit");
 }
@@ -190,7 +228,14 @@ fn a_truncated_log_is_read_to_its_last_chunk_and_flagged() {
     let dir = tmpdir("inspect-trunc");
     let recs: Vec<CycleRecord> = (0..3000).map(|c| plain_record(&sc, c)).collect();
     // 10 ms flushes, a pause every 500 records: several chunks
-    let path = write_log(&dir, run_info(&sc, "{}", "realtime"), &recs, &[], 500, Duration::from_millis(25));
+    let path = write_log(
+        &dir,
+        run_info(&sc, "{}", "realtime"),
+        &recs,
+        &[],
+        500,
+        Duration::from_millis(25),
+    );
     let full = std::fs::read(&path).unwrap();
     let whole = daemon::log::read_log(&path).unwrap();
     assert_eq!(whole.cycles.len(), 3000);
@@ -241,7 +286,11 @@ fn inspect_speed() {
     use daemon::testkit::{joint_line_reference, run_closed_loop, IdealPlant};
     use daemon::{Controller, ControllerConfig, RunReference};
     let mut sc = scenario();
-    sc.q_goal = sc.robot.ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init).unwrap().q;
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .unwrap()
+        .q;
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
@@ -251,7 +300,10 @@ fn inspect_speed() {
     );
     let mut plant = IdealPlant::new(&sc);
     let (_, base) = run_closed_loop(&ctrl, &mut plant, 20_000, 1, true);
-    let n = std::env::var("VSERVO_INSPECT_N").ok().and_then(|s| s.parse().ok()).unwrap_or(1_000_000u64);
+    let n = std::env::var("VSERVO_INSPECT_N")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1_000_000u64);
     let recs: Vec<CycleRecord> = (0..n)
         .map(|c| {
             let mut x = base[(c as usize) % base.len()].clone();
@@ -268,14 +320,25 @@ fn inspect_speed() {
         .collect();
     let dir = tmpdir("inspect-speed");
     let t0 = std::time::Instant::now();
-    let path = write_log(&dir, run_info(&sc, &r.to_json(), "realtime"), &recs, &[], 0, Duration::ZERO);
+    let path = write_log(
+        &dir,
+        run_info(&sc, &r.to_json(), "realtime"),
+        &recs,
+        &[],
+        0,
+        Duration::ZERO,
+    );
     let write_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).unwrap().len();
     let t0 = std::time::Instant::now();
     let j = inspect_json(&path);
     let s = t0.elapsed().as_secs_f64();
     assert_eq!(j["cycles"].as_u64().unwrap(), n);
-    let json_bytes: usize = recs.iter().take(1000).map(|r| serde_json::to_string(r).unwrap().len()).sum();
+    let json_bytes: usize = recs
+        .iter()
+        .take(1000)
+        .map(|r| serde_json::to_string(r).unwrap().len())
+        .sum();
     println!(
         "{n} cycles: log {bytes} bytes ({:.1} B/cycle on disk, {:.0} B/cycle JSON), written in {write_s:.2} s; \
          vservo inspect --json took {s:.3} s = {:.0} cycles/s (process start included)",
@@ -295,14 +358,31 @@ fn export_writes_every_record_as_csv() {
     let sc = scenario();
     let dir = tmpdir("export");
     let recs = known_records(&sc);
-    let path = write_log(&dir, run_info(&sc, "{\"x\":1}", "realtime"), &recs, &[], 0, Duration::ZERO);
+    let path = write_log(
+        &dir,
+        run_info(&sc, "{\"x\":1}", "realtime"),
+        &recs,
+        &[],
+        0,
+        Duration::ZERO,
+    );
     let out = dir.join("csv");
-    vservo_ok(&["export", path.to_str().unwrap(), "--csv", out.to_str().unwrap()]);
+    vservo_ok(&[
+        "export",
+        path.to_str().unwrap(),
+        "--csv",
+        out.to_str().unwrap(),
+    ]);
     let text = std::fs::read_to_string(out.join("cycles.csv")).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 1 + recs.len());
     let header: Vec<&str> = lines[0].split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    };
     // every row has every column
     assert!(lines.iter().all(|l| l.split(',').count() == header.len()));
     // the row of cycle 300 holds its numbers exactly
@@ -311,16 +391,28 @@ fn export_writes_every_record_as_csv() {
     assert_eq!(row[col("cycle")], "300");
     assert_eq!(row[col("err_max_px")].parse::<f64>().unwrap(), 7.5);
     assert_eq!(row[col("mode")], "tracking");
-    assert_eq!(row[col("u1")].parse::<f64>().unwrap(), recs[i].s_px[1].unwrap()[0]);
-    assert_eq!(row[col("q2")].parse::<f64>().unwrap(), recs[i].q.unwrap()[1]);
+    assert_eq!(
+        row[col("u1")].parse::<f64>().unwrap(),
+        recs[i].s_px[1].unwrap()[0]
+    );
+    assert_eq!(
+        row[col("q2")].parse::<f64>().unwrap(),
+        recs[i].q.unwrap()[1]
+    );
     // an outside feature still has its coordinates; the fs column says it is outside
     let k = recs.iter().position(|r| r.cycle == 202).unwrap();
     let row: Vec<&str> = lines[1 + k].split(',').collect();
     assert_eq!(row[col("fs")], "vvvo");
     assert_eq!(row[col("u3")], "1393");
     // the attachments and the summary are there
-    assert_eq!(std::fs::read_to_string(out.join("reference.json")).unwrap(), "{\"x\":1}");
-    assert!(std::fs::read_to_string(out.join("scenario.toml")).unwrap().contains("thesis-visibility"));
-    let s: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(out.join("reference.json")).unwrap(),
+        "{\"x\":1}"
+    );
+    assert!(std::fs::read_to_string(out.join("scenario.toml"))
+        .unwrap()
+        .contains("thesis-visibility"));
+    let s: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["cycles"], 990);
 }

@@ -149,7 +149,14 @@ pub fn cycles_row(r: &CycleRecord, n: usize, s: &mut String) {
     );
     match &r.timing {
         Some(t) => {
-            let _ = write!(s, ",{},{},{},{}", t.late_ns, t.period_ns, t.compute_ns, u8::from(t.miss));
+            let _ = write!(
+                s,
+                ",{},{},{},{}",
+                t.late_ns,
+                t.period_ns,
+                t.compute_ns,
+                u8::from(t.miss)
+            );
         }
         None => s.push_str(",,,,"),
     }
@@ -169,7 +176,12 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let log = read_log(log_path, Topics::ALL)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut files = Vec::new();
-    let n = log.cycles.iter().map(|r| r.fs.len().max(r.s_px.len())).max().unwrap_or(0);
+    let n = log
+        .cycles
+        .iter()
+        .map(|r| r.fs.len().max(r.s_px.len()))
+        .max()
+        .unwrap_or(0);
     {
         let mut w = create(dir, "cycles.csv")?;
         writeln!(w, "{}", cycles_header(n))?;
@@ -207,7 +219,14 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         let mut w = create(dir, "events.csv")?;
         writeln!(w, "t_s,cycle,event,detail")?;
         for e in &log.events {
-            writeln!(w, "{},{},{},{}", e.t_s, e.cycle, csv_text(&e.event), csv_text(&e.detail))?;
+            writeln!(
+                w,
+                "{},{},{},{}",
+                e.t_s,
+                e.cycle,
+                csv_text(&e.event),
+                csv_text(&e.detail)
+            )?;
         }
         w.flush()?;
         files.push(dir.join("events.csv"));
@@ -225,7 +244,10 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         files.push(p);
     }
     let summary = crate::inspect::summarise_path(log_path)?;
-    std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     files.push(dir.join("summary.json"));
     if let Some(t) = &log.truncated {
         eprintln!(

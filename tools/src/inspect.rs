@@ -173,6 +173,7 @@ pub struct FileSummary {
     pub events: Vec<String>,
 }
 
+#[cfg(test)]
 fn pct_sorted(v: &[f64], p: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -182,22 +183,32 @@ fn pct_sorted(v: &[f64], p: f64) -> f64 {
     v[k]
 }
 
-fn sorted(mut v: Vec<f64>) -> Vec<f64> {
-    use rayon::slice::ParallelSliceMut;
-    v.par_sort_unstable_by(f64::total_cmp);
-    v
+/// Nearest-rank percentiles `ps` (ascending) of `v` without sorting it: one selection each,
+/// every selection on the part above the previous one (O(n) overall).
+fn select_pcts(v: &mut [f64], ps: &[f64]) -> Vec<f64> {
+    let n = v.len();
+    let mut out = Vec::with_capacity(ps.len());
+    let mut lo = 0;
+    for p in ps {
+        let k = ((p * n as f64).ceil() as usize).clamp(1, n) - 1;
+        let k = k.max(lo);
+        let (_, x, _) = v[lo..].select_nth_unstable_by(k - lo, f64::total_cmp);
+        out.push(*x);
+        lo = k;
+    }
+    out
 }
 
-fn pct4(v: Vec<f64>) -> Option<Pct> {
+fn pct4(mut v: Vec<f64>) -> Option<Pct> {
     if v.is_empty() {
         return None;
     }
-    let v = sorted(v);
+    let p = select_pcts(&mut v, &[0.5, 0.99, 0.999, 1.0]);
     Some(Pct {
-        p50: pct_sorted(&v, 0.5),
-        p99: pct_sorted(&v, 0.99),
-        p999: pct_sorted(&v, 0.999),
-        max: v[v.len() - 1],
+        p50: p[0],
+        p99: p[1],
+        p999: p[2],
+        max: p[3],
     })
 }
 
@@ -466,7 +477,8 @@ impl Summariser {
             }
             // the first cycle's period is measured from the start, not a period
             if r.cycle > 0 {
-                self.jitter.push((t.period_ns as f64 - self.nominal_ns).abs() / 1e3);
+                self.jitter
+                    .push((t.period_ns as f64 - self.nominal_ns).abs() / 1e3);
             }
             self.late.push(t.late_ns as f64 / 1e3);
             self.compute.push(t.compute_ns as f64 / 1e3);
@@ -504,11 +516,12 @@ impl Summariser {
         s.period_jitter_us = pct4(self.jitter);
         s.late_us = pct4(self.late);
         if !self.compute.is_empty() {
-            let v = sorted(self.compute);
+            let mut v = self.compute;
+            let p = select_pcts(&mut v, &[0.5, 0.99, 1.0]);
             s.compute_us = Some(Pct3 {
-                p50: pct_sorted(&v, 0.5),
-                p99: pct_sorted(&v, 0.99),
-                max: v[v.len() - 1],
+                p50: p[0],
+                p99: p[1],
+                max: p[2],
             });
         }
         s
@@ -550,9 +563,12 @@ pub fn summarise_path(path: &Path) -> anyhow::Result<FileSummary> {
     let mut events = Vec::new();
     let parse = |p: &mut Part, k: Kind, _t: u64, data: &[u8]| -> Result<(), String> {
         match k {
-            Kind::Cycle => p
-                .views
-                .push(serde_json::from_slice(data).map_err(|e| format!("a cycle message: {e}"))?),
+            Kind::Cycle => p.views.push(match crate::fastview::parse(data) {
+                Some(v) => v,
+                None => {
+                    serde_json::from_slice(data).map_err(|e| format!("a cycle message: {e}"))?
+                }
+            }),
             Kind::Event => p
                 .events
                 .push(serde_json::from_slice(data).map_err(|e| format!("an event message: {e}"))?),
@@ -747,7 +763,13 @@ mod tests {
             frame: 3,
             age_s: 0.002,
             fs: "vocbm".into(),
-            s_px: vec![Some([1.5, 2.25]), Some([-3.0, 4.0]), None, Some([7.0, 8.125]), None],
+            s_px: vec![
+                Some([1.5, 2.25]),
+                Some([-3.0, 4.0]),
+                None,
+                Some([7.0, 8.125]),
+                None,
+            ],
             s_star_px: vec![[0.0, 1.0]; 5],
             s_star_dot_px_s: vec![[2.0, 3.0]; 5],
             err_max_px: Some(0.123_456),
@@ -787,6 +809,45 @@ mod tests {
         assert_eq!(v, CycleView::from(&r));
     }
 
+    /// The fast parse equals serde's on every shape of record, and gives up (None) rather than
+    /// guess on what it does not know.
+    #[test]
+    fn the_fast_parse_equals_serde() {
+        let mut r = record();
+        let check = |r: &CycleRecord| {
+            let j = serde_json::to_string(r).unwrap();
+            let serde: CycleView = serde_json::from_str(&j).unwrap();
+            assert_eq!(crate::fastview::parse(j.as_bytes()), Some(serde), "{j}");
+            // pretty-printed (whitespace everywhere) too
+            let jp = serde_json::to_string_pretty(r).unwrap();
+            assert_eq!(crate::fastview::parse(jp.as_bytes()), Some(serde), "{jp}");
+        };
+        check(&r);
+        r.q = None;
+        r.timing = None;
+        r.fault = None;
+        r.err_max_px = None;
+        r.s_px = vec![];
+        r.fs = String::new();
+        check(&r);
+        r.s_px = vec![None; 20];
+        r.fs = "v".repeat(20);
+        r.t_s = 1e-300;
+        r.twist_unrealised = [-1.5e-7, 3.0, 0.0, -0.0, 1e300, 2.5];
+        check(&r);
+        // unknown shapes: None, never a wrong value
+        assert_eq!(crate::fastview::parse(b"{}"), None);
+        assert_eq!(crate::fastview::parse(b"{\"cycle\":\"x\"}"), None);
+        let j = serde_json::to_string(&record())
+            .unwrap()
+            .replace("\"mode\":\"fault\"", "\"mode\":\"flying\"");
+        assert_eq!(crate::fastview::parse(j.as_bytes()), None);
+        let j = serde_json::to_string(&record())
+            .unwrap()
+            .replace("\"q\":[", "\"q\":[[");
+        assert_eq!(crate::fastview::parse(j.as_bytes()), None);
+    }
+
     #[test]
     fn percentiles_are_nearest_rank() {
         let v: Vec<f64> = (1..=1000).map(f64::from).collect();
@@ -794,5 +855,14 @@ mod tests {
         assert_eq!(pct_sorted(&v, 0.99), 990.0);
         assert_eq!(pct_sorted(&v, 0.999), 999.0);
         assert_eq!(pct_sorted(&v, 1.0), 1000.0);
+        // the selection gives the same as the sort, on shuffled data with repeats
+        let mut w: Vec<f64> = (0..5000u64).map(|i| ((i * 7919) % 1013) as f64).collect();
+        let mut sorted = w.clone();
+        sorted.sort_by(f64::total_cmp);
+        let ps = [0.5, 0.99, 0.999, 1.0];
+        let got = select_pcts(&mut w, &ps);
+        for (p, g) in ps.iter().zip(got) {
+            assert_eq!(g, pct_sorted(&sorted, *p), "p = {p}");
+        }
     }
 }

@@ -92,13 +92,19 @@ pub fn scan(buf: &[u8]) -> anyhow::Result<Scan<'_>> {
             break;
         }
         if pos + 9 > buf.len() {
-            s.truncated = Some(format!("the file ends inside a record header at byte {pos}"));
+            s.truncated = Some(format!(
+                "the file ends inside a record header at byte {pos}"
+            ));
             break;
         }
         let opcode = buf[pos];
         let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().expect("8 bytes"));
         let start = pos + 9;
-        let Some(end) = usize::try_from(len).ok().and_then(|l| start.checked_add(l)).filter(|e| *e <= buf.len()) else {
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| start.checked_add(l))
+            .filter(|e| *e <= buf.len())
+        else {
             s.truncated = Some(format!(
                 "the file ends inside a record (opcode {opcode:#04x}, {len} bytes) at byte {pos}"
             ));
@@ -273,7 +279,6 @@ where
             Err(e) => return ChunkResult::Damaged(e.to_string()),
         }
     }
-    drop(on_record);
     if let Some(g) = guard {
         ZSTD.with(|z| z.replace(g));
     }
@@ -363,8 +368,6 @@ impl Topics {
 #[derive(Debug, Clone, Default)]
 pub struct LogFile {
     pub path: PathBuf,
-    /// Size of the file (bytes).
-    pub bytes: u64,
     /// The `vservo` metadata record.
     pub metadata: BTreeMap<String, String>,
     /// Attachments by name (`scenario.toml`, `reference.json`).
@@ -379,13 +382,12 @@ pub struct LogFile {
     pub complete: bool,
     /// Why reading stopped before the end of a complete file, if it did.
     pub truncated: Option<String>,
-    /// Chunks in the file.
-    pub chunks: usize,
 }
 
 /// The attachment `name` as text.
 pub fn attachment_text(att: &BTreeMap<String, Vec<u8>>, name: &str) -> Option<String> {
-    att.get(name).map(|b| String::from_utf8_lossy(b).into_owned())
+    att.get(name)
+        .map(|b| String::from_utf8_lossy(b).into_owned())
 }
 
 /// The scenario stored in a log's attachments, if there is one and it parses.
@@ -393,7 +395,8 @@ pub fn stored_scenario(
     att: &BTreeMap<String, Vec<u8>>,
     md: &BTreeMap<String, String>,
 ) -> anyhow::Result<model::Scenario> {
-    let text = attachment_text(att, "scenario.toml").context("the log holds no scenario.toml attachment")?;
+    let text = attachment_text(att, "scenario.toml")
+        .context("the log holds no scenario.toml attachment")?;
     let origin = md
         .get("scenario_origin")
         .cloned()
@@ -442,21 +445,21 @@ pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
     let mut s = scan(&buf).with_context(|| path.display().to_string())?;
     let mut log = LogFile {
         path: path.to_path_buf(),
-        bytes: s.bytes,
-        chunks: s.chunks(),
         ..LogFile::default()
     };
     let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), String> {
         match k {
             Kind::Cycle if topics.cycles => out.cycles.push(
-                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_CYCLE} message: {e}"))?,
+                serde_json::from_slice(data)
+                    .map_err(|e| format!("a {TOPIC_CYCLE} message: {e}"))?,
             ),
             Kind::Pose if topics.poses => out.poses.push((
                 t,
                 serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_POSE} message: {e}"))?,
             )),
             Kind::Event if topics.events => out.events.push(
-                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_EVENT} message: {e}"))?,
+                serde_json::from_slice(data)
+                    .map_err(|e| format!("a {TOPIC_EVENT} message: {e}"))?,
             ),
             _ => {}
         }

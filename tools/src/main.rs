@@ -3,11 +3,15 @@
 
 use clap::{Parser, Subcommand};
 
+mod demo;
+mod eval;
 mod export;
+mod fastview;
 mod inspect;
 mod kin;
 mod logfile;
 mod plan;
+mod plot;
 mod roadmap;
 
 #[derive(Parser)]
@@ -37,6 +41,13 @@ enum Command {
     Inspect(inspect::Args),
     /// Export a run's MCAP log as CSV files (cycles, poses, events) with its attachments.
     Export(export::Args),
+    /// Draw a run's figures (PNG and SVG) from its MCAP log: tracking (Fig. 4.9), camera path,
+    /// planned image trajectories, initial and desired images.
+    Plot(plot::Args),
+    /// Run scenarios in lockstep (in process) and check them against their [expect] tables.
+    Eval(eval::Args),
+    /// Plan, run vservo-plant and vservo-daemon, log, plot and summarise one scenario.
+    Demo(demo::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -47,6 +58,9 @@ fn main() -> std::process::ExitCode {
         Command::Plan(a) => plan::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Export(a) => export::run(a),
+        Command::Plot(a) => plot::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Demo(a) => demo::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -12,30 +12,9 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::Duration;
 
-/// A workspace binary: `$VSERVO_<NAME>_BIN`, else next to this test's profile directory, else
-/// `target/{debug,release}` (of `CARGO_TARGET_DIR` or the workspace). `.ci/run` builds all
-/// binaries before the tests.
+/// A workspace binary (the shared lookup of the tests crate).
 pub fn bin(name: &str) -> PathBuf {
-    let var = format!("VSERVO_{}_BIN", name.trim_start_matches("vservo-").to_uppercase());
-    if let Ok(p) = std::env::var(&var) {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().expect("test exe");
-    let profile_dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from);
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let target = std::env::var("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target"));
-    let candidates = profile_dir
-        .into_iter()
-        .chain([target.join("debug"), target.join("release")])
-        .map(|d| d.join(name));
-    for c in candidates {
-        if c.is_file() {
-            return c;
-        }
-    }
-    panic!("{name} is not built: run `cargo build --workspace --bins` (or set {var})");
+    tests::bin(name)
 }
 
 /// The workspace root.
@@ -102,8 +81,15 @@ pub fn run_info(sc: &Scenario, reference_json: &str, clock: &str) -> RunInfo {
 /// A plain record at cycle `c`: 4 visible features at fixed places, q in the middle of the
 /// limits, tracking with a 1 px error, on time.
 pub fn plain_record(sc: &Scenario, c: u64) -> CycleRecord {
-    let mid: Vec<f64> = (0..5).map(|i| 0.5 * (sc.robot.lower[i] + sc.robot.upper[i])).collect();
-    let s = vec![[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]];
+    let mid: Vec<f64> = (0..5)
+        .map(|i| 0.5 * (sc.robot.lower[i] + sc.robot.upper[i]))
+        .collect();
+    let s = vec![
+        [300.0, 200.0],
+        [340.0, 200.0],
+        [340.0, 240.0],
+        [300.0, 240.0],
+    ];
     CycleRecord {
         cycle: c,
         tick: c,
@@ -167,4 +153,28 @@ pub fn write_log(
     let stats = w.finish().expect("finish the log");
     assert_eq!(stats.files.len(), 1);
     stats.files[0].clone()
+}
+
+/// Records of a real in-process closed loop (the daemon's controller and test plant) on
+/// thesis-visibility with the test reference (`daemon::testkit::joint_line_reference`), and that
+/// reference. `max_cycles` bounds the run.
+pub fn closed_loop_records(max_cycles: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
+    use daemon::testkit::{joint_line_reference, run_closed_loop, IdealPlant};
+    use daemon::{Controller, ControllerConfig, RunReference};
+    let mut sc = Scenario::resolve("thesis-visibility").unwrap();
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .unwrap()
+        .q;
+    sc.control.gain = 100.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    let ctrl = Controller::new(
+        ControllerConfig::from_scenario(&sc),
+        sc.robot.clone(),
+        RunReference::from_model(&r).unwrap(),
+    );
+    let mut plant = IdealPlant::new(&sc);
+    let (_, recs) = run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true);
+    (sc, r, recs)
 }

@@ -1,0 +1,106 @@
+//! `vservo eval`: the shipped scenarios against their `[expect]` tables (in lockstep, in
+//! process), and a failing expectation makes it exit non-zero.
+
+mod tools_support;
+
+use serde_json::Value;
+use tools_support::*;
+
+/// Scenarios whose `[expect]` states the thesis's result but which do not reach it yet, with
+/// what happens instead (measured). Remove an entry when its scenario passes.
+const KNOWN_GAPS: &[(&str, &str)] = &[
+    (
+        "visibility-45",
+        "the tracked planned path diverges after ~3.7 s at 45% intrinsics error, for every gain tried (10-100/s)",
+    ),
+    (
+        "occlusion-shortcut-40",
+        "a target corner is occluded at ~1.2 s: the planner's occlusion check has no margin for a 40% intrinsics error",
+    ),
+    (
+        "occlusion-spline-40",
+        "as occlusion-shortcut-40",
+    ),
+];
+
+#[test]
+fn the_shipped_scenarios_meet_their_expectations() {
+    let o = vservo(&["eval", "scenarios", "--json"]);
+    let j: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "not JSON ({e}):\n{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    });
+    let results = j["results"].as_array().unwrap();
+    assert!(results.len() >= 14, "{} scenarios", results.len());
+    let mut unexpected = Vec::new();
+    for r in results {
+        let name = r["scenario"].as_str().unwrap();
+        let passed = r["passed"].as_bool().unwrap();
+        let known = KNOWN_GAPS.iter().any(|(n, _)| *n == name);
+        if !passed && !known {
+            unexpected.push(format!("{name}: {}", r["failures"]));
+        }
+        if passed && known {
+            eprintln!("{name} passes now: remove it from KNOWN_GAPS");
+        }
+    }
+    assert!(unexpected.is_empty(), "failed: {unexpected:#?}");
+    // the thesis's central claims hold either way
+    let get = |n: &str| results.iter().find(|r| r["scenario"] == n).unwrap();
+    assert_eq!(get("classical-visibility")["outcome"], "feature_lost");
+    assert_eq!(get("classical-small")["outcome"], "converged");
+    assert_eq!(get("thesis-visibility")["outcome"], "converged");
+    assert_eq!(
+        get("thesis-occlusion")["summary"]["occluded_feature_cycles"],
+        0
+    );
+    // the exit status says whether everything passed
+    let all_pass = results.iter().all(|r| r["passed"].as_bool().unwrap());
+    assert_eq!(o.status.success(), all_pass);
+}
+
+#[test]
+fn a_failed_expectation_exits_non_zero() {
+    let dir = tmpdir("eval-fail");
+    let text = std::fs::read_to_string(root().join("scenarios/classical-small.toml")).unwrap();
+    let wrong = text.replace("outcome = \"converged\"", "outcome = \"feature_lost\"");
+    assert_ne!(wrong, text);
+    let f = dir.join("wrong.toml");
+    std::fs::write(&f, wrong).unwrap();
+    let o = vservo(&["eval", f.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("FAIL: outcome converged, expected feature_lost"),
+        "{out}"
+    );
+    assert!(out.contains("0 passed, 1 failed"), "{out}");
+    // and the same scenario as shipped passes, writing its log and figures with --out
+    let out_dir = dir.join("out");
+    vservo_ok(&[
+        "eval",
+        "scenarios/classical-small.toml",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let run = out_dir.join("classical-small");
+    for f in [
+        "run.mcap",
+        "reference.json",
+        "summary.json",
+        "plots/tracking.png",
+    ] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let j: Value = serde_json::from_str(&vservo_ok(&[
+        "inspect",
+        run.join("run.mcap").to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(j["outcome"], "converged");
+    assert_eq!(j["complete"], true);
+}

@@ -1,0 +1,627 @@
+//! `vservo eval [SCENARIO...] [--json]`: runs each scenario in lockstep, in process, and checks
+//! it against its `[expect]` table.
+//!
+//! A run is: the reference (the planner's, with the roadmap built once and cached by its key —
+//! see [`cached_roadmap`] — or a regulation-only reference for classical IBVS), then the daemon's
+//! controller (`daemon::Controller`) against sim-plant's `Plant` through the same wire messages
+//! the processes exchange (`sim_plant::wire`, `daemon::wire::Latch`), one 1 ms tick per cycle,
+//! until the run converged or held a fault for `settle_s`, or `[control] max_duration_s`
+//! passed. Its summary is `vservo inspect`'s, computed from the cycle records.
+//!
+//! The check: `outcome` must be what happened (`no_path` when the planner finds none), and every
+//! bound given must hold whatever the outcome: `max_tracking_error_px`, `final_error_px` and
+//! `occluded_feature_cycles` from above, `min_fov_margin_px` from below.
+
+use crate::inspect::{summarise, RunContext, Summary};
+use anyhow::Context;
+use daemon::controller::{CmdMode, Command, Inputs, Mode};
+use daemon::log::{LogConfig, LogWriter, RunInfo};
+use daemon::record::{CycleRecord, EventRecord, PoseInFrame, POSE_EVERY};
+use daemon::testkit::PlantModel;
+use daemon::{Controller, ControllerConfig, RunReference};
+use ipc_schema::{ClockMode, PlantCounters};
+use model::scenario::{Law, Outcome};
+use model::{Reference, Scenario, Vec5};
+use planner::{inputs, Roadmap, RoadmapKey, RoadmapParams};
+use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `vservo eval`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario files, folders of them (every `*.toml` inside), or built-in names. Default:
+    /// `scenarios/` if it exists, else the built-in scenarios.
+    scenarios: Vec<String>,
+    /// Print the results as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Also write each run's log, reference and figures into DIR/<scenario>/.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// How long a run stays converged (or in a fault) before it ends (s).
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    settle_s: f64,
+    /// Roadmap cache folder [env: VSERVO_CACHE_DIR; default: $XDG_CACHE_HOME/vservo or
+    /// ~/.cache/vservo].
+    #[arg(long, value_name = "DIR")]
+    cache_dir: Option<PathBuf>,
+}
+
+/// The roadmap cache folder: `$VSERVO_CACHE_DIR`, else `$XDG_CACHE_HOME/vservo`, else
+/// `~/.cache/vservo`, else `./.vservo-cache`; roadmaps live in its `roadmaps/`.
+pub fn cache_dir(explicit: Option<&Path>) -> PathBuf {
+    if let Some(p) = explicit {
+        return p.to_path_buf();
+    }
+    if let Some(p) = std::env::var_os("VSERVO_CACHE_DIR") {
+        return PathBuf::from(p);
+    }
+    if let Some(p) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(p).join("vservo");
+    }
+    if let Some(p) = std::env::var_os("HOME") {
+        return PathBuf::from(p).join(".cache").join("vservo");
+    }
+    PathBuf::from(".vservo-cache")
+}
+
+/// The roadmap of `sc`: loaded from `<cache>/roadmaps/<key>.prm` when it is there and valid,
+/// else built (with a progress bar on a terminal) and saved there. Returns the map and whether it
+/// came from the cache.
+pub fn cached_roadmap(sc: &Scenario, cache: &Path) -> anyhow::Result<(Roadmap, bool, PathBuf)> {
+    let params = RoadmapParams::from_config(&sc.planner);
+    let key = RoadmapKey::compute(&sc.robot, &sc.scene, &params).hex();
+    let dir = cache.join("roadmaps");
+    let path = dir.join(format!("{key}.prm"));
+    if path.is_file() {
+        match Roadmap::load(&path, &sc.robot, &sc.scene, &params) {
+            Ok(m) => return Ok((m, true, path)),
+            Err(e) => eprintln!(
+                "vservo: the cached roadmap {} is unusable ({e}); rebuilding",
+                path.display()
+            ),
+        }
+    }
+    if std::io::stderr().is_terminal() {
+        eprintln!(
+            "building the roadmap of {} ({} nodes, k = {}); cached as {}",
+            sc.name,
+            sc.planner.nodes,
+            sc.planner.neighbors_build,
+            path.display()
+        );
+    }
+    let map = crate::roadmap::build_for(sc, None)?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    if let Err(e) = map.save(&path) {
+        eprintln!("vservo: warning: cannot cache the roadmap: {e}");
+    }
+    Ok((map, false, path))
+}
+
+/// How the reference of a run was made.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanInfo {
+    /// `planned` or `regulation_only`.
+    pub kind: String,
+    pub roadmap_reused: Option<bool>,
+    pub roadmap_file: Option<String>,
+    pub plan_s: f64,
+    /// The planner's reason when it found no path.
+    pub failure: Option<String>,
+}
+
+/// The reference of `sc`: regulation-only for the classical law, else planned on the cached
+/// roadmap. `Ok((None, info))` when the planner finds no path (`info.failure` says why).
+pub fn prepare_reference(
+    sc: &Scenario,
+    cache: &Path,
+) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
+    let t0 = Instant::now();
+    let input = inputs::scenario_query(sc).map_err(anyhow::Error::msg)?;
+    let image_size = (sc.camera.width_px, sc.camera.height_px);
+    if sc.control.law == Law::Classical {
+        let r = planner::query::regulation_only_reference(
+            &sc.robot,
+            &sc.scene,
+            image_size,
+            &sc.planner,
+            &sc.name,
+            &input,
+        );
+        let info = |failure| PlanInfo {
+            kind: "regulation_only".into(),
+            roadmap_reused: None,
+            roadmap_file: None,
+            plan_s: t0.elapsed().as_secs_f64(),
+            failure,
+        };
+        return Ok(match r {
+            Ok(r) => (Some(r), info(None)),
+            Err(e) => (None, info(Some(e.to_string()))),
+        });
+    }
+    let (map, reused, file) = cached_roadmap(sc, cache)?;
+    let planner = inputs::scenario_planner(sc, &map);
+    let res = planner.plan(&sc.name, &input);
+    let mut info = PlanInfo {
+        kind: "planned".into(),
+        roadmap_reused: Some(reused),
+        roadmap_file: Some(file.display().to_string()),
+        plan_s: t0.elapsed().as_secs_f64(),
+        failure: None,
+    };
+    match res {
+        Ok(p) => Ok((Some(p.reference), info)),
+        Err(e) => {
+            info.failure = Some(e.to_string());
+            Ok((None, info))
+        }
+    }
+}
+
+/// sim-plant's `Plant` as the closed loop's plant, through the wire messages the processes
+/// exchange (as `daemon/tests/support/sim.rs`).
+pub struct SimPlant {
+    pub plant: sim_plant::Plant,
+    pub out: sim_plant::Outputs,
+    seq: u64,
+    seed: u64,
+    latch: daemon::wire::Latch,
+}
+
+impl SimPlant {
+    pub fn new(sc: &Scenario) -> anyhow::Result<SimPlant> {
+        let p = sim_plant::PlantParams::from_scenario(sc);
+        let plant =
+            sim_plant::Plant::new(p).map_err(|e| anyhow::anyhow!("plant parameters: {e}"))?;
+        let out = plant.outputs();
+        Ok(SimPlant {
+            plant,
+            out,
+            seq: 0,
+            seed: sc.plant.seed,
+            latch: daemon::wire::Latch::default(),
+        })
+    }
+}
+
+impl PlantModel for SimPlant {
+    fn observe(&mut self) -> Inputs {
+        use sim_plant::wire::{camera_features, joint_state, plant_status, Stamp};
+        let st = Stamp {
+            seq: self.seq,
+            epoch_ns: 0,
+        };
+        let js = joint_state(&self.out, st);
+        let f = camera_features(&self.out, st);
+        let s = plant_status(
+            &self.out,
+            st,
+            ClockMode::Lockstep,
+            self.seed,
+            &PlantCounters::default(),
+        );
+        let now = js.header.time_ns;
+        self.latch.update(now, Some(&js), f.as_ref(), Some(&s));
+        self.latch.inputs(now, 0)
+    }
+
+    fn apply(&mut self, cmd: &Command) {
+        let c = match cmd.mode {
+            CmdMode::Track => sim_plant::Command::Track {
+                q: Vec5::from(cmd.q),
+                qdot: Vec5::from(cmd.qdot),
+            },
+            CmdMode::Hold => sim_plant::Command::Hold,
+        };
+        self.out = self.plant.step(Some(&c), 1e-3);
+        self.seq += 1;
+    }
+
+    fn q_true(&self) -> Vec5 {
+        self.out.q_true
+    }
+}
+
+/// The metadata the daemon writes into its logs (the keys the tools read), for logs written here.
+pub fn run_info(sc: &Scenario, reference: &Reference, run_id: &str, clock: &str) -> RunInfo {
+    let v = |x: &Vec5| serde_json::to_string(&x.as_slice()).unwrap_or_default();
+    let c = &sc.control;
+    let mut md = std::collections::BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        md.insert(k.to_string(), v);
+    };
+    put("scenario", sc.name.clone());
+    put("scenario_origin", sc.origin.clone());
+    put("image_width_px", sc.camera.width_px.to_string());
+    put("image_height_px", sc.camera.height_px.to_string());
+    let k = sc.camera.intrinsics;
+    put(
+        "intrinsics_true_px",
+        format!("[{},{},{},{}]", k.fx, k.fy, k.cx, k.cy),
+    );
+    let e = reference.estimated_intrinsics;
+    put(
+        "intrinsics_estimated_px",
+        format!("[{},{},{},{}]", e[0], e[1], e[2], e[3]),
+    );
+    put("d_star_estimated_m", reference.d_star_m.to_string());
+    put("joint_lower_rad", v(&sc.robot.lower));
+    put("joint_upper_rad", v(&sc.robot.upper));
+    put("max_velocity_rad_s", v(&sc.robot.max_velocity));
+    put("max_acceleration_rad_s2", v(&sc.robot.max_acceleration));
+    put("law", format!("{:?}", c.law).to_lowercase());
+    put("gain", c.gain.to_string());
+    put("rate_hz", c.rate_hz.to_string());
+    put("clock", clock.to_string());
+    put(
+        "writer",
+        format!("vservo eval {}", env!("CARGO_PKG_VERSION")),
+    );
+    RunInfo {
+        run_id: run_id.to_string(),
+        scenario_toml: sc.text.clone(),
+        reference_json: reference.to_json().into(),
+        metadata: md,
+        start_unix_ns: daemon::log::unix_ns(),
+    }
+}
+
+/// Runs the lockstep closed loop of `sc` on `reference` (see the module docs); records every
+/// cycle, and writes them to `log` when given.
+pub fn run_lockstep(
+    sc: &Scenario,
+    reference: &Reference,
+    settle_s: f64,
+    log: Option<&LogWriter>,
+    progress: Option<&indicatif::ProgressBar>,
+) -> anyhow::Result<Vec<CycleRecord>> {
+    let rr = RunReference::from_model(reference).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
+    let mut plant = SimPlant::new(sc)?;
+    let mut inp = plant.observe();
+    let q0 = inp.joints.map(|j| j.q).unwrap_or([0.0; 5]);
+    let mut st = ctrl.start(q0);
+    let period = 1.0 / sc.control.rate_hz;
+    let settle = (settle_s / period).ceil().max(1.0) as u64;
+    // the controller itself times out at max_duration_s; one more second bounds the loop
+    let max_cycles = ((sc.control.max_duration_s + 1.0) / period).ceil() as u64;
+    let mut recs = Vec::new();
+    let mut ended_for = 0u64;
+    let mut last_mode = st.mode;
+    if let Some(w) = log {
+        w.event(EventRecord {
+            t_s: 0.0,
+            cycle: 0,
+            event: "start".into(),
+            detail: format!("lockstep in process ({})", sc.name),
+        });
+    }
+    for cycle in 0..max_cycles {
+        if cycle > 0 {
+            inp = plant.observe();
+        }
+        let out = ctrl.update(&inp, &mut st);
+        let rec = CycleRecord::new(cycle, &inp, &out, None);
+        if let Some(w) = log {
+            if st.mode != last_mode {
+                w.event(EventRecord {
+                    t_s: rec.t_s,
+                    cycle,
+                    event: match st.mode {
+                        Mode::Fault => "fault".into(),
+                        Mode::Converged => "converged".into(),
+                        m => format!("{m:?}").to_lowercase(),
+                    },
+                    detail: st.fault.map(|f| f.name().to_string()).unwrap_or_default(),
+                });
+            }
+            if cycle % POSE_EVERY == 0 {
+                let t_ns = (rec.t_s * 1e9).round() as u64;
+                w.pose(
+                    t_ns,
+                    PoseInFrame::from_isometry(t_ns, &sc.robot.fk(&plant.q_true())),
+                );
+            }
+            w.cycle(rec.clone());
+        }
+        last_mode = st.mode;
+        recs.push(rec);
+        plant.apply(&out.command);
+        if let Some(p) = progress {
+            if cycle % 100 == 0 {
+                p.set_position(cycle);
+            }
+        }
+        match st.mode {
+            Mode::Converged | Mode::Fault => {
+                ended_for += 1;
+                if ended_for >= settle {
+                    break;
+                }
+            }
+            _ => ended_for = 0,
+        }
+    }
+    Ok(recs)
+}
+
+/// The result of one scenario.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalResult {
+    pub scenario: String,
+    pub file: String,
+    pub expected: Option<String>,
+    pub outcome: String,
+    pub passed: bool,
+    pub failures: Vec<String>,
+    pub thesis: Option<String>,
+    pub plan: Option<PlanInfo>,
+    pub summary: Option<Summary>,
+    pub wall_s: f64,
+}
+
+fn outcome_name(o: Outcome) -> String {
+    serde_json::to_value(o)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
+/// Checks `s` (None: no plan) against `sc`'s `[expect]`.
+pub fn check(sc: &Scenario, outcome: &str, s: Option<&Summary>) -> Vec<String> {
+    let mut f = Vec::new();
+    let Some(e) = &sc.expect else {
+        return vec!["the scenario has no [expect] table".into()];
+    };
+    let want = outcome_name(e.outcome);
+    if want != outcome {
+        f.push(format!("outcome {outcome}, expected {want}"));
+    }
+    let Some(s) = s else { return f };
+    if let (Some(b), Some(v)) = (e.max_tracking_error_px, s.max_tracking_error_px) {
+        if v > b {
+            f.push(format!("max tracking error {v:.3} px > {b} px"));
+        }
+    }
+    if let Some(b) = e.final_error_px {
+        match s.final_error_px {
+            Some(v) if v <= b => {}
+            Some(v) => f.push(format!("final error {v:.4} px > {b} px")),
+            None => f.push("no final error (no usable features)".into()),
+        }
+    }
+    if let Some(b) = e.min_fov_margin_px {
+        match s.min_fov_margin_px {
+            Some(v) if v >= b => {}
+            Some(v) => f.push(format!("min FOV margin {v:.1} px < {b} px")),
+            None => f.push("no FOV margin (no measured features)".into()),
+        }
+    }
+    if let Some(b) = e.occluded_feature_cycles {
+        if s.occluded_feature_cycles > b {
+            f.push(format!(
+                "{} occluded feature cycles > {b}",
+                s.occluded_feature_cycles
+            ));
+        }
+    }
+    f
+}
+
+/// Plans, runs and checks one scenario; writes its log and figures into `out` when given.
+pub fn eval_one(
+    sc: &Scenario,
+    settle_s: f64,
+    cache: &Path,
+    out: Option<&Path>,
+    show_progress: bool,
+) -> anyhow::Result<EvalResult> {
+    let t0 = Instant::now();
+    let (reference, plan) = prepare_reference(sc, cache)?;
+    let mut res = EvalResult {
+        scenario: sc.name.clone(),
+        file: sc.origin.clone(),
+        expected: sc.expect.as_ref().map(|e| outcome_name(e.outcome)),
+        outcome: "no_path".into(),
+        passed: false,
+        failures: Vec::new(),
+        thesis: sc.expect.as_ref().and_then(|e| e.thesis.clone()),
+        plan: Some(plan),
+        summary: None,
+        wall_s: 0.0,
+    };
+    if let Some(r) = reference {
+        let bar = show_progress.then(|| {
+            let max = ((sc.control.max_duration_s + 1.0) * sc.control.rate_hz) as u64;
+            let b = indicatif::ProgressBar::new(max);
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} cycles")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b.set_message(sc.name.clone());
+            b
+        });
+        let writer = match out {
+            Some(dir) => {
+                let d = dir.join(&sc.name);
+                std::fs::create_dir_all(&d)?;
+                std::fs::write(d.join("reference.json"), r.to_json())?;
+                let cfg = LogConfig {
+                    dir: d.clone(),
+                    ..LogConfig::default()
+                };
+                Some(LogWriter::start(
+                    &cfg,
+                    run_info(sc, &r, "run", "lockstep"),
+                    true,
+                )?)
+            }
+            None => None,
+        };
+        let recs = run_lockstep(sc, &r, settle_s, writer.as_ref(), bar.as_ref())?;
+        if let Some(b) = bar {
+            b.finish_and_clear();
+        }
+        if let (Some(w), Some(dir)) = (writer, out) {
+            let d = dir.join(&sc.name);
+            let stats = w.finish()?;
+            if let Some(f) = stats.files.first() {
+                let _ = std::fs::rename(f, d.join("run.mcap"));
+            }
+            if let Err(e) = crate::plot::plot(&d.join("run.mcap"), &d.join("plots")) {
+                eprintln!("vservo eval: warning: plots of {}: {e:#}", sc.name);
+            }
+        }
+        let ctx = RunContext::from_scenario(sc);
+        let s = summarise(&ctx, &recs);
+        res.outcome = s.outcome.clone();
+        if let Some(dir) = out {
+            std::fs::write(
+                dir.join(&sc.name).join("summary.json"),
+                serde_json::to_string_pretty(&s)?,
+            )?;
+        }
+        res.summary = Some(s);
+    }
+    res.failures = check(sc, &res.outcome, res.summary.as_ref());
+    res.passed = res.failures.is_empty();
+    res.wall_s = t0.elapsed().as_secs_f64();
+    Ok(res)
+}
+
+/// The scenario files (or built-in names) `args` name, in order.
+pub fn scenario_list(args: &[String]) -> anyhow::Result<Vec<String>> {
+    let mut out = Vec::new();
+    let args: Vec<String> = if args.is_empty() {
+        if Path::new("scenarios").is_dir() {
+            vec!["scenarios".into()]
+        } else {
+            vec!["thesis-visibility".into(), "thesis-occlusion".into()]
+        }
+    } else {
+        args.to_vec()
+    };
+    for a in args {
+        let p = Path::new(&a);
+        if p.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("cannot list {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "toml"))
+                .collect();
+            files.sort();
+            out.extend(files.into_iter().map(|f| f.display().to_string()));
+        } else {
+            out.push(a);
+        }
+    }
+    Ok(out)
+}
+
+fn fmt(v: Option<f64>, d: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.d$}"))
+}
+
+/// The results as a table (Markdown, so it goes into the README as it is).
+pub fn table(rs: &[EvalResult]) -> String {
+    let mut s = String::from(
+        "| scenario | expected | outcome | max tracking (px) | final (px) | min FOV margin (px) | occluded cycles | run (s) | result | thesis |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rs {
+        let m = r.summary.as_ref();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.scenario,
+            r.expected.clone().unwrap_or("-".into()),
+            r.outcome,
+            fmt(m.and_then(|m| m.max_tracking_error_px), 3),
+            fmt(m.and_then(|m| m.final_error_px), 4),
+            fmt(m.and_then(|m| m.min_fov_margin_px), 1),
+            m.map_or("-".into(), |m| m.occluded_feature_cycles.to_string()),
+            m.map_or("-".into(), |m| format!("{:.2}", m.duration_s)),
+            if r.passed {
+                "pass".to_string()
+            } else {
+                format!("FAIL: {}", r.failures.join("; "))
+            },
+            r.thesis.clone().unwrap_or_default(),
+        ));
+    }
+    s
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let list = scenario_list(&args.scenarios)?;
+    if list.is_empty() {
+        anyhow::bail!("no scenarios to evaluate");
+    }
+    let cache = cache_dir(args.cache_dir.as_deref());
+    let show = std::io::stderr().is_terminal() && !args.json;
+    let mut results = Vec::new();
+    for name in &list {
+        let sc = match Scenario::resolve(name) {
+            Ok(sc) => sc,
+            Err(e) => {
+                results.push(EvalResult {
+                    scenario: name.clone(),
+                    file: name.clone(),
+                    expected: None,
+                    outcome: "error".into(),
+                    passed: false,
+                    failures: vec![format!("{e}")],
+                    thesis: None,
+                    plan: None,
+                    summary: None,
+                    wall_s: 0.0,
+                });
+                continue;
+            }
+        };
+        let r = match eval_one(&sc, args.settle_s, &cache, args.out.as_deref(), show) {
+            Ok(r) => r,
+            Err(e) => EvalResult {
+                scenario: sc.name.clone(),
+                file: sc.origin.clone(),
+                expected: sc.expect.as_ref().map(|e| outcome_name(e.outcome)),
+                outcome: "error".into(),
+                passed: false,
+                failures: vec![format!("{e:#}")],
+                thesis: sc.expect.as_ref().and_then(|e| e.thesis.clone()),
+                plan: None,
+                summary: None,
+                wall_s: 0.0,
+            },
+        };
+        if show {
+            eprintln!(
+                "{:<32} {:<14} {} ({:.1} s)",
+                r.scenario,
+                r.outcome,
+                if r.passed { "pass" } else { "FAIL" },
+                r.wall_s
+            );
+        }
+        results.push(r);
+    }
+    let failed = results.iter().filter(|r| !r.passed).count();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "results": results, "passed": results.len() - failed, "failed": failed })
+            )?
+        );
+    } else {
+        print!("{}", table(&results));
+        println!("{} passed, {} failed", results.len() - failed, failed);
+    }
+    if failed > 0 {
+        anyhow::bail!("{failed} of {} scenarios failed", results.len());
+    }
+    Ok(())
+}
