@@ -392,6 +392,9 @@ fn help_mentions_every_flag() {
                 "--nodes",
                 "--neighbors",
                 "--seed",
+                "--publish",
+                "--prefix",
+                "--publish-timeout-s",
             ],
         ),
     ];

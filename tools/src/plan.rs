@@ -34,15 +34,14 @@ pub struct Args {
     /// Sampler seed (default: `[planner] seed`).
     #[arg(long)]
     seed: Option<u64>,
-    /// Also hand the reference to the running vservo-daemon through its control service; the
-    /// daemon answers with an acknowledgement or an error (and keeps its own copy).
+    /// Also hand the reference to the running vservo-daemon's control service (ack or error)
     #[arg(long)]
     publish: bool,
     /// iceoryx2 service-name prefix of the daemon (default: $VSERVO_PREFIX, else `vservo`).
     #[arg(long, requires = "publish")]
     prefix: Option<String>,
     /// How long to wait for the daemon's answer (s).
-    #[arg(long, default_value_t = 5.0, requires = "publish")]
+    #[arg(long, value_name = "S", default_value_t = 5.0, requires = "publish")]
     publish_timeout_s: f64,
 }
 
