@@ -26,6 +26,12 @@
 //!   twist of Eq. 2.25 (corrected, NOTES.md), then `q = IK_nearest(T', q_cmd)`. Integration
 //!   restarts each cycle from `FK(q_cmd)`, so the part of the twist the arm cannot realise never
 //!   winds up; that part, `r_dot - log(T^-1 FK(q))/dt`, is reported as `twist_unrealised`.
+//!   With the image projection, tracking inverts `I J` by damped least squares with a damping
+//!   that is zero away from singularities ([`damped_pinv`], not in the thesis): under calibration
+//!   error the planned `s*(t)` can need the true camera beyond the arm's reach (visibility-45: the
+//!   stretched elbow from 3.7 s to 9.5 s), where the plain `(I J)^+` of Eq. 3.29 demands unbounded
+//!   joint rates and the run diverged. Near the stretched elbow the step is taken in joint space,
+//!   so IK never clamps the elbow exactly straight (a saddle no law leaves).
 //! - **Resolved rate** (Eq. 2.31): `qdot = J^+ r_dot`, integrated in joint space.
 //! - **Joint space**: `qdot = (I J)^+ (-kappa e + ds*/dt)`.
 //!
@@ -416,6 +422,52 @@ pub enum Projection {
     Euclidean,
 }
 
+/// Default damping of [`damped_pinv`] (px/rad), reached at a singularity. Measured on
+/// visibility-45 (gain 30/100): 3-5 px/rad still folds the elbow back out of the stretch too hard
+/// (68-148 px), 10-40 px/rad gives 3.7-4.9 px.
+pub const DAMPING_PX_PER_RAD: f64 = 20.0;
+
+/// Default band of the variable damping (px/rad), see [`damped_pinv`]: under the smallest
+/// singular value of `I J` along thesis-visibility away from the stretched elbow (about 10), so
+/// the tracking is the plain Eq. 3.29 wherever the arm can follow. Measured on visibility-45: a
+/// band of 2 px/rad diverges at gain 100, 3-6 converge at gains 30-100.
+pub const DAMPING_BAND_PX_PER_RAD: f64 = 6.0;
+
+/// Damped least-squares inverse `M^T (M M^T + mu^2 I)^-1 = sum_i s_i / (s_i^2 + mu^2) v_i u_i^T`
+/// (not in the thesis, which inverts `I` with Eq. 2.24's `I^+`). Under calibration error the
+/// planned `s*(t)` is not exactly what the true camera sees along any arm motion; on
+/// visibility-45 following it needs the camera beyond the arm's reach for seconds, where `I J`
+/// loses rank (stretched elbow, `q3 = 0`) and the plain pseudo-inverse of Eq. 3.29 asks for
+/// unbounded joint rates. Damped, the arm stays stretched and the error stays at the few pixels
+/// of the unreachable part.
+/// With `band > 0` the damping is variable (Chiaverini): `mu^2 (1 - (s_min / band)^2)` while the
+/// smallest singular value `s_min` is under `band`, none above, so away from singularities it is
+/// the plain pseudo-inverse.
+pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
+    let svd = m.clone().svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return DMatrix::zeros(m.ncols(), m.nrows());
+    };
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    let mu = if band > 0.0 {
+        mu * (1.0 - (smin / band).powi(2)).max(0.0).sqrt()
+    } else {
+        mu
+    };
+    let mut s_inv = DMatrix::zeros(vt.nrows(), u.ncols());
+    for (i, &s) in svd.singular_values.iter().enumerate() {
+        if s > 1e-12 * smax && s > 0.0 {
+            s_inv[(i, i)] = s / (s * s + mu * mu);
+        }
+    }
+    vt.transpose() * s_inv * u.transpose()
+}
+
+/// Elbow angle (rad) under which strong control steps in joint space rather than through IK
+/// (see `Controller::strong`).
+const ELBOW_MARGIN_RAD: f64 = 0.05;
+
 /// The controller's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
@@ -443,6 +495,15 @@ pub struct ControllerConfig {
     pub image_size_px: [f64; 2],
     /// Twist projection of strong kinematic control.
     pub strong_projection: Projection,
+    /// Damping `mu` (px/rad) of the damped least-squares inverse of the image-joint Jacobian
+    /// `I J` ([`damped_pinv`]) in tracking (image projection and joint-space kinematics): motions
+    /// the arm can hardly make (the stretched elbow) are not demanded.
+    pub damping_px_per_rad: f64,
+    /// Variable damping: only while the smallest singular value of `I J` is under this (px/rad);
+    /// 0 = constant damping ([`damped_pinv`]).
+    pub damping_band_px_per_rad: f64,
+    /// The same damping for terminal regulation (px/rad); 0 (default) = the plain pseudo-inverse.
+    pub terminal_damping_px_per_rad: f64,
 }
 
 impl ControllerConfig {
@@ -463,6 +524,9 @@ impl ControllerConfig {
                 f64::from(sc.camera.height_px),
             ],
             strong_projection: Projection::Image,
+            damping_px_per_rad: DAMPING_PX_PER_RAD,
+            damping_band_px_per_rad: DAMPING_BAND_PX_PER_RAD,
+            terminal_damping_px_per_rad: 0.0,
         }
     }
 
@@ -864,7 +928,13 @@ impl Controller {
 
         let q0 = st.q_cmd;
         let step = match (law, cfg.control.kinematics) {
-            (LawUsed::Terminal, _) => self.joint_space(&q0, &self.l_desired, &demand, dt),
+            (LawUsed::Terminal, _) => self.joint_space(
+                &q0,
+                &self.l_desired,
+                &demand,
+                dt,
+                cfg.terminal_damping_px_per_rad,
+            ),
             (_, kin) => {
                 // The interaction matrix and its pseudo-inverse.
                 let (l_mat, l_pinv) = match law {
@@ -903,7 +973,14 @@ impl Controller {
                     },
                 };
                 match kin {
-                    Kinematics::JointSpace => self.joint_space(&q0, &l_mat, &demand, dt),
+                    Kinematics::JointSpace => {
+                        let mu = if law == LawUsed::Tracking {
+                            cfg.damping_px_per_rad
+                        } else {
+                            0.0
+                        };
+                        self.joint_space(&q0, &l_mat, &demand, dt, mu)
+                    }
                     Kinematics::Strong | Kinematics::ResolvedRate => {
                         // Eq. 3.29 / 2.24: r_dot = I^+ (-kappa e + ds*/dt).
                         let tw = &l_pinv * &demand;
@@ -920,6 +997,17 @@ impl Controller {
                                 }
                                 // The realisable twist that best makes the demanded image
                                 // motion: J (I J)^+ (-kappa e + ds*/dt).
+                                // Eq. 3.29 with a damped (I J)^+: the planned s*(t) under a
+                                // calibration error may need the camera beyond reach (the
+                                // stretched elbow), see `damped_pinv`. Classical IBVS (Eq. 2.24)
+                                // keeps the thesis's plain pseudo-inverse.
+                                Projection::Image if law == LawUsed::Tracking => {
+                                    damped_pinv(
+                                        &(&l_mat * &jd),
+                                        cfg.damping_px_per_rad,
+                                        cfg.damping_band_px_per_rad,
+                                    ) * &demand
+                                }
                                 Projection::Image => {
                                     pinv(&(&l_mat * &jd), cfg.pinv_threshold) * &demand
                                 }
@@ -938,14 +1026,19 @@ impl Controller {
                                 twist /= sv;
                                 out.limited |= limited::VELOCITY;
                             }
-                            self.strong(&q0, &st.qdot_cmd, &twist, dt).map(|(q, _, _)| {
-                                let realised = if dt > 0.0 {
-                                    se3::log_body(&self.robot.fk(&q0), &self.robot.fk(&q)) / dt
-                                } else {
-                                    Twist::zeros()
-                                };
-                                (q, twist, wanted - realised)
-                            })
+                            let qd_step = qd / sv.max(1.0); // the joint rates of `twist`
+                            let first_order =
+                                (cfg.strong_projection == Projection::Image).then_some(qd_step);
+                            self.strong(&q0, &st.qdot_cmd, &twist, dt, first_order).map(
+                                |(q, _, _)| {
+                                    let realised = if dt > 0.0 {
+                                        se3::log_body(&self.robot.fk(&q0), &self.robot.fk(&q)) / dt
+                                    } else {
+                                        Twist::zeros()
+                                    };
+                                    (q, twist, wanted - realised)
+                                },
+                            )
                         } else {
                             self.resolved_rate(&q0, &wanted, dt)
                         }
@@ -1037,6 +1130,7 @@ impl Controller {
         qdot0: &Vec5,
         twist: &Twist,
         dt: f64,
+        qd: Option<Vec5>,
     ) -> Result<(Vec5, Twist, Twist), Fault> {
         let t0 = self.robot.fk(q0);
         let tb = se3::twist_camera_to_base(&t0, twist); // Eq. 2.25, corrected
@@ -1063,17 +1157,30 @@ impl Controller {
                     .total_cmp(&(b.q - seed).norm_squared())
             })
             .ok_or(Fault::IkFailure)?;
-        let jump = (ik.q - q0).amax();
+        let mut ik_q = ik.q;
+        // At the reach boundary the SE(3) step of a twist tangent to it lands just outside, and IK
+        // clamps the elbow to exactly stretched, a saddle where the image no longer depends on
+        // the elbow to first order and no law can fold it back. Near it (|theta3| < 0.05 rad and
+        // closing), take the first-order joint step of the realisable twist instead (Eq. 2.31),
+        // which the damped inverse only lets approach the singularity asymptotically.
+        if let Some(qd) = qd {
+            let e1 = elbow(&ik_q);
+            let q1 = q0 + qd * dt;
+            if e1.abs() < ELBOW_MARGIN_RAD && e1.abs() < e0.abs() && self.robot.within_limits(&q1) {
+                ik_q = q1;
+            }
+        }
+        let jump = (ik_q - q0).amax();
         if jump.is_nan() || jump > self.cfg.ik_jump_rad {
             // The nearest branch left the limits; IK jumped to another one.
             return Err(Fault::IkFailure);
         }
         let realised = if dt > 0.0 {
-            se3::log_body(&t0, &self.robot.fk(&ik.q)) / dt
+            se3::log_body(&t0, &self.robot.fk(&ik_q)) / dt
         } else {
             Twist::zeros()
         };
-        Ok((ik.q, *twist, twist - realised))
+        Ok((ik_q, *twist, twist - realised))
     }
 
     /// Resolved-rate control (Eq. 2.31): `qdot = J^+ r_dot`.
@@ -1099,11 +1206,16 @@ impl Controller {
         l: &DMatrix<f64>,
         demand: &DVector<f64>,
         dt: f64,
+        mu: f64,
     ) -> Result<(Vec5, Twist, Twist), Fault> {
         let j = self.robot.jacobian_camera(q0);
         let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
         let lj = l * &jd;
-        let qd = pinv(&lj, self.cfg.pinv_threshold) * demand;
+        let qd = if mu > 0.0 {
+            damped_pinv(&lj, mu, self.cfg.damping_band_px_per_rad)
+        } else {
+            pinv(&lj, self.cfg.pinv_threshold)
+        } * demand;
         let qdot = Vec5::from_column_slice(qd.as_slice());
         let twist = j * qdot;
         let wanted = pinv(l, self.cfg.pinv_threshold) * demand;

@@ -15,6 +15,13 @@
 //!
 //! Numbers that can be NaN or infinite in the inputs (measured features, measured joints, errors)
 //! are `null` in JSON (`Option` here): JSON has no NaN.
+//!
+//! The cycle record is kept lean, as it is most of the file and of `vservo inspect`'s work:
+//! every number is written rounded to its field's resolution ([`RES_PX`], [`RES_PX_S`],
+//! [`RES_ERR_PX`], [`RES_RAD`], [`RES_RAD_S`], [`RES_S`]; rounded again at serialisation, so a
+//! record built by hand is as short), and `fault` and `timing` are left out when absent (a
+//! reader takes a missing one as `null`). About 810 B of JSON per cycle in lockstep (was
+//! 880 B), 875 B with timing (was 990 B).
 
 use crate::controller::{CmdMode, Fault, FeatState, Inputs, LawUsed, Mode, Outputs};
 use serde::{Deserialize, Serialize};
@@ -28,7 +35,8 @@ pub const TOPIC_EVENT: &str = "/vservo/event";
 /// The pose is written every this many cycles (100 Hz at 1 kHz).
 pub const POSE_EVERY: u64 = 10;
 /// Version of the record layout, in the file's metadata as `record_version`.
-pub const RECORD_VERSION: u32 = 1;
+/// 2: numbers at the `RES_*` resolutions, `fault` and `timing` omitted when absent.
+pub const RECORD_VERSION: u32 = 2;
 
 /// Timing of one realtime cycle (absent in lockstep: the loop there follows the plant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -52,43 +60,58 @@ pub struct CycleRecord {
     /// Plant tick of the joint state used (lockstep: the tick this command answers).
     pub tick: u64,
     /// Time since the run started (s), run clock.
+    #[serde(serialize_with = "ser::time")]
     pub t_s: f64,
     /// Reference time (s): advances with the measured time while tracking, frozen while holding.
+    #[serde(serialize_with = "ser::time")]
     pub t_ref_s: f64,
     /// Measured time since the previous cycle (s).
+    #[serde(serialize_with = "ser::time")]
     pub dt_s: f64,
     /// Controller mode after this cycle.
     pub mode: Mode,
-    /// Fault reason while in `fault`.
+    /// Fault reason while in `fault` (omitted otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fault: Option<Fault>,
     /// Law that produced the command.
     pub law: LawUsed,
     /// Camera frame counter of the features used.
     pub frame: u64,
     /// Age of that frame (s): now - capture time.
+    #[serde(serialize_with = "ser::time")]
     pub age_s: f64,
     /// Feature states, one letter each: `v` visible, `o` outside, `c` occluded, `b` behind,
     /// `m` missing.
     pub fs: String,
     /// Measured features (px), `null` when not finite.
+    #[serde(serialize_with = "ser::px_opt")]
     pub s_px: Vec<Option<[f64; 2]>>,
     /// `s*` at the frame's capture time (px).
+    #[serde(serialize_with = "ser::px")]
     pub s_star_px: Vec<[f64; 2]>,
     /// `ds*/dt` (px/s).
+    #[serde(serialize_with = "ser::px_s")]
     pub s_star_dot_px_s: Vec<[f64; 2]>,
     /// Tracking error `max_j |s_j - s*_j|` (px); `null` when the features were not usable.
+    #[serde(serialize_with = "ser::err")]
     pub err_max_px: Option<f64>,
     /// `||s - s*||` (px).
+    #[serde(serialize_with = "ser::err")]
     pub err_norm_px: Option<f64>,
     /// Commanded camera twist `[vx, vy, vz, wx, wy, wz]`, camera frame (m/s, rad/s).
+    #[serde(serialize_with = "ser::rate6")]
     pub twist: [f64; 6],
     /// The part of `twist` the arm could not realise (camera frame).
+    #[serde(serialize_with = "ser::rate6")]
     pub twist_unrealised: [f64; 6],
     /// Measured joints (rad), `null` when missing or not finite.
+    #[serde(serialize_with = "ser::joints_opt")]
     pub q: Option<[f64; 5]>,
     /// Commanded joints (rad).
+    #[serde(serialize_with = "ser::joints")]
     pub q_cmd: [f64; 5],
     /// Commanded joint velocities (rad/s).
+    #[serde(serialize_with = "ser::rate5")]
     pub qdot_cmd: [f64; 5],
     /// Command mode.
     pub cmd: CmdMode,
@@ -98,14 +121,24 @@ pub struct CycleRecord {
     pub plant_state: u32,
     /// Plant flags (`ipc_schema::plant_flags`: collision, at_stop, hold, ...).
     pub plant_flags: u32,
-    /// Realtime loop timing; absent in lockstep.
+    /// Realtime loop timing; absent (omitted) in lockstep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timing: Option<Timing>,
 }
 
-/// Rounds to a multiple of `q` (a power of ten below 1), so JSON prints few digits.
+/// Rounds to a multiple of `q` (a power of ten below 1) toward zero, so JSON prints few digits
+/// and a logged speed or angle never passes a limit (containing 0) that the exact one met; a
+/// value already on the grid stays (rounding twice gives the same number); `-0` is written `0`.
 fn rnd(v: f64, q: f64) -> f64 {
     let p = 10f64.powi((-q.log10()).round() as i32);
-    (v * p).round() / p
+    let x = v * p;
+    let r = x.round();
+    let k = if (x - r).abs() <= 4.0 * f64::EPSILON * x.abs() {
+        r
+    } else {
+        x.trunc()
+    };
+    k / p + 0.0
 }
 
 fn rnd_n<const N: usize>(a: &[f64; N], q: f64) -> [f64; N] {
@@ -122,18 +155,56 @@ fn fin(v: f64, q: f64) -> Option<f64> {
 
 /// Resolution of the logged pixels (px).
 pub const RES_PX: f64 = 1e-4;
-/// Resolution of logged times (s).
-pub const RES_S: f64 = 1e-9;
-/// Resolution of logged joint angles and speeds (rad, rad/s) and twists (m/s, rad/s).
-pub const RES_RAD: f64 = 1e-9;
+/// Resolution of the logged image speeds `ds*/dt` (px/s).
+pub const RES_PX_S: f64 = 1e-3;
+/// Resolution of logged times (s): 1 us (the loop's timing is in `timing`, in ns).
+pub const RES_S: f64 = 1e-6;
+/// Resolution of logged joint angles (rad): 1/60 of an encoder count of the A255 model.
+pub const RES_RAD: f64 = 1e-7;
+/// Resolution of logged joint speeds (rad/s) and twists (m/s, rad/s).
+pub const RES_RAD_S: f64 = 1e-6;
 /// Resolution of logged errors (px).
-pub const RES_ERR_PX: f64 = 1e-6;
+pub const RES_ERR_PX: f64 = 1e-5;
+
+/// `serialize_with` functions: each field at its resolution.
+mod ser {
+    use super::*;
+    use serde::Serializer;
+
+    pub fn time<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(rnd(*v, RES_S))
+    }
+    pub fn err<S: Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        v.map(|v| rnd(v, RES_ERR_PX)).serialize(s)
+    }
+    pub fn px<S: Serializer>(v: &[[f64; 2]], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|p| rnd_n(p, RES_PX)))
+    }
+    pub fn px_s<S: Serializer>(v: &[[f64; 2]], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|p| rnd_n(p, RES_PX_S)))
+    }
+    pub fn px_opt<S: Serializer>(v: &[Option<[f64; 2]>], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|p| p.map(|p| rnd_n(&p, RES_PX))))
+    }
+    pub fn rate6<S: Serializer>(v: &[f64; 6], s: S) -> Result<S::Ok, S::Error> {
+        rnd_n(v, RES_RAD_S).serialize(s)
+    }
+    pub fn rate5<S: Serializer>(v: &[f64; 5], s: S) -> Result<S::Ok, S::Error> {
+        rnd_n(v, RES_RAD_S).serialize(s)
+    }
+    pub fn joints<S: Serializer>(v: &[f64; 5], s: S) -> Result<S::Ok, S::Error> {
+        rnd_n(v, RES_RAD).serialize(s)
+    }
+    pub fn joints_opt<S: Serializer>(v: &Option<[f64; 5]>, s: S) -> Result<S::Ok, S::Error> {
+        v.map(|v| rnd_n(&v, RES_RAD)).serialize(s)
+    }
+}
 
 impl CycleRecord {
     /// The record of a cycle, from the controller's inputs and outputs. Numbers are rounded to
-    /// the resolutions [`RES_PX`] (pixels, px/s), [`RES_ERR_PX`] (errors), [`RES_RAD`] (joints,
-    /// joint speeds, twists) and [`RES_S`] (times), far below what the loop can resolve, so the
-    /// JSON stays short.
+    /// the resolutions [`RES_PX`] (pixels), [`RES_PX_S`] (px/s), [`RES_ERR_PX`] (errors),
+    /// [`RES_RAD`] (joints), [`RES_RAD_S`] (joint speeds, twists) and [`RES_S`] (times), far
+    /// below what the loop can resolve, so the JSON stays short and reads back as it was.
     pub fn new(cycle: u64, inp: &Inputs, out: &Outputs, timing: Option<Timing>) -> CycleRecord {
         let n = out.n;
         let f = inp.features.unwrap_or_default();
@@ -156,7 +227,7 @@ impl CycleRecord {
                 }
             })
             .collect();
-        let pair = |a: &[f64], j: usize| [rnd(a[2 * j], RES_PX), rnd(a[2 * j + 1], RES_PX)];
+        let pair = |a: &[f64], j: usize, q| [rnd(a[2 * j], q), rnd(a[2 * j + 1], q)];
         let usable = out.error_norm_px.is_finite();
         CycleRecord {
             cycle,
@@ -175,8 +246,8 @@ impl CycleRecord {
             },
             fs,
             s_px,
-            s_star_px: (0..n).map(|j| pair(&out.s_star, j)).collect(),
-            s_star_dot_px_s: (0..n).map(|j| pair(&out.s_star_dot, j)).collect(),
+            s_star_px: (0..n).map(|j| pair(&out.s_star, j, RES_PX)).collect(),
+            s_star_dot_px_s: (0..n).map(|j| pair(&out.s_star_dot, j, RES_PX_S)).collect(),
             err_max_px: if usable {
                 fin(out.max_error_px, RES_ERR_PX)
             } else {
@@ -187,11 +258,11 @@ impl CycleRecord {
             } else {
                 None
             },
-            twist: rnd_n(&out.twist, RES_RAD),
-            twist_unrealised: rnd_n(&out.twist_unrealised, RES_RAD),
+            twist: rnd_n(&out.twist, RES_RAD_S),
+            twist_unrealised: rnd_n(&out.twist_unrealised, RES_RAD_S),
             q: inp.joints.and_then(|j| finite(&j.q, RES_RAD)),
             q_cmd: rnd_n(&out.command.q, RES_RAD),
-            qdot_cmd: rnd_n(&out.command.qdot, RES_RAD),
+            qdot_cmd: rnd_n(&out.command.qdot, RES_RAD_S),
             cmd: out.command.mode,
             limited: out.limited,
             plant_state: inp.plant.state,
@@ -325,7 +396,7 @@ pub const CYCLE_SCHEMA: &str = r#"{
     "t_ref_s": {"type": "number", "description": "reference time (s)"},
     "dt_s": {"type": "number", "description": "measured time since the previous cycle (s)"},
     "mode": {"type": "string", "enum": ["ready", "tracking", "regulating", "converged", "fault", "stopped"]},
-    "fault": {"type": ["string", "null"], "description": "fault reason"},
+    "fault": {"type": ["string", "null"], "description": "fault reason; omitted when there is none"},
     "law": {"type": "string", "enum": ["none", "tracking", "classical", "terminal"]},
     "frame": {"type": "integer", "description": "camera frame counter"},
     "age_s": {"type": "number", "description": "age of the frame (s)"},
@@ -346,6 +417,7 @@ pub const CYCLE_SCHEMA: &str = r#"{
     "plant_flags": {"type": "integer"},
     "timing": {
       "type": ["object", "null"],
+      "description": "realtime loop timing; omitted in lockstep",
       "properties": {
         "late_ns": {"type": "integer"},
         "period_ns": {"type": "integer"},
@@ -414,3 +486,72 @@ pub const POSE_IN_FRAME_SCHEMA: &str = r#"{
     }
   }
 }"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounding_is_toward_zero_and_idempotent() {
+        assert_eq!(rnd(1.23456789, 1e-4), 1.2345);
+        assert_eq!(rnd(-1.23456789, 1e-4), -1.2345);
+        assert_eq!(rnd(0.0030000000000000005, 1e-6), 0.003);
+        assert!(rnd(-1e-9, 1e-7).is_sign_positive());
+        // a limit is never passed, a grid value stays
+        let lim = 3.67_f64;
+        assert!(rnd(lim, 1e-6) <= lim);
+        for v in [0.1, -0.7, 2.5e-7, 123.4567, -3.0543261] {
+            let r = rnd(v, 1e-7);
+            assert_eq!(rnd(r, 1e-7), r, "{v}");
+            assert!(r.abs() <= v.abs() && (v - r).abs() < 1e-7, "{v} {r}");
+        }
+    }
+
+    #[test]
+    fn serialisation_rounds_each_field() {
+        let q = [0.123456789123, -1.0, 0.0, 1e-9, 2.0];
+        let r = CycleRecord {
+            cycle: 1,
+            tick: 1,
+            t_s: 0.0010000000000000002,
+            t_ref_s: 0.001,
+            dt_s: 0.001,
+            mode: Mode::Tracking,
+            fault: None,
+            law: LawUsed::Tracking,
+            frame: 1,
+            age_s: 0.0,
+            fs: "v".into(),
+            s_px: vec![Some([1.234567, 2.0])],
+            s_star_px: vec![[1.234567, 2.0]],
+            s_star_dot_px_s: vec![[1.234567, 2.0]],
+            err_max_px: Some(1.234567),
+            err_norm_px: None,
+            twist: [0.1234567; 6],
+            twist_unrealised: [0.0; 6],
+            q: Some(q),
+            q_cmd: q,
+            qdot_cmd: q,
+            cmd: CmdMode::Track,
+            limited: 0,
+            plant_state: 0,
+            plant_flags: 0,
+            timing: None,
+        };
+        let j = serde_json::to_string(&r).unwrap();
+        assert!(j.contains("\"t_s\":0.001,"), "{j}");
+        assert!(j.contains("\"s_px\":[[1.2345,2.0]]"), "{j}");
+        assert!(j.contains("\"s_star_dot_px_s\":[[1.234,2.0]]"), "{j}");
+        assert!(j.contains("\"err_max_px\":1.23456,"), "{j}");
+        assert!(j.contains("\"q\":[0.1234567,-1.0,0.0,0.0,2.0]"), "{j}");
+        assert!(
+            j.contains("\"qdot_cmd\":[0.123456,-1.0,0.0,0.0,2.0]"),
+            "{j}"
+        );
+        assert!(!j.contains("fault") && !j.contains("timing"), "{j}");
+        let back: CycleRecord = serde_json::from_str(&j).unwrap();
+        assert_eq!(back.fault, None);
+        assert_eq!(back.timing, None);
+        assert_eq!(back.q_cmd[0], 0.1234567);
+    }
+}

@@ -126,7 +126,15 @@ fn a_finished_file_is_complete_and_holds_every_record() {
 
 #[test]
 fn schema_names_every_field_of_the_record() {
-    let (_, _, recs) = records(2);
+    let (_, _, mut recs) = records(2);
+    // `fault` and `timing` are omitted when absent: give them values
+    recs[1].fault = Some(daemon::controller::Fault::FeatureOutside);
+    recs[1].timing = Some(daemon::record::Timing {
+        late_ns: 1,
+        period_ns: 2,
+        compute_ns: 3,
+        miss: false,
+    });
     let v = serde_json::to_value(&recs[1]).unwrap();
     let schema: serde_json::Value = serde_json::from_str(CYCLE_SCHEMA).unwrap();
     let props = schema["properties"].as_object().unwrap();

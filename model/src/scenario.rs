@@ -135,6 +135,11 @@ pub struct PlannerConfig {
     /// an obstacle's projected hull?) instead of the separating-axis test of Sec. 3.4.1 (do the
     /// hulls overlap?); the SAT is the stricter of the two.
     pub geometric_verification: bool,
+    /// Gap (px) by which the target's and every obstacle's predicted hulls must be apart along a
+    /// separating axis (method 2: the obstacle hull grown by it); the thesis has none (Sec. 3.4).
+    /// It absorbs the error of the predicted obstacle image under calibration error; query time
+    /// only, so not in the roadmap key.
+    pub occlusion_margin_px: f64,
 }
 
 impl Default for PlannerConfig {
@@ -154,9 +159,13 @@ impl Default for PlannerConfig {
             max_rot_speed_deg_s: 30.0,
             seed: 1,
             geometric_verification: false,
+            occlusion_margin_px: OCCLUSION_MARGIN_PX,
         }
     }
 }
+
+/// Default `occlusion_margin_px` (chosen by measurement, README).
+pub const OCCLUSION_MARGIN_PX: f64 = 0.0;
 
 /// The controller's parameters (`[control]`).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
@@ -969,6 +978,7 @@ fn validate_params(
         ("planner.w_t", p.w_t),
         ("planner.w_r", p.w_r),
         ("planner.fov_margin_px", p.fov_margin_px),
+        ("planner.occlusion_margin_px", p.occlusion_margin_px),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(None, k, format!("expected a number >= 0, found {v}")));

@@ -457,7 +457,8 @@ pub fn goal_candidates(
             config.fov_margin_px,
             &scene.obstacles,
             config.geometric_verification,
-        );
+        )
+        .with_occlusion_margin(config.occlusion_margin_px);
         for s in sols {
             let q = refine_goal(robot, &view, &s.q, &input.s_desired);
             let (residual_m, residual_rad) = se3::pose_residual(&robot.fk(&q), &desired);
@@ -536,7 +537,8 @@ impl<'a> Planner<'a> {
                 self.config.fov_margin_px,
                 &self.scene.obstacles,
                 self.config.geometric_verification,
-            ),
+            )
+            .with_occlusion_margin(self.config.occlusion_margin_px),
             step_px: (0.5 * self.config.fov_margin_px).max(1.0),
         }
     }

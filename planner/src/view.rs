@@ -27,6 +27,14 @@
 //!   covered. Method 1's overlap test implies method 2's, so the option *relaxes* the check to the
 //!   features.
 //!
+//! Both take a margin, `occlusion_margin_px` ([`View::with_occlusion_margin`]; the thesis has
+//! none): method 1 needs a gap of at least that along one of the axes, method 2 grows the
+//! obstacle's hull by it along every edge normal. The predicted image of an obstacle is off by
+//! what the calibration error moves it relative to the target, which the tracked pixels do not
+//! correct; a gap along an axis is a lower bound on the Euclidean gap, so the check stays
+//! conservative. It covers small errors only: with every intrinsic 40 % off the shelf of
+//! thesis-occlusion is predicted 300-550 px from where it is seen (README, results).
+//!
 //! Not modelled: the arm occluding its own camera (the camera looks away from the arm).
 
 use model::homography::Reconstruction;
@@ -112,6 +120,8 @@ pub struct View {
     d_star: f64,
     boxes: Vec<Box3>,
     geometric_verification: bool,
+    /// Required gap between the target's and an obstacle's projected hulls (px, module docs).
+    pub occlusion_margin_px: f64,
 }
 
 impl View {
@@ -146,7 +156,14 @@ impl View {
                 })
                 .collect(),
             geometric_verification,
+            occlusion_margin_px: 0.0,
         }
+    }
+
+    /// The same view with the occlusion margin `margin_px` (module docs); `View::new` has none.
+    pub fn with_occlusion_margin(mut self, margin_px: f64) -> View {
+        self.occlusion_margin_px = margin_px;
+        self
     }
 
     /// Number of features.
@@ -237,10 +254,11 @@ impl View {
                     .map(|m| self.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
             );
             let hull = convex_hull(&pts2);
+            let m = self.occlusion_margin_px;
             let hit = if self.geometric_verification {
-                target_px.iter().any(|p| point_in_convex(&hull, p))
+                target_px.iter().any(|p| point_near_convex(&hull, p, m))
             } else {
-                !separated(&target, &hull)
+                !separated_by(&target, &hull, m)
             };
             if hit {
                 return Some(bi);
@@ -367,6 +385,13 @@ pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
 /// The separating-axis test (Eq. 3.10-3.14) of two convex polygons given as hulls (any vertex
 /// count >= 1): true when an edge normal of either separates them strictly.
 pub fn separated(a: &[Point2<f64>], b: &[Point2<f64>]) -> bool {
+    separated_by(a, b, 0.0)
+}
+
+/// [`separated`] with a margin: true when the projections on an edge normal (unit length) of
+/// either hull are more than `margin` apart (Eq. 3.11 with the margin added); `margin = 0` is
+/// [`separated`]. Such a gap implies a Euclidean distance above `margin`.
+pub fn separated_by(a: &[Point2<f64>], b: &[Point2<f64>], margin: f64) -> bool {
     if a.is_empty() || b.is_empty() {
         return true;
     }
@@ -386,7 +411,11 @@ pub fn separated(a: &[Point2<f64>], b: &[Point2<f64>]) -> bool {
     let mut all = axes(a);
     all.extend(axes(b));
     if a.len() < 2 && b.len() < 2 {
-        return a[0] != b[0];
+        return if margin > 0.0 {
+            (a[0] - b[0]).norm() > margin
+        } else {
+            a[0] != b[0]
+        };
     }
     if a.len() == 2 && b.len() == 2 {
         // two segments: their directions too
@@ -394,9 +423,14 @@ pub fn separated(a: &[Point2<f64>], b: &[Point2<f64>]) -> bool {
         all.push(b[1] - b[0]);
     }
     all.iter().any(|axis| {
+        let len = axis.norm();
+        if !(len > 0.0) {
+            return false;
+        }
         let (amin, amax) = interval(a, axis);
         let (bmin, bmax) = interval(b, axis);
-        amin > bmax || amax < bmin // Eq. 3.11
+        let gap = margin * len; // the margin in the axis's (unnormalised) units
+        amin > bmax + gap || amax < bmin - gap // Eq. 3.11
     })
 }
 
@@ -420,6 +454,29 @@ pub fn point_in_convex(hull: &[Point2<f64>], p: &Point2<f64>) -> bool {
                 && (p - hull[1]).dot(&(hull[0] - hull[1])) >= 0.0
         }
         n => (0..n).all(|i| cross(&hull[i], &hull[(i + 1) % n], p) >= 0.0),
+    }
+}
+
+/// [`point_in_convex`] for the hull grown by `margin` along its edge normals: `p` is no further
+/// than `margin` outside any edge line (for a hull of fewer than 3 points: within `margin` of
+/// it). `margin = 0` is [`point_in_convex`].
+pub fn point_near_convex(hull: &[Point2<f64>], p: &Point2<f64>, margin: f64) -> bool {
+    if !(margin > 0.0) {
+        return point_in_convex(hull, p);
+    }
+    match hull.len() {
+        0 => false,
+        1 => (p - hull[0]).norm() <= margin,
+        2 => {
+            let e = hull[1] - hull[0];
+            let t = ((p - hull[0]).dot(&e) / e.norm_squared()).clamp(0.0, 1.0);
+            (p - (hull[0] + e * t)).norm() <= margin
+        }
+        n => (0..n).all(|i| {
+            let (a, b) = (&hull[i], &hull[(i + 1) % n]);
+            // signed distance to the left of a -> b (inside is >= 0)
+            cross(a, b, p) >= -margin * (b - a).norm()
+        }),
     }
 }
 
@@ -460,5 +517,38 @@ mod tests {
         assert!(!separated(&a, &s));
         let s2 = convex_hull(&[Point2::new(-1.0, 1.5), Point2::new(2.0, 1.6)]);
         assert!(separated(&a, &s2));
+    }
+
+    #[test]
+    fn sat_and_verification_with_a_margin() {
+        let a = sq(0.0, 0.0, 1.0);
+        // a gap of 0.5 along x: separated by 0.4, not by 0.6
+        let b = sq(1.5, 0.0, 1.0);
+        assert!(separated_by(&a, &b, 0.4));
+        assert!(!separated_by(&a, &b, 0.6));
+        assert!(separated_by(&a, &b, 0.0));
+        // the diagonal square of `hull_and_sat`: its edge normals are unit (1, 1)/sqrt2 and the
+        // gap along it is (1.6 + 0.9 - 2) / sqrt2 = 0.354
+        let d = convex_hull(&[
+            Point2::new(1.6, 0.9),
+            Point2::new(2.3, 1.6),
+            Point2::new(1.6, 2.3),
+            Point2::new(0.9, 1.6),
+        ]);
+        assert!(separated_by(&a, &d, 0.35));
+        assert!(!separated_by(&a, &d, 0.36));
+        // grown hull: 0.3 outside the right edge is within 0.4, not within 0.2
+        let p = Point2::new(1.3, 0.5);
+        assert!(point_near_convex(&a, &p, 0.4));
+        assert!(!point_near_convex(&a, &p, 0.2));
+        assert!(!point_near_convex(&a, &p, 0.0));
+        assert!(point_near_convex(&a, &Point2::new(0.5, 0.5), 0.0));
+        // single points and segments
+        let o = [Point2::new(0.0, 0.0)];
+        assert!(separated_by(&o, &[Point2::new(0.3, 0.4)], 0.45));
+        assert!(!separated_by(&o, &[Point2::new(0.3, 0.4)], 0.55));
+        let seg = [Point2::new(0.0, 0.0), Point2::new(1.0, 0.0)];
+        assert!(point_near_convex(&seg, &Point2::new(0.5, 0.2), 0.25));
+        assert!(!point_near_convex(&seg, &Point2::new(1.5, 0.0), 0.25));
     }
 }

@@ -10,12 +10,8 @@ use tools_support::*;
 /// what happens instead (measured). Remove an entry when its scenario passes.
 const KNOWN_GAPS: &[(&str, &str)] = &[
     (
-        "visibility-45",
-        "the tracked planned path diverges after ~3.7 s at 45% intrinsics error, for every gain tried (10-100/s)",
-    ),
-    (
         "occlusion-shortcut-40",
-        "a target corner is occluded at ~1.2 s: the planner's occlusion check has no margin for a 40% intrinsics error",
+        "a target corner is occluded at ~1.2 s: the planner projects the shelf with intrinsics 1.4x too large, 300-550 px from where it is seen; occlusion_margin_px 30-120 px still ends occluded, 200 px leaves no path",
     ),
     (
         "occlusion-spline-40",

@@ -385,19 +385,18 @@ fn export_writes_every_record_as_csv() {
     };
     // every row has every column
     assert!(lines.iter().all(|l| l.split(',').count() == header.len()));
-    // the row of cycle 300 holds its numbers exactly
+    // the row of cycle 300 holds its numbers, at the record's resolutions
     let i = recs.iter().position(|r| r.cycle == 300).unwrap();
     let row: Vec<&str> = lines[1 + i].split(',').collect();
     assert_eq!(row[col("cycle")], "300");
     assert_eq!(row[col("err_max_px")].parse::<f64>().unwrap(), 7.5);
     assert_eq!(row[col("mode")], "tracking");
-    assert_eq!(
-        row[col("u1")].parse::<f64>().unwrap(),
-        recs[i].s_px[1].unwrap()[0]
-    );
-    assert_eq!(
-        row[col("q2")].parse::<f64>().unwrap(),
-        recs[i].q.unwrap()[1]
+    let u1 = row[col("u1")].parse::<f64>().unwrap();
+    assert!((u1 - recs[i].s_px[1].unwrap()[0]).abs() < daemon::record::RES_PX);
+    let q2 = row[col("q2")].parse::<f64>().unwrap();
+    assert!(
+        (q2 - recs[i].q.unwrap()[1]).abs() < daemon::record::RES_RAD,
+        "{q2}"
     );
     // an outside feature still has its coordinates; the fs column says it is outside
     let k = recs.iter().position(|r| r.cycle == 202).unwrap();

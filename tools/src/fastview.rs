@@ -7,6 +7,7 @@
 //! A test checks it against serde on every kind of record.
 
 use crate::inspect::{CycleView, Letters, Points, MAX_N};
+use daemon::record::Timing;
 use serde::de::value::{BorrowedStrDeserializer, Error as DeError};
 use serde::Deserialize;
 
@@ -177,12 +178,46 @@ impl<'a> P<'a> {
         }
     }
 
-    /// The raw bytes of the next value.
-    fn raw(&mut self) -> Option<&'a [u8]> {
-        self.ws();
-        let s = self.i;
-        self.skip()?;
-        Some(&self.b[s..self.i])
+    /// A `Timing` object with exactly its four fields, in any order; else `None` (serde).
+    fn timing(&mut self) -> Option<Timing> {
+        self.eat(b'{')?;
+        let (mut late, mut period, mut compute, mut miss) = (None, None, None, None);
+        loop {
+            let key = self.key()?;
+            self.eat(b':')?;
+            match key {
+                b"late_ns" => late = Some(self.number_slice()?.parse::<i64>().ok()?),
+                b"period_ns" => period = Some(self.u64()?),
+                b"compute_ns" => compute = Some(self.u64()?),
+                b"miss" => {
+                    self.ws();
+                    miss = Some(if self.b[self.i..].starts_with(b"true") {
+                        self.i += 4;
+                        true
+                    } else if self.b[self.i..].starts_with(b"false") {
+                        self.i += 5;
+                        false
+                    } else {
+                        return None;
+                    })
+                }
+                _ => return None,
+            }
+            match self.peek()? {
+                b',' => self.i += 1,
+                b'}' => {
+                    self.i += 1;
+                    break;
+                }
+                _ => return None,
+            }
+        }
+        Some(Timing {
+            late_ns: late?,
+            period_ns: period?,
+            compute_ns: compute?,
+            miss: miss?,
+        })
     }
 }
 
@@ -263,7 +298,7 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
             b"twist_unrealised" => tu = Some(p.arr::<6>()?),
             b"q" => q = Some(if p.null() { None } else { Some(p.arr::<5>()?) }),
             b"plant_flags" => flags = Some(u32::try_from(p.u64()?).ok()?),
-            b"timing" => timing = Some(serde_json::from_slice(p.raw()?).ok()?),
+            b"timing" => timing = Some(if p.null() { None } else { Some(p.timing()?) }),
             _ => p.skip()?,
         }
         match p.peek()? {
@@ -276,7 +311,7 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
         cycle: cycle?,
         t_s: t_s?,
         mode: mode?,
-        fault: fault?,
+        fault: fault.unwrap_or(None), // omitted when absent (record version 2)
         law: law?,
         fs: fs?,
         s_px: s_px?,
@@ -284,6 +319,6 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
         twist_unrealised: tu?,
         q: q?,
         plant_flags: flags?,
-        timing: timing?,
+        timing: timing.unwrap_or(None),
     })
 }
