@@ -273,6 +273,10 @@ pub struct Scenario {
     pub d_star_error: f64,
     /// Explicit estimated d* (m), overriding `d_star_error`.
     pub d_star_override_m: Option<f64>,
+    /// The planner plans with the true intrinsics while the controller servoes with the estimated
+    /// ones: the thesis's robustness runs (Fig. 4.10, 4.11, 4.17) track a path planned at the true
+    /// calibration with an erroneous one.
+    pub plan_with_true_intrinsics: bool,
     /// Target corners in the base frame; only the plant and the checks read them.
     pub target_corners_m: Vec<Point3<f64>>,
     pub scene: Scene,
@@ -383,6 +387,8 @@ struct RawEstimate {
     d_star_error: f64,
     #[serde(default)]
     d_star_m: Option<f64>,
+    #[serde(default)]
+    plan_with_true_intrinsics: bool,
     #[serde(default)]
     fx_px: Option<f64>,
     #[serde(default)]
@@ -724,6 +730,7 @@ impl Scenario {
             estimated_intrinsics: k_hat,
             d_star_error: est.d_star_error,
             d_star_override_m: est.d_star_m,
+            plan_with_true_intrinsics: est.plan_with_true_intrinsics,
             target_corners_m: corners,
             scene,
             q_init,

@@ -231,3 +231,16 @@ fn mangled_input_never_panics() {
         }
     }
 }
+
+#[test]
+fn plan_with_true_intrinsics_is_read() {
+    let s = Scenario::from_toml_str(GOOD, "g.toml").unwrap();
+    assert!(!s.plan_with_true_intrinsics);
+    let t = GOOD.replace(
+        "[target]",
+        "[estimate]\nintrinsics_error = 0.4\nplan_with_true_intrinsics = true\n[target]",
+    );
+    let s = Scenario::from_toml_str(&t, "e.toml").unwrap();
+    assert!(s.plan_with_true_intrinsics);
+    assert!((s.estimated_intrinsics.fx - 1240.0 * 1.4).abs() < 1e-9);
+}

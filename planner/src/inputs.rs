@@ -38,7 +38,7 @@ pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, String> {
         s_init,
         s_desired,
         q_init: sc.q_init,
-        intrinsics: sc.estimated_intrinsics,
+        intrinsics: planning_intrinsics(sc),
         d_star: sc.estimated_d_star(),
     })
 }
@@ -53,4 +53,22 @@ pub fn scenario_planner<'a>(sc: &'a Scenario, roadmap: &'a crate::Roadmap) -> cr
         image_size: (sc.camera.width_px, sc.camera.height_px),
         timing: crate::TimingOptions::default(),
     }
+}
+
+/// The intrinsics the planner predicts images with: the estimate, or the true ones when the
+/// scenario says `[estimate] plan_with_true_intrinsics = true`.
+pub fn planning_intrinsics(sc: &Scenario) -> model::Intrinsics {
+    if sc.plan_with_true_intrinsics {
+        sc.camera.intrinsics
+    } else {
+        sc.estimated_intrinsics
+    }
+}
+
+/// Makes a planned reference the controller's: it carries the intrinsics the controller servoes
+/// with (the scenario's estimate), whatever the planner predicted with.
+pub fn controller_reference(sc: &Scenario, mut r: model::Reference) -> model::Reference {
+    let k = sc.estimated_intrinsics;
+    r.estimated_intrinsics = [k.fx, k.fy, k.cx, k.cy];
+    r
 }

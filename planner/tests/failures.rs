@@ -160,3 +160,31 @@ fn goal_inside_an_obstacle_is_unreachable() {
     assert_eq!(e.kind, FailureKind::GoalUnreachable, "{e}");
     assert!(e.message.contains("collides"), "{e}");
 }
+
+/// With `plan_with_true_intrinsics` the planner predicts with the true camera and the reference
+/// still hands the controller the estimated intrinsics.
+#[test]
+fn plan_with_true_intrinsics_keeps_the_estimate_for_the_controller() {
+    let text = model::scenario::builtin("thesis-visibility")
+        .unwrap()
+        .replace(
+            "intrinsics_error = 0.0",
+            "intrinsics_error = 0.4\nplan_with_true_intrinsics = true",
+        );
+    let sc = model::Scenario::from_toml_str(&text, "t.toml").unwrap();
+    assert_eq!(
+        planner::inputs::scenario_query(&sc).unwrap().intrinsics,
+        sc.camera.intrinsics
+    );
+    let r = model::Reference::regulation_only(
+        &sc.name,
+        &sc.camera.intrinsics,
+        0.5,
+        vec![[1.0, 2.0]],
+        vec![[3.0, 4.0]],
+        vec![1.0],
+    );
+    let r = planner::inputs::controller_reference(&sc, r);
+    let k = sc.estimated_intrinsics;
+    assert_eq!(r.estimated_intrinsics, [k.fx, k.fy, k.cx, k.cy]);
+}

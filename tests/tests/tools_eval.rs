@@ -8,16 +8,10 @@ use tools_support::*;
 
 /// Scenarios whose `[expect]` states the thesis's result but which do not reach it yet, with
 /// what happens instead (measured). Remove an entry when its scenario passes.
-const KNOWN_GAPS: &[(&str, &str)] = &[
-    (
-        "occlusion-shortcut-40",
-        "a target corner is occluded at ~1.2 s: the planner projects the shelf with intrinsics 1.4x too large, 300-550 px from where it is seen; occlusion_margin_px 30-120 px still ends occluded, 200 px leaves no path",
-    ),
-    (
-        "occlusion-spline-40",
-        "as occlusion-shortcut-40",
-    ),
-];
+const KNOWN_GAPS: &[(&str, &str)] = &[(
+    "occlusion-spline-40",
+    "planned at the true calibration and servoed with a 40 % error (Fig. 4.17), a feature is lost at ~1.2 s for gains 30-100/s; the shortcut path of the same plan converges",
+)];
 
 #[test]
 fn the_shipped_scenarios_meet_their_expectations() {

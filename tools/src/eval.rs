@@ -139,7 +139,7 @@ pub fn prepare_reference(
             failure,
         };
         return Ok(match r {
-            Ok(r) => (Some(r), info(None)),
+            Ok(r) => (Some(inputs::controller_reference(sc, r)), info(None)),
             Err(e) => (None, info(Some(e.to_string()))),
         });
     }
@@ -154,7 +154,7 @@ pub fn prepare_reference(
         failure: None,
     };
     match res {
-        Ok(p) => Ok((Some(p.reference), info)),
+        Ok(p) => Ok((Some(inputs::controller_reference(sc, p.reference)), info)),
         Err(e) => {
             info.failure = Some(e.to_string());
             Ok((None, info))

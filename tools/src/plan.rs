@@ -100,6 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &sc.name,
             &input,
         )?;
+        let r = inputs::controller_reference(&sc, r);
         write_reference(&args.out, &r)?;
         maybe_publish(&args, &r)?;
         if args.json {
@@ -130,7 +131,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let roadmap_s = t0.elapsed().as_secs_f64();
     let planner = inputs::scenario_planner(&sc, &map);
     match planner.plan(&sc.name, &input) {
-        Ok(plan) => {
+        Ok(mut plan) => {
+            plan.reference = inputs::controller_reference(&sc, plan.reference);
             write_reference(&args.out, &plan.reference)?;
             maybe_publish(&args, &plan.reference)?;
             let r = &plan.report;
