@@ -15,18 +15,6 @@ use serde::{Deserialize, Serialize};
 /// Version of the reference file format.
 pub const REFERENCE_VERSION: u32 = 1;
 
-/// One spline segment as stored: `a (t-t0)^3 + b (t-t0)^2 + c (t-t0) + d` per component
-/// (Eq. 3.23, corrected).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SegmentData {
-    pub t0: f64,
-    pub t1: f64,
-    pub a: Vec<f64>,
-    pub b: Vec<f64>,
-    pub c: Vec<f64>,
-    pub d: Vec<f64>,
-}
-
 /// A dense sample of the planned motion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -56,7 +44,7 @@ pub struct Reference {
     /// Duration of s*(t) (s); 0 for regulation only.
     pub duration_s: f64,
     /// Spline segments of `[u, v]*n ++ rho*n`; empty for regulation only.
-    pub segments: Vec<SegmentData>,
+    pub segments: Vec<Segment>,
     /// Dense samples, at most 10 ms apart; empty for regulation only.
     pub samples: Vec<Sample>,
     /// Largest pixel gap blended in at the end of the path because the arm cannot reach the
@@ -167,35 +155,12 @@ impl Reference {
 
     /// The spline s*(t) ++ Psi(t).
     pub fn spline(&self) -> Result<CubicSpline, ReferenceError> {
-        let segs = self
-            .segments
-            .iter()
-            .map(|s| Segment {
-                t0: s.t0,
-                t1: s.t1,
-                a: s.a.clone(),
-                b: s.b.clone(),
-                c: s.c.clone(),
-                d: s.d.clone(),
-            })
-            .collect();
-        CubicSpline::from_segments(segs).map_err(|e| ReferenceError(e.to_string()))
+        CubicSpline::from_segments(self.segments.clone()).map_err(|e| ReferenceError(e.to_string()))
     }
 
     /// Stores a spline's segments.
     pub fn set_spline(&mut self, spline: &CubicSpline) {
-        self.segments = spline
-            .segments()
-            .iter()
-            .map(|s| SegmentData {
-                t0: s.t0,
-                t1: s.t1,
-                a: s.a.clone(),
-                b: s.b.clone(),
-                c: s.c.clone(),
-                d: s.d.clone(),
-            })
-            .collect();
+        self.segments = spline.segments().to_vec();
     }
 
     /// Joint configuration at `t`, linear between the dense samples (held outside them).

@@ -41,8 +41,8 @@ pub enum EndCondition {
 }
 
 /// One cubic piece on `[t0, t1]`: component `j` is `a[j] x^3 + b[j] x^2 + c[j] x + d[j]` with
-/// `x = t - t0` (Eq. 3.23/3.24, corrected).
-#[derive(Debug, Clone, PartialEq)]
+/// `x = t - t0` (Eq. 3.23/3.24, corrected). Also the stored form in the reference file.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Segment {
     /// Start time of the piece (s).
     pub t0: f64,
