@@ -652,53 +652,24 @@ impl App {
     }
 
     fn run_info(&self, id: &str, r: &RunReference) -> RunInfo {
-        let sc = &self.scenario;
-        let c = &sc.control;
-        let rb = &sc.robot;
-        let v = |x: &model::Vec5| serde_json::to_string(&x.as_slice()).unwrap_or_default();
-        let mut md = std::collections::BTreeMap::new();
-        let mut put = |k: &str, v: String| {
-            md.insert(k.to_string(), v);
-        };
-        put("scenario", sc.name.clone());
-        put("scenario_origin", sc.origin.clone());
-        put("image_width_px", sc.camera.width_px.to_string());
-        put("image_height_px", sc.camera.height_px.to_string());
-        let k = sc.camera.intrinsics;
-        put(
-            "intrinsics_true_px",
-            format!("[{},{},{},{}]", k.fx, k.fy, k.cx, k.cy),
+        let clock = format!("{:?}", self.args.clock).to_lowercase();
+        let mut info = RunInfo::for_scenario(
+            &self.scenario,
+            &r.intrinsics,
+            r.d_star_m,
+            r.json.clone(),
+            id,
+            &clock,
         );
-        let e = r.intrinsics;
-        put(
-            "intrinsics_estimated_px",
-            format!("[{},{},{},{}]", e.fx, e.fy, e.cx, e.cy),
+        let md = &mut info.metadata;
+        md.insert("reference_id".into(), format!("{:#018x}", r.id));
+        md.insert("reference_duration_s".into(), r.duration_s.to_string());
+        md.insert("prefix".into(), self.ipc.prefix().to_string());
+        md.insert(
+            "daemon_version".into(),
+            env!("CARGO_PKG_VERSION").to_string(),
         );
-        put("d_star_estimated_m", r.d_star_m.to_string());
-        put("joint_lower_rad", v(&rb.lower));
-        put("joint_upper_rad", v(&rb.upper));
-        put("max_velocity_rad_s", v(&rb.max_velocity));
-        put("max_acceleration_rad_s2", v(&rb.max_acceleration));
-        put("law", format!("{:?}", c.law).to_lowercase());
-        put("interaction", format!("{:?}", c.interaction).to_lowercase());
-        put("kinematics", format!("{:?}", c.kinematics).to_lowercase());
-        put("gain", c.gain.to_string());
-        put("terminal_gain", c.terminal_gain.to_string());
-        put("converge_px", c.converge_px.to_string());
-        put("rate_hz", c.rate_hz.to_string());
-        put("clock", format!("{:?}", self.args.clock).to_lowercase());
-        put("reference_id", format!("{:#018x}", r.id));
-        put("reference_duration_s", r.duration_s.to_string());
-        put("prefix", self.ipc.prefix().to_string());
-        put("pose_every", POSE_EVERY.to_string());
-        put("daemon_version", env!("CARGO_PKG_VERSION").to_string());
-        RunInfo {
-            run_id: id.to_string(),
-            scenario_toml: sc.text.clone(),
-            reference_json: r.json.clone(),
-            metadata: md,
-            start_unix_ns: unix_ns(),
-        }
+        info
     }
 
     fn end_run(&mut self, why: &str) {

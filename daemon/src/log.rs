@@ -80,6 +80,63 @@ pub struct RunInfo {
     pub start_unix_ns: u64,
 }
 
+impl RunInfo {
+    /// The run's `vservo` metadata as the tools read it (scenario, image size, true and estimated
+    /// intrinsics, d*, joint limits, control settings, clock), built the same way by the daemon and
+    /// by in-process runs (`vservo eval`). Callers add their own keys to `metadata`.
+    pub fn for_scenario(
+        sc: &model::Scenario,
+        estimated: &model::Intrinsics,
+        d_star_m: f64,
+        reference_json: Arc<str>,
+        run_id: &str,
+        clock: &str,
+    ) -> RunInfo {
+        let v = |x: &model::Vec5| serde_json::to_string(&x.as_slice()).unwrap_or_default();
+        let (c, rb) = (&sc.control, &sc.robot);
+        let k = sc.camera.intrinsics;
+        let e = estimated;
+        let metadata: BTreeMap<String, String> = [
+            ("scenario", sc.name.clone()),
+            ("scenario_origin", sc.origin.clone()),
+            ("image_width_px", sc.camera.width_px.to_string()),
+            ("image_height_px", sc.camera.height_px.to_string()),
+            (
+                "intrinsics_true_px",
+                format!("[{},{},{},{}]", k.fx, k.fy, k.cx, k.cy),
+            ),
+            (
+                "intrinsics_estimated_px",
+                format!("[{},{},{},{}]", e.fx, e.fy, e.cx, e.cy),
+            ),
+            ("d_star_estimated_m", d_star_m.to_string()),
+            ("joint_lower_rad", v(&rb.lower)),
+            ("joint_upper_rad", v(&rb.upper)),
+            ("max_velocity_rad_s", v(&rb.max_velocity)),
+            ("max_acceleration_rad_s2", v(&rb.max_acceleration)),
+            ("law", format!("{:?}", c.law).to_lowercase()),
+            ("interaction", format!("{:?}", c.interaction).to_lowercase()),
+            ("kinematics", format!("{:?}", c.kinematics).to_lowercase()),
+            ("gain", c.gain.to_string()),
+            ("terminal_gain", c.terminal_gain.to_string()),
+            ("converge_px", c.converge_px.to_string()),
+            ("rate_hz", c.rate_hz.to_string()),
+            ("clock", clock.to_string()),
+            ("pose_every", crate::record::POSE_EVERY.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        RunInfo {
+            run_id: run_id.to_string(),
+            scenario_toml: sc.text.clone(),
+            reference_json,
+            metadata,
+            start_unix_ns: unix_ns(),
+        }
+    }
+}
+
 /// What the writer did.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LogStats {

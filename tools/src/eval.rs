@@ -228,46 +228,19 @@ impl PlantModel for SimPlant {
 
 /// The metadata the daemon writes into its logs (the keys the tools read), for logs written here.
 pub fn run_info(sc: &Scenario, reference: &Reference, run_id: &str, clock: &str) -> RunInfo {
-    let v = |x: &Vec5| serde_json::to_string(&x.as_slice()).unwrap_or_default();
-    let c = &sc.control;
-    let mut md = std::collections::BTreeMap::new();
-    let mut put = |k: &str, v: String| {
-        md.insert(k.to_string(), v);
-    };
-    put("scenario", sc.name.clone());
-    put("scenario_origin", sc.origin.clone());
-    put("image_width_px", sc.camera.width_px.to_string());
-    put("image_height_px", sc.camera.height_px.to_string());
-    let k = sc.camera.intrinsics;
-    put(
-        "intrinsics_true_px",
-        format!("[{},{},{},{}]", k.fx, k.fy, k.cx, k.cy),
+    let mut info = RunInfo::for_scenario(
+        sc,
+        &reference.intrinsics(),
+        reference.d_star_m,
+        reference.to_json().into(),
+        run_id,
+        clock,
     );
-    let e = reference.estimated_intrinsics;
-    put(
-        "intrinsics_estimated_px",
-        format!("[{},{},{},{}]", e[0], e[1], e[2], e[3]),
-    );
-    put("d_star_estimated_m", reference.d_star_m.to_string());
-    put("joint_lower_rad", v(&sc.robot.lower));
-    put("joint_upper_rad", v(&sc.robot.upper));
-    put("max_velocity_rad_s", v(&sc.robot.max_velocity));
-    put("max_acceleration_rad_s2", v(&sc.robot.max_acceleration));
-    put("law", format!("{:?}", c.law).to_lowercase());
-    put("gain", c.gain.to_string());
-    put("rate_hz", c.rate_hz.to_string());
-    put("clock", clock.to_string());
-    put(
-        "writer",
+    info.metadata.insert(
+        "writer".into(),
         format!("vservo eval {}", env!("CARGO_PKG_VERSION")),
     );
-    RunInfo {
-        run_id: run_id.to_string(),
-        scenario_toml: sc.text.clone(),
-        reference_json: reference.to_json().into(),
-        metadata: md,
-        start_unix_ns: daemon::log::unix_ns(),
-    }
+    info
 }
 
 /// Runs the lockstep closed loop of `sc` on `reference` (see the module docs); records every
