@@ -39,11 +39,7 @@ fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
 
 fn main() {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .unwrap()
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     for kin in [

@@ -88,11 +88,7 @@ fn main() {
         _ => Kinematics::Strong,
     };
     if alt {
-        let ik = sc
-            .robot
-            .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-            .unwrap();
-        sc.q_goal = ik.q;
+        goal_on_start_branch(&mut sc);
     }
     if small {
         sc.q_goal = sc.q_init + model::Vec5::new(2.0, 3.0, -3.0, 2.0, 5.0).map(f64::to_radians);

@@ -6,11 +6,7 @@ fn main() {
     if let Some(e) = a.get(3) {
         sc.estimated_intrinsics = sc.camera.intrinsics.scaled(e.parse().unwrap());
     }
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .unwrap()
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     let r = daemon::testkit::joint_line_reference(&sc, 0.0).expect("reference");
     std::fs::write(&a[2], r.to_json()).unwrap();
     eprintln!("{} s", r.duration_s);

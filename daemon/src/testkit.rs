@@ -185,6 +185,17 @@ impl PlantModel for IdealPlant {
 
 /// The straight joint-space line from `q_init` to `q_goal` as a reference (see the module docs),
 /// with the scenario's estimated intrinsics and d*. `Err` names the first sample whose image
+/// Moves `q_goal` to the IK branch of the same camera pose nearest `q_init` (the branch the
+/// planner picks), so a test reference does not cross the stretched-elbow singularity. The
+/// desired image is unchanged.
+pub fn goal_on_start_branch(sc: &mut Scenario) {
+    sc.q_goal = sc
+        .robot
+        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
+        .expect("the goal pose is reachable")
+        .q;
+}
+
 /// leaves the field of view by `margin_px`.
 pub fn joint_line_reference(sc: &Scenario, margin_px: f64) -> Result<Reference, String> {
     joint_path_reference(sc, &[sc.q_init, sc.q_goal], margin_px)

@@ -24,12 +24,7 @@ const GAIN: f64 = 100.0;
 fn visibility(intrinsics_error: f64) -> Scenario {
     let mut sc = Scenario::resolve("thesis-visibility").expect("built-in scenario");
     sc.estimated_intrinsics = sc.camera.intrinsics.scaled(intrinsics_error);
-    // the goal pose on the elbow branch of q_init (same camera pose as the scenario's q_goal)
-    let goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .expect("goal reachable");
-    sc.q_goal = goal.q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc.control.gain = GAIN;
     sc
 }

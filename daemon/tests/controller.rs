@@ -11,11 +11,7 @@ use model::Scenario;
 
 fn setup(gain: f64) -> (Scenario, Controller, model::Reference) {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .unwrap()
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc.control.gain = gain;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(

@@ -24,11 +24,7 @@ fn tmpdir(tag: &str) -> PathBuf {
 /// Records of a real closed-loop run (2 s of thesis-visibility).
 fn records(n: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .unwrap()
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(

@@ -115,11 +115,7 @@ impl Drop for Proc {
 /// thesis-visibility with the goal on the elbow branch of q_init (the test reference's goal).
 pub fn scenario() -> Scenario {
     let mut sc = Scenario::resolve("thesis-visibility").expect("scenario");
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .expect("ik")
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc
 }
 

@@ -162,11 +162,7 @@ pub fn closed_loop_records(max_cycles: u64) -> (Scenario, model::Reference, Vec<
     use daemon::testkit::{joint_line_reference, run_closed_loop, IdealPlant};
     use daemon::{Controller, ControllerConfig, RunReference};
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    sc.q_goal = sc
-        .robot
-        .ik_nearest(&sc.robot.fk(&sc.q_goal), &sc.q_init)
-        .unwrap()
-        .q;
+    daemon::testkit::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
