@@ -37,6 +37,10 @@ fn main() {
     let mut small = false;
     let mut alt = true;
     let mut noise = 0.0;
+    let mut ref_file: Option<String> = None;
+    let mut mu: Option<f64> = None;
+    let mut band: Option<f64> = None;
+    let mut keep_err = false;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -51,6 +55,13 @@ fn main() {
             "-r" => cam = Some(v.parse().unwrap()),
             "-l" => lat = v.parse().unwrap(),
             "-n" => noise = v.parse().unwrap(),
+            "-f" => ref_file = Some(v),
+            "--mu" => mu = Some(v.parse().unwrap()),
+            "--band" => band = Some(v.parse().unwrap()),
+            "--keep" => {
+                keep_err = true;
+                i -= 1
+            }
             "--noff" => {
                 noff = true;
                 i -= 1
@@ -72,7 +83,9 @@ fn main() {
         i += 2;
     }
     let mut sc = Scenario::resolve(&scen).unwrap();
-    sc.estimated_intrinsics = sc.camera.intrinsics.scaled(err);
+    if !keep_err {
+        sc.estimated_intrinsics = sc.camera.intrinsics.scaled(err);
+    }
     sc.control.gain = gain;
     if let Some(b) = bw {
         sc.plant.servo_bandwidth_hz = b;
@@ -87,13 +100,15 @@ fn main() {
         "js" => Kinematics::JointSpace,
         _ => Kinematics::Strong,
     };
-    if alt {
+    if alt && ref_file.is_none() {
         goal_on_start_branch(&mut sc);
     }
     if small {
         sc.q_goal = sc.q_init + model::Vec5::new(2.0, 3.0, -3.0, 2.0, 5.0).map(f64::to_radians);
     }
-    let r = if let Some(c) = &classical {
+    let r = if let Some(f) = &ref_file {
+        model::Reference::from_json(&std::fs::read_to_string(f).unwrap()).unwrap()
+    } else if let Some(c) = &classical {
         sc.control.law = Law::Classical;
         sc.control.interaction = match c.as_str() {
             "current" => Interaction::Current,
@@ -112,6 +127,12 @@ fn main() {
     };
     let rr = RunReference::from_model(&r).unwrap();
     let mut cfg = ControllerConfig::from_scenario(&sc);
+    if let Some(m) = mu {
+        cfg.damping_px_per_rad = m;
+    }
+    if let Some(b) = band {
+        cfg.damping_band_px_per_rad = b;
+    }
     if kin == "se" {
         cfg.strong_projection = Projection::Euclidean;
     }

@@ -422,16 +422,17 @@ pub enum Projection {
     Euclidean,
 }
 
-/// Default damping of [`damped_pinv`] (px/rad), reached at a singularity. Measured on
-/// visibility-45 (gain 30/100): 3-5 px/rad still folds the elbow back out of the stretch too hard
-/// (68-148 px), 10-40 px/rad gives 3.7-4.9 px.
-pub const DAMPING_PX_PER_RAD: f64 = 20.0;
+/// Default damping `mu` of [`damped_pinv`] (px/rad), reached at a singularity; equal to the band,
+/// so the filter is `s / band^2` under the band (see [`damped_pinv`]). Measured with `vservo eval`
+/// over gains 30-150/s: 15 px/rad passes every tracking scenario (visibility-45 at 3.7-4.6 px);
+/// 10-12 px/rad lets visibility-45 at 100-150/s wander to 18-39 px near the stretched elbow, and
+/// 20 px/rad doubles the tracking error of the calibrated runs (0.21 px on thesis-visibility).
+pub const DAMPING_PX_PER_RAD: f64 = 15.0;
 
-/// Default band of the variable damping (px/rad), see [`damped_pinv`]: under the smallest
-/// singular value of `I J` along thesis-visibility away from the stretched elbow (about 10), so
-/// the tracking is the plain Eq. 3.29 wherever the arm can follow. Measured on visibility-45: a
-/// band of 2 px/rad diverges at gain 100, 3-6 converge at gains 30-100.
-pub const DAMPING_BAND_PX_PER_RAD: f64 = 6.0;
+/// Default band of the variable damping (px/rad), see [`damped_pinv`]: the damping acts only
+/// while the smallest singular value of `I J` is under it. Along the calibrated paths the
+/// smallest singular value is 5-15 px/rad, so the damping trims only the weakest direction there.
+pub const DAMPING_BAND_PX_PER_RAD: f64 = 15.0;
 
 /// Damped least-squares inverse `M^T (M M^T + mu^2 I)^-1 = sum_i s_i / (s_i^2 + mu^2) v_i u_i^T`
 /// (not in the thesis, which inverts `I` with Eq. 2.24's `I^+`). Under calibration error the
@@ -440,9 +441,15 @@ pub const DAMPING_BAND_PX_PER_RAD: f64 = 6.0;
 /// loses rank (stretched elbow, `q3 = 0`) and the plain pseudo-inverse of Eq. 3.29 asks for
 /// unbounded joint rates. Damped, the arm stays stretched and the error stays at the few pixels
 /// of the unreachable part.
+///
 /// With `band > 0` the damping is variable (Chiaverini): `mu^2 (1 - (s_min / band)^2)` while the
 /// smallest singular value `s_min` is under `band`, none above, so away from singularities it is
-/// the plain pseudo-inverse.
+/// the plain pseudo-inverse. With `mu = band` (the defaults) the gain of the weakest direction is
+/// `s / band^2` under the band and `1 / s` above: continuous, never above `1 / band`, and with a
+/// slope of at most `1 / band^2`. A damping larger than the band makes the gain climb steeply just
+/// under it (slope `(2 mu^2 - band^2) / band^4` at the band); measured: with `mu = 20`,
+/// `band = 6` the joint-rate demand of occlusion-spline-40 jumped as `s_min` crossed 6 px/rad,
+/// saturated the elbow's acceleration at 0.22 s and lost the target at 1.3 s.
 pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
     let svd = m.clone().svd(true, true);
     let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {

@@ -8,10 +8,7 @@ use tools_support::*;
 
 /// Scenarios whose `[expect]` states the thesis's result but which do not reach it yet, with
 /// what happens instead (measured). Remove an entry when its scenario passes.
-const KNOWN_GAPS: &[(&str, &str)] = &[(
-    "occlusion-spline-40",
-    "planned at the true calibration and servoed with a 40 % error (Fig. 4.17), a feature is lost at ~1.2 s for gains 30-100/s; the shortcut path of the same plan converges",
-)];
+const KNOWN_GAPS: &[(&str, &str)] = &[];
 
 #[test]
 fn the_shipped_scenarios_meet_their_expectations() {
