@@ -41,6 +41,7 @@ fn main() {
     let mut mu: Option<f64> = None;
     let mut band: Option<f64> = None;
     let mut keep_err = false;
+    let mut stall: Option<(u64, u64)> = None;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -56,6 +57,10 @@ fn main() {
             "-l" => lat = v.parse().unwrap(),
             "-n" => noise = v.parse().unwrap(),
             "-f" => ref_file = Some(v),
+            "--stall" => {
+                let (a, b) = v.split_once(',').unwrap();
+                stall = Some((a.parse().unwrap(), b.parse().unwrap()));
+            }
             "--mu" => mu = Some(v.parse().unwrap()),
             "--band" => band = Some(v.parse().unwrap()),
             "--keep" => {
@@ -136,10 +141,18 @@ fn main() {
     if kin == "se" {
         cfg.strong_projection = Projection::Euclidean;
     }
-    let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
+    let mut crobot = sc.robot.clone();
+    if let Ok(f) = std::env::var("XACC") {
+        let f: f64 = f.parse().unwrap();
+        crobot.max_acceleration *= f;
+    }
+    let ctrl = Controller::new(cfg, crobot, rr);
     let t = std::time::Instant::now();
     let plant = sim::SimPlant::new(&sc, vec![]);
-    let (s, recs) = if noff {
+    let (s, recs) = if let Some((at, len)) = stall {
+        let mut p = Stall::new(plant, at, len);
+        run_closed_loop(&ctrl, &mut p, 40000, 300, true)
+    } else if noff {
         run_closed_loop(&ctrl, &mut NoFf(plant), 40000, 300, true)
     } else {
         let mut p = plant;
@@ -148,14 +161,30 @@ fn main() {
     let last = recs.last().unwrap();
     println!("dur={:.2} mode={:?} fault={:?} track={:.4} max={:.3} final={:.5} fov={:.1} conv={:?} cycles={} ({:?})", r.duration_s, last.mode, last.fault, s.max_tracking_error_px, s.max_error_px, s.final_error_px, s.min_fov_margin_px, s.converged_at_s, s.cycles, t.elapsed());
     if dump {
-        for r in recs.iter().step_by(250) {
+        for r in recs
+            .iter()
+            .step_by(
+                std::env::var("XSTEP")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(250),
+            )
+            .filter(|r| {
+                r.t_s
+                    < std::env::var("XTMAX")
+                        .ok()
+                        .and_then(|v| v.parse().ok())
+                        .unwrap_or(1e9)
+            })
+        {
             println!(
-                "{:6} t={:.3} mode={:?} err={:?} q_cmd={:?} lim={} unreal={:.3?}",
+                "{:6} t={:.3} mode={:?} err={:?} q_cmd={:?} qd={:.3?} lim={} unreal={:.3?}",
                 r.cycle,
                 r.t_s,
                 r.mode,
                 r.err_max_px.map(|e| (e * 100.0).round() / 100.0),
                 r.q_cmd.map(|v| (v.to_degrees() * 10.0).round() / 10.0),
+                r.qdot_cmd,
                 r.limited,
                 r.twist_unrealised
             );

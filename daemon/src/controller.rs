@@ -141,6 +141,8 @@ pub struct JointInput {
     pub time_s: f64,
     /// Measured joint positions (rad).
     pub q: [f64; 5],
+    /// Measured joint velocities (rad/s), from the encoders.
+    pub qdot: [f64; 5],
 }
 
 /// What the plant reports besides encoders and features.
@@ -408,19 +410,7 @@ impl Default for Outputs {
     }
 }
 
-/// How strong kinematic control maps the 6-D twist of the law onto the 5 twists the arm can
-/// make.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Projection {
-    /// In the image: the twist `J (I J)^+ (-kappa e + ds*/dt)`, the realisable twist whose image
-    /// motion is nearest the demanded one (least squares in pixels). The default.
-    Image,
-    /// In SE(3), literally: integrate `I^+ (...)` and let IK drop what the arm cannot do (the
-    /// "closest reachable" pose of `Robot::ik_nearest`). Loses stability under calibration error
-    /// on this arm (see the README).
-    Euclidean,
-}
+pub use model::scenario::Projection;
 
 /// Default damping `mu` of [`damped_pinv`] (px/rad), reached at a singularity; equal to the band,
 /// so the filter is `s / band^2` under the band (see [`damped_pinv`]). Measured with `vservo eval`
@@ -471,6 +461,24 @@ pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
     vt.transpose() * s_inv * u.transpose()
 }
 
+/// Default share of each joint's acceleration limit that the commanded velocity may change by
+/// (not in the thesis). The plant's servo clips at the full limit; it needs headroom to follow a
+/// command that already changes at that limit. Commanding the full limit, the two clippings in
+/// series lag and the loop oscillates with a growing amplitude once a disturbance saturates it:
+/// measured in lockstep on thesis-visibility at gain 100/s, a 22-200 ms stall of the plant's
+/// messages at 0.27 s or 1 s lost the target at shares 1.0 and 3.0, and converged (0.5-10.7 px
+/// at most) at 0.5 and 0.8.
+pub const ACCEL_SHARE: f64 = 0.8;
+
+/// Time (s) over which the reference clock ramps back to full rate after a resume from a fault
+/// (not in the thesis), from the rate the arm's measured motion gives
+/// (`Controller::resume_rate`); the planner starts every path with a ramp of the same length
+/// (`planner::post::TimingOptions::min_ramp_s`). Before, a resume restarted the command from rest
+/// under a reference at full speed: a 22 ms stall of the plant's messages on thesis-visibility
+/// (a hold of 2 ms, the arm still moving) set the elbow braking and re-accelerating at its limit,
+/// and the run lost the target (measured in lockstep at gain 100/s, and once in a realtime demo).
+pub const RESUME_RAMP_S: f64 = 0.5;
+
 /// Elbow angle (rad) under which strong control steps in joint space rather than through IK
 /// (see `Controller::strong`).
 const ELBOW_MARGIN_RAD: f64 = 0.05;
@@ -511,6 +519,8 @@ pub struct ControllerConfig {
     pub damping_band_px_per_rad: f64,
     /// The same damping for terminal regulation (px/rad); 0 (default) = the plain pseudo-inverse.
     pub terminal_damping_px_per_rad: f64,
+    /// Share of each joint's acceleration limit the commands use ([`ACCEL_SHARE`]).
+    pub accel_share: f64,
 }
 
 impl ControllerConfig {
@@ -530,10 +540,11 @@ impl ControllerConfig {
                 f64::from(sc.camera.width_px),
                 f64::from(sc.camera.height_px),
             ],
-            strong_projection: Projection::Image,
+            strong_projection: sc.control.projection,
             damping_px_per_rad: DAMPING_PX_PER_RAD,
             damping_band_px_per_rad: DAMPING_BAND_PX_PER_RAD,
             terminal_damping_px_per_rad: 0.0,
+            accel_share: ACCEL_SHARE,
         }
     }
 
@@ -566,6 +577,10 @@ pub struct State {
     pub t_run_s: f64,
     /// Reference time (s).
     pub t_ref_s: f64,
+    /// Rate of the reference clock, `d t_ref / dt` in [0, 1]: 1 while tracking, ramped up from 0
+    /// over [`RESUME_RAMP_S`] after a resume, so the arm, held at rest, is not asked for the
+    /// planned speed at once.
+    pub ref_rate: f64,
     /// Spline cursor.
     pub cursor: usize,
     /// Last good estimate of the current depths (m), classical law.
@@ -659,6 +674,7 @@ impl Controller {
             last_now_s: None,
             t_run_s: 0.0,
             t_ref_s: 0.0,
+            ref_rate: 1.0,
             cursor: 0,
             depths: self.reference.rho_desired.iter().map(|r| r * d).collect(),
             converged_at_s: None,
@@ -814,6 +830,14 @@ impl Controller {
         }
 
         let checked = self.check_inputs(inp, st);
+        let qdot_meas = inp.joints.and_then(|j| {
+            let v = v5(&j.qdot);
+            let r = &self.robot.max_velocity;
+            v.iter()
+                .all(|x| x.is_finite())
+                .then(|| Vec5::from_fn(|i, _| v[i].clamp(-r[i], r[i])))
+        });
+        let mut resumed = false;
         if st.mode == Mode::Fault {
             let f = st.fault.unwrap_or(Fault::Internal);
             let may_resume = (f.recoverable() && cfg.control.recover) || st.clear_requested;
@@ -822,11 +846,13 @@ impl Controller {
                     st.mode = st.resume_mode;
                     st.fault = None;
                     st.clear_requested = false;
-                    // Restart the integration from where the arm is.
+                    // Restart the integration from where the arm is and how it moves (a short
+                    // hold leaves it moving); the reference clock restarts below.
                     if let Some(q) = q_meas_opt {
                         st.q_cmd = q;
                     }
-                    st.qdot_cmd = Vec5::zeros();
+                    st.qdot_cmd = qdot_meas.unwrap_or_else(Vec5::zeros);
+                    resumed = true;
                 }
                 Ok(_) => {
                     self.hold(st, None, &mut out);
@@ -856,8 +882,10 @@ impl Controller {
         // Reference.
         let age = (inp.now_s - frame.capture_s).max(0.0);
         out.feature_age_s = age;
-        if st.mode == Mode::Tracking {
-            st.t_ref_s += dt_meas;
+        let rate = st.ref_rate;
+        if st.mode == Mode::Tracking && !resumed {
+            st.ref_rate = (st.ref_rate + dt_meas / RESUME_RAMP_S).min(1.0);
+            st.t_ref_s += dt_meas * 0.5 * (rate + st.ref_rate);
         }
         let mut rho = [0.0; MAX_FEATURES];
         let tracking = st.mode == Mode::Tracking && st.t_ref_s < self.reference.duration_s;
@@ -874,7 +902,7 @@ impl Controller {
             let mut dval = [0.0; 3 * MAX_FEATURES];
             // s*, Psi at the capture time; ds*/dt now (Eq. 3.30).
             sp.eval_into_cached(
-                (st.t_ref_s - age).max(0.0),
+                (st.t_ref_s - age * st.ref_rate).max(0.0),
                 &mut st.cursor,
                 &mut val[..3 * n],
                 &mut [],
@@ -882,7 +910,14 @@ impl Controller {
             let mut c2 = st.cursor;
             sp.eval_into_cached(st.t_ref_s, &mut c2, &mut [], &mut dval[..3 * n]);
             out.s_star[..2 * n].copy_from_slice(&val[..2 * n]);
-            out.s_star_dot[..2 * n].copy_from_slice(&dval[..2 * n]);
+            if resumed {
+                st.ref_rate =
+                    self.resume_rate(&q_meas, &st.qdot_cmd, &val[..3 * n], &dval[..2 * n]);
+            }
+            // d s*(t_ref(t)) / dt = ds*/dt_ref * rate (the reference clock's rate after a resume)
+            for (o, d) in out.s_star_dot[..2 * n].iter_mut().zip(&dval[..2 * n]) {
+                *o = d * st.ref_rate;
+            }
             rho[..n].copy_from_slice(&val[2 * n..3 * n]);
         } else {
             for j in 0..n {
@@ -1108,7 +1143,7 @@ impl Controller {
         // Acceleration: limit the change of the commanded velocity, uniformly.
         let dq = qdot - st.qdot_cmd;
         let sa = (0..5)
-            .map(|i| dq[i].abs() / (r.max_acceleration[i] * dt))
+            .map(|i| dq[i].abs() / (self.cfg.accel_share * r.max_acceleration[i] * dt))
             .fold(0.0, f64::max);
         if sa > 1.0 {
             qdot = st.qdot_cmd + dq / sa;
@@ -1204,6 +1239,34 @@ impl Controller {
         let qdot = Vec5::from_column_slice(qd.as_slice());
         let realised = j * qdot;
         Ok((q0 + qdot * dt, *twist, twist - realised))
+    }
+
+    /// The rate at which the reference clock restarts after a fault (not in the thesis): the
+    /// share of the planned image velocity `ds*/dt_ref` that the arm's measured motion makes,
+    /// `<I J qdot, ds*/dt_ref> / |ds*/dt_ref|^2` in [0, 1], with `I` of Eq. 3.25 at `s*`, `Psi`
+    /// (`star` = `[s*, Psi]`). An arm held to rest restarts the reference from rest; after a hold
+    /// of a few ms, still moving, it goes on at nearly full rate. The rate then ramps to 1 over
+    /// [`RESUME_RAMP_S`].
+    fn resume_rate(&self, q: &Vec5, qdot: &Vec5, star: &[f64], sdot_ref: &[f64]) -> f64 {
+        let n = self.reference.n;
+        let norm2: f64 = sdot_ref.iter().map(|v| v * v).sum();
+        if norm2 < 1e-12 {
+            return 1.0; // the reference is at rest here
+        }
+        let px: Vec<Point2<f64>> = (0..n)
+            .map(|j| Point2::new(star[2 * j], star[2 * j + 1]))
+            .collect();
+        let l = interaction_matrix_rho(
+            &self.reference.intrinsics,
+            &px,
+            &star[2 * n..3 * n],
+            self.reference.d_star_m,
+        );
+        let j = self.robot.jacobian_camera(q);
+        let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
+        let sdot_arm = l * jd * DVector::from_column_slice(qdot.as_slice());
+        let dot: f64 = sdot_arm.iter().zip(sdot_ref).map(|(a, b)| a * b).sum();
+        (dot / norm2).clamp(0.0, 1.0)
     }
 
     /// Joint-space IBVS: `qdot = (I J)^+ demand`.

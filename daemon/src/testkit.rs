@@ -31,6 +31,53 @@ pub trait PlantModel {
     fn q_true(&self) -> Vec5;
 }
 
+/// A plant whose messages stop for `len` ticks from tick `at` (a stalled publisher, a
+/// descheduled process): the controller sees the inputs of tick `at` again, with the clock going
+/// on, while the plant goes on obeying the commands.
+pub struct Stall<P> {
+    pub plant: P,
+    pub at: u64,
+    pub len: u64,
+    tick: u64,
+    frozen: Option<Inputs>,
+}
+
+impl<P> Stall<P> {
+    pub fn new(plant: P, at: u64, len: u64) -> Stall<P> {
+        Stall {
+            plant,
+            at,
+            len,
+            tick: 0,
+            frozen: None,
+        }
+    }
+}
+
+impl<P: PlantModel> PlantModel for Stall<P> {
+    fn observe(&mut self) -> Inputs {
+        let i = self.plant.observe();
+        if self.tick >= self.at && self.tick < self.at + self.len {
+            let f = *self.frozen.get_or_insert(i);
+            Inputs {
+                now_s: i.now_s,
+                ..f
+            }
+        } else {
+            i
+        }
+    }
+
+    fn apply(&mut self, c: &Command) {
+        self.tick += 1;
+        self.plant.apply(c)
+    }
+
+    fn q_true(&self) -> Vec5 {
+        self.plant.q_true()
+    }
+}
+
 /// The ideal plant (see the module docs).
 #[derive(Debug, Clone)]
 pub struct IdealPlant {
@@ -136,6 +183,7 @@ impl PlantModel for IdealPlant {
             joints: Some(JointInput {
                 time_s: now,
                 q: [self.q[0], self.q[1], self.q[2], self.q[3], self.q[4]],
+                qdot: [self.qd[0], self.qd[1], self.qd[2], self.qd[3], self.qd[4]],
             }),
             features,
             plant: PlantInput {

@@ -76,6 +76,7 @@ pub fn inputs_from_wire(
     let joints = js.map(|j| JointInput {
         time_s: rel_s(j.header.time_ns, epoch_ns),
         q: j.q,
+        qdot: j.qdot,
     });
     let features = feat.map(|f| {
         let mut fr = FeatureFrame {

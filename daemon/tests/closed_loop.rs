@@ -11,9 +11,11 @@
 mod sim;
 
 use daemon::controller::{CmdMode, Fault, Mode, Projection};
-use daemon::testkit::{joint_line_reference, regulation_reference, run_closed_loop, RunSummary};
+use daemon::testkit::{
+    joint_line_reference, regulation_reference, run_closed_loop, RunSummary, Stall,
+};
 use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
-use model::scenario::{Interaction, Kinematics, Law};
+use model::scenario::{Interaction, Law};
 use model::{Scenario, Vec5};
 use sim::SimPlant;
 use sim_plant::FaultSpec;
@@ -41,6 +43,21 @@ fn run(
     let rr = RunReference::from_model(reference).expect("reference");
     let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     let mut plant = SimPlant::new(sc, faults);
+    run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true)
+}
+
+/// [`run`] with the plant's messages stalled for `len` ticks from tick `at` ([`Stall`]).
+fn run_stalled(
+    sc: &Scenario,
+    reference: &model::Reference,
+    at: u64,
+    len: u64,
+    max_cycles: u64,
+) -> (RunSummary, Vec<CycleRecord>) {
+    let cfg = ControllerConfig::from_scenario(sc);
+    let rr = RunReference::from_model(reference).expect("reference");
+    let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
+    let mut plant = Stall::new(SimPlant::new(sc, vec![]), at, len);
     run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true)
 }
 
@@ -139,9 +156,11 @@ fn classical_ibvs_converges_on_a_small_displacement() {
 #[test]
 fn classical_ibvs_fails_on_thesis_visibility() {
     // The thesis's law as printed: Eq. 2.24 with the desired interaction matrix, the twist
-    // integrated on SE(3) and the closest reachable pose (Eq. 2.32): the target leaves the image.
+    // integrated on SE(3) and the closest reachable pose (Eq. 2.32): the target leaves the image
+    // (with `recover` the run would resume once it is back, and converge).
     let mut sc = visibility(0.0);
     classical(&mut sc, Interaction::Desired, 1.0);
+    sc.control.recover = false;
     let goal = sc.q_goal;
     let r = regulation_reference(&sc, &goal).unwrap();
     let (s, _) = run(
@@ -152,32 +171,35 @@ fn classical_ibvs_fails_on_thesis_visibility() {
         40_000,
     );
     assert_eq!(s.mode, Mode::Fault, "{s:?}");
-    // With the current interaction matrix it fails under every kinematics.
-    for kin in [
-        Kinematics::Strong,
-        Kinematics::ResolvedRate,
-        Kinematics::JointSpace,
-    ] {
-        let mut sc = visibility(0.0);
-        classical(&mut sc, Interaction::Current, 1.0);
-        sc.control.kinematics = kin;
-        let (s, recs) = run(&sc, &r, |_| {}, vec![], 40_000);
-        assert_eq!(s.mode, Mode::Fault, "{kin:?} {s:?}");
-        let last = recs.last().unwrap();
+    assert!(s.min_fov_margin_px < 0.0, "{s:?}");
+    // With the current interaction matrix and the image projection it converges on this
+    // displacement: it failed only while the commands used the plant's full acceleration.
+    let mut sc = visibility(0.0);
+    classical(&mut sc, Interaction::Current, 1.0);
+    let (s, _) = run(&sc, &r, |_| {}, vec![], 40_000);
+    assert_eq!(s.mode, Mode::Converged, "{s:?}");
+    assert!(s.min_fov_margin_px > 0.0, "{s:?}");
+    let (s, _) = run(&sc, &r, |c| c.accel_share = 1.0, vec![], 40_000);
+    assert_eq!(s.mode, Mode::Fault, "at the full acceleration: {s:?}");
+}
+
+/// A stall of the plant's messages (the daemon sees nothing new for `len` ticks, the arm goes on
+/// obeying) at several points of thesis-visibility's path: the run faults on the stale joint
+/// state, resumes from the arm's measured motion and converges. At the plant's full acceleration
+/// (`accel_share = 1`) and with a resume from rest, a stall of 22 ms at 0.27 s lost the target.
+#[test]
+fn a_stalled_plant_is_survived() {
+    let mut sc = visibility(0.0);
+    sc.control.gain = 100.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    for (at, len) in [(273, 22), (273, 200), (1000, 24), (4000, 25)] {
+        let (s, recs) = run_stalled(&sc, &r, at, len, 12_000);
         assert!(
-            matches!(
-                last.fault,
-                Some(
-                    Fault::FeatureOutside
-                        | Fault::JointLimit
-                        | Fault::IkFailure
-                        | Fault::LostFeatures
-                )
-            ),
-            "{kin:?}: {:?}",
-            last.fault
+            recs.iter().any(|x| x.fault == Some(Fault::StaleJointState)),
+            "stall {at}+{len}: no fault"
         );
-        assert!(s.min_fov_margin_px < 0.0 || last.fault != Some(Fault::FeatureOutside));
+        assert_eq!(s.mode, Mode::Converged, "stall {at}+{len}: {s:?}");
+        assert!(s.min_fov_margin_px > 0.0, "stall {at}+{len}: {s:?}");
     }
 }
 

@@ -39,7 +39,11 @@ fn on_reference(ctrl: &Controller, now: f64, t_ref: f64, q: [f64; 5]) -> Inputs 
     }
     Inputs {
         now_s: now,
-        joints: Some(JointInput { time_s: now, q }),
+        joints: Some(JointInput {
+            time_s: now,
+            q,
+            qdot: [0.0; 5],
+        }),
         features: Some(f),
         ..Inputs::default()
     }
@@ -194,6 +198,7 @@ fn nan_joints_fault_and_the_run_resumes_when_valid() {
     inp.joints = Some(JointInput {
         time_s: 0.002,
         q: [f64::NAN; 5],
+        qdot: [0.0; 5],
     });
     let o = ctrl.update(&inp, &mut st);
     assert_eq!((o.mode, o.fault), (Mode::Fault, Some(Fault::NanJointState)));

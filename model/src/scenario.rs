@@ -91,6 +91,20 @@ pub enum Kinematics {
     JointSpace,
 }
 
+/// How strong kinematic control maps the 6-D twist of the law onto the 5 twists the arm can
+/// make (`[control] projection`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Projection {
+    /// In the image: the twist `J (I J)^+ (-kappa e + ds*/dt)`, the realisable twist whose image
+    /// motion is nearest the demanded one (least squares in pixels). The default.
+    Image,
+    /// In SE(3), literally: integrate `I^+ (...)` and let IK drop what the arm cannot do (the
+    /// "closest reachable" pose of `Robot::ik_nearest`). Eq. 2.32 as printed; loses stability under
+    /// calibration error on this arm (see the README).
+    Euclidean,
+}
+
 /// Post-processing of the planned path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -179,6 +193,8 @@ pub struct ControlConfig {
     /// camera with a frame of latency needs kappa <= 10 (see daemon/README.md).
     pub gain: f64,
     pub kinematics: Kinematics,
+    /// Twist projection of strong kinematic control.
+    pub projection: Projection,
     pub rate_hz: f64,
     pub max_duration_s: f64,
     /// Regulate to the measured desired image once the reference ends (joint-space IBVS).
@@ -198,6 +214,7 @@ impl Default for ControlConfig {
             interaction: Interaction::Desired,
             gain: 100.0,
             kinematics: Kinematics::Strong,
+            projection: Projection::Image,
             rate_hz: 1000.0,
             max_duration_s: 30.0,
             terminal_regulation: true,
