@@ -829,6 +829,13 @@ impl Controller {
             return finish(st, out);
         }
 
+        // The time-out also ends a recoverable fault that never clears (a target lost for good).
+        let timed_out = st.t_run_s > cfg.control.max_duration_s;
+        if timed_out && st.mode != Mode::Converged && st.fault != Some(Fault::Timeout) {
+            self.enter_fault(st, Fault::Timeout, q_meas_opt, &mut out);
+            return finish(st, out);
+        }
+
         let checked = self.check_inputs(inp, st);
         let qdot_meas = inp.joints.and_then(|j| {
             let v = v5(&j.qdot);
@@ -874,10 +881,6 @@ impl Controller {
                 return finish(st, out);
             }
         };
-        if st.t_run_s > cfg.control.max_duration_s && st.mode != Mode::Converged {
-            self.enter_fault(st, Fault::Timeout, Some(q_meas), &mut out);
-            return finish(st, out);
-        }
 
         // Reference.
         let age = (inp.now_s - frame.capture_s).max(0.0);

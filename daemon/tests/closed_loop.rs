@@ -295,3 +295,37 @@ fn the_planners_reference_is_tracked() {
     assert!(s.final_error_px <= 0.1, "{s:?}");
     assert!(s.min_fov_margin_px >= 0.0, "{s:?}");
 }
+
+/// A recoverable fault that never clears (the features gone for good, `recover` on) still ends
+/// at the scenario's time-out: the fault becomes a latched `timeout`, so a daemon run with
+/// `--exit-after-run` ends instead of holding for ever.
+#[test]
+fn a_fault_that_never_clears_times_out() {
+    let mut sc = visibility(0.0);
+    sc.control.max_duration_s = 3.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    let (s, recs) = run(
+        &sc,
+        &r,
+        |_| {},
+        vec![FaultSpec::drop_features(1.0, 1_000_000)],
+        5_000,
+    );
+    assert_eq!(s.mode, Mode::Fault, "{s:?}");
+    let last = recs.last().unwrap();
+    assert_eq!(last.fault, Some(Fault::Timeout));
+    let first_timeout = recs
+        .iter()
+        .find(|r| r.fault == Some(Fault::Timeout))
+        .unwrap();
+    assert!(
+        (first_timeout.t_s - 3.0).abs() < 0.01,
+        "{}",
+        first_timeout.t_s
+    );
+    // held from the first fault on
+    assert!(recs
+        .iter()
+        .filter(|r| r.t_s > 1.1)
+        .all(|r| r.cmd == CmdMode::Hold));
+}
