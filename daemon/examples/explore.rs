@@ -42,6 +42,7 @@ fn main() {
     let mut band: Option<f64> = None;
     let mut keep_err = false;
     let mut stall: Option<(u64, u64)> = None;
+    let mut dstall: Option<(u64, u64)> = None;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -57,6 +58,10 @@ fn main() {
             "-l" => lat = v.parse().unwrap(),
             "-n" => noise = v.parse().unwrap(),
             "-f" => ref_file = Some(v),
+            "--dstall" => {
+                let (a, b) = v.split_once(',').unwrap();
+                dstall = Some((a.parse().unwrap(), b.parse().unwrap()));
+            }
             "--stall" => {
                 let (a, b) = v.split_once(',').unwrap();
                 stall = Some((a.parse().unwrap(), b.parse().unwrap()));
@@ -149,7 +154,10 @@ fn main() {
     let ctrl = Controller::new(cfg, crobot, rr);
     let t = std::time::Instant::now();
     let plant = sim::SimPlant::new(&sc, vec![]);
-    let (s, recs) = if let Some((at, len)) = stall {
+    let (s, recs) = if let Some((at, len)) = dstall {
+        let mut p = DaemonStall::new(plant, at, len);
+        run_closed_loop(&ctrl, &mut p, 40000, 300, true)
+    } else if let Some((at, len)) = stall {
         let mut p = Stall::new(plant, at, len);
         run_closed_loop(&ctrl, &mut p, 40000, 300, true)
     } else if noff {

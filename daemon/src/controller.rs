@@ -470,6 +470,15 @@ pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
 /// at most) at 0.5 and 0.8.
 pub const ACCEL_SHARE: f64 = 0.8;
 
+/// Default largest gap (rad) between the command the controller integrates from and the measured
+/// joints (not in the thesis; anti-windup). In a realtime demo the gap was 0.11 mrad at p50 and
+/// 0.29 mrad at p99, so 2 mrad binds only when the plant could not follow. Without it a 28 ms
+/// stall of the daemon (the plant keeping the last command) left the setpoint 57-70 mrad ahead of
+/// the arm and the run oscillated at the acceleration limit: in lockstep at gain 100/s a 28-50 ms
+/// stall at 0.27, 1, 3 or 5 s lost the target; with it every one converged (at most 24 px off
+/// on the way; 10 px at gain 30/s).
+pub const WINDUP_RAD: f64 = 0.002;
+
 /// Time (s) over which the reference clock ramps back to full rate after a resume from a fault
 /// (not in the thesis), from the rate the arm's measured motion gives
 /// (`Controller::resume_rate`); the planner starts every path with a ramp of the same length
@@ -521,6 +530,8 @@ pub struct ControllerConfig {
     pub terminal_damping_px_per_rad: f64,
     /// Share of each joint's acceleration limit the commands use ([`ACCEL_SHARE`]).
     pub accel_share: f64,
+    /// Largest gap between the integrated command and the measured joints (rad, [`WINDUP_RAD`]).
+    pub windup_rad: f64,
 }
 
 impl ControllerConfig {
@@ -545,6 +556,7 @@ impl ControllerConfig {
             damping_band_px_per_rad: DAMPING_BAND_PX_PER_RAD,
             terminal_damping_px_per_rad: 0.0,
             accel_share: ACCEL_SHARE,
+            windup_rad: WINDUP_RAD,
         }
     }
 
@@ -971,7 +983,12 @@ impl Controller {
         // Image-space velocity demand (px/s): -kappa e + ds*/dt.
         let demand = &sdot - &e * gain;
 
-        let q0 = st.q_cmd;
+        // Anti-windup (not in the thesis): integrate from the command, but never more than
+        // `windup_rad` from the measured joints, so a plant that could not follow (its own
+        // limits, a stalled daemon) is not left behind an ever further setpoint.
+        let w = cfg.windup_rad;
+        let q0 = Vec5::from_fn(|i, _| q_meas[i] + (st.q_cmd[i] - q_meas[i]).clamp(-w, w));
+        st.q_cmd = q0;
         let step = match (law, cfg.control.kinematics) {
             (LawUsed::Terminal, _) => self.joint_space(
                 &q0,

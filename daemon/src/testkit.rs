@@ -29,6 +29,50 @@ pub trait PlantModel {
     fn apply(&mut self, cmd: &Command);
     /// The true joint positions (for checks).
     fn q_true(&self) -> Vec5;
+    /// The controller does not run this tick (a descheduled daemon): the plant keeps the last
+    /// command ([`DaemonStall`]).
+    fn controller_stalled(&self) -> bool {
+        false
+    }
+}
+
+/// A daemon descheduled for `len` ticks from tick `at`: no cycle runs, the plant keeps obeying
+/// the last command, and the next cycle sees the whole gap as its `dt`.
+pub struct DaemonStall<P> {
+    pub plant: P,
+    pub at: u64,
+    pub len: u64,
+    tick: u64,
+}
+
+impl<P> DaemonStall<P> {
+    pub fn new(plant: P, at: u64, len: u64) -> DaemonStall<P> {
+        DaemonStall {
+            plant,
+            at,
+            len,
+            tick: 0,
+        }
+    }
+}
+
+impl<P: PlantModel> PlantModel for DaemonStall<P> {
+    fn observe(&mut self) -> Inputs {
+        self.plant.observe()
+    }
+
+    fn apply(&mut self, c: &Command) {
+        self.tick += 1;
+        self.plant.apply(c)
+    }
+
+    fn q_true(&self) -> Vec5 {
+        self.plant.q_true()
+    }
+
+    fn controller_stalled(&self) -> bool {
+        self.tick >= self.at && self.tick < self.at + self.len
+    }
 }
 
 /// A plant whose messages stop for `len` ticks from tick `at` (a stalled publisher, a
@@ -435,8 +479,13 @@ pub fn run_closed_loop<P: PlantModel>(
     };
     let mut inp = first;
     let mut converged_for = 0;
+    let mut last = crate::controller::Outputs::default().command;
     for cycle in 0..max_cycles {
         if cycle > 0 {
+            if plant.controller_stalled() {
+                plant.apply(&last);
+                continue;
+            }
             inp = plant.observe();
         }
         if let Some(f) = &inp.features {
@@ -461,6 +510,7 @@ pub fn run_closed_loop<P: PlantModel>(
             }
         }
         plant.apply(&out.command);
+        last = out.command;
         sum.cycles = cycle + 1;
         sum.mode = st.mode;
         if st.mode == Mode::Converged {

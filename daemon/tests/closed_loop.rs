@@ -12,7 +12,7 @@ mod sim;
 
 use daemon::controller::{CmdMode, Fault, Mode, Projection};
 use daemon::testkit::{
-    joint_line_reference, regulation_reference, run_closed_loop, RunSummary, Stall,
+    joint_line_reference, regulation_reference, run_closed_loop, DaemonStall, RunSummary, Stall,
 };
 use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
 use model::scenario::{Interaction, Law};
@@ -173,13 +173,23 @@ fn classical_ibvs_fails_on_thesis_visibility() {
     assert_eq!(s.mode, Mode::Fault, "{s:?}");
     assert!(s.min_fov_margin_px < 0.0, "{s:?}");
     // With the current interaction matrix and the image projection it converges on this
-    // displacement: it failed only while the commands used the plant's full acceleration.
+    // displacement.
     let mut sc = visibility(0.0);
     classical(&mut sc, Interaction::Current, 1.0);
     let (s, _) = run(&sc, &r, |_| {}, vec![], 40_000);
     assert_eq!(s.mode, Mode::Converged, "{s:?}");
     assert!(s.min_fov_margin_px > 0.0, "{s:?}");
-    let (s, _) = run(&sc, &r, |c| c.accel_share = 1.0, vec![], 40_000);
+    // It failed only at the full acceleration without the anti-windup (the saturated loop).
+    let (s, _) = run(
+        &sc,
+        &r,
+        |c| {
+            c.accel_share = 1.0;
+            c.windup_rad = f64::INFINITY;
+        },
+        vec![],
+        40_000,
+    );
     assert_eq!(s.mode, Mode::Fault, "at the full acceleration: {s:?}");
 }
 
@@ -197,6 +207,30 @@ fn a_stalled_plant_is_survived() {
         assert!(
             recs.iter().any(|x| x.fault == Some(Fault::StaleJointState)),
             "stall {at}+{len}: no fault"
+        );
+        assert_eq!(s.mode, Mode::Converged, "stall {at}+{len}: {s:?}");
+        assert!(s.min_fov_margin_px > 0.0, "stall {at}+{len}: {s:?}");
+    }
+}
+
+/// A descheduled daemon (no cycle for 28-50 ms, the plant keeping the last command) at several
+/// points of thesis-visibility's path: the run goes on and converges. Without the anti-windup
+/// (`windup_rad`) every one of these lost the target at gain 100/s.
+#[test]
+fn a_stalled_daemon_is_survived() {
+    let mut sc = visibility(0.0);
+    sc.control.gain = 100.0;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    let cfg = ControllerConfig::from_scenario(&sc);
+    let rr = RunReference::from_model(&r).expect("reference");
+    let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
+    for (at, len) in [(273, 28), (1000, 28), (3000, 28), (5000, 50)] {
+        let mut plant = DaemonStall::new(SimPlant::new(&sc, vec![]), at, len);
+        let (s, recs) = run_closed_loop(&ctrl, &mut plant, 12_000, 200, true);
+        // the cycle after the gap saw it whole
+        assert!(
+            recs.iter().any(|x| x.dt_s > 0.9e-3 * len as f64),
+            "stall {at}+{len}: no long cycle"
         );
         assert_eq!(s.mode, Mode::Converged, "stall {at}+{len}: {s:?}");
         assert!(s.min_fov_margin_px > 0.0, "stall {at}+{len}: {s:?}");
