@@ -899,8 +899,10 @@ impl Controller {
         out.feature_age_s = age;
         let rate = st.ref_rate;
         if st.mode == Mode::Tracking && !resumed {
-            st.ref_rate = (st.ref_rate + dt_meas / RESUME_RAMP_S).min(1.0);
-            st.t_ref_s += dt_meas * 0.5 * (rate + st.ref_rate);
+            st.ref_rate = (st.ref_rate + dt / RESUME_RAMP_S).min(1.0);
+            // the integrated (capped) dt: a stalled daemon delays the path instead of leaving
+            // the arm behind it
+            st.t_ref_s += dt * 0.5 * (rate + st.ref_rate);
         }
         let mut rho = [0.0; MAX_FEATURES];
         let tracking = st.mode == Mode::Tracking && st.t_ref_s < self.reference.duration_s;

@@ -62,7 +62,8 @@ pub struct CycleRecord {
     /// Time since the run started (s), run clock.
     #[serde(serialize_with = "ser::time")]
     pub t_s: f64,
-    /// Reference time (s): advances with the measured time while tracking, frozen while holding.
+    /// Reference time (s): advances with the measured time (capped like the integration) while
+    /// tracking, frozen while holding.
     #[serde(serialize_with = "ser::time")]
     pub t_ref_s: f64,
     /// Measured time since the previous cycle (s).

@@ -199,8 +199,7 @@ fn classical_ibvs_fails_on_thesis_visibility() {
 /// (`accel_share = 1`) and with a resume from rest, a stall of 22 ms at 0.27 s lost the target.
 #[test]
 fn a_stalled_plant_is_survived() {
-    let mut sc = visibility(0.0);
-    sc.control.gain = 100.0;
+    let sc = visibility(0.0);
     let r = joint_line_reference(&sc, 0.0).unwrap();
     for (at, len) in [(273, 22), (273, 200), (1000, 24), (4000, 25)] {
         let (s, recs) = run_stalled(&sc, &r, at, len, 12_000);
@@ -215,11 +214,11 @@ fn a_stalled_plant_is_survived() {
 
 /// A descheduled daemon (no cycle for 28-50 ms, the plant keeping the last command) at several
 /// points of thesis-visibility's path: the run goes on and converges. Without the anti-windup
-/// (`windup_rad`) every one of these lost the target at gain 100/s.
+/// (`windup_rad`) and with the reference clock following the uncapped `dt`, 4 of these 5 lost
+/// the target at gain 100/s.
 #[test]
 fn a_stalled_daemon_is_survived() {
-    let mut sc = visibility(0.0);
-    sc.control.gain = 100.0;
+    let sc = visibility(0.0);
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let cfg = ControllerConfig::from_scenario(&sc);
     let rr = RunReference::from_model(&r).expect("reference");

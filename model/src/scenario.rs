@@ -187,10 +187,12 @@ pub const OCCLUSION_MARGIN_PX: f64 = 0.0;
 pub struct ControlConfig {
     pub law: Law,
     pub interaction: Interaction,
-    /// kappa of Eq. 3.29 (1/s). The default 100 keeps the tracking error under about 1 px at 45 %
-    /// calibration error with the 1 kHz camera; the tracking error falls as 1/kappa, and the
-    /// 1 ms sampling with one tick of delay makes the loop unstable near kappa = 900. A 15 frames/s
-    /// camera with a frame of latency needs kappa <= 10 (see daemon/README.md).
+    /// kappa of Eq. 3.29 (1/s; the thesis states none). The tracking error under calibration
+    /// error falls as 1/kappa. The default 50 is the largest measured gain at which every
+    /// shipped tracking scenario survived stalls of the plant's messages and of the daemon
+    /// (22-200 ms, lockstep): at 100, 5 of 126 such runs lost the target; at 30 and 50, none.
+    /// The 1 ms sampling with one tick of delay makes the loop unstable near kappa = 900. A
+    /// 15 frames/s camera with a frame of latency needs kappa <= 10 (see daemon/README.md).
     pub gain: f64,
     pub kinematics: Kinematics,
     /// Twist projection of strong kinematic control.
@@ -212,7 +214,7 @@ impl Default for ControlConfig {
         ControlConfig {
             law: Law::Tracking,
             interaction: Interaction::Desired,
-            gain: 100.0,
+            gain: 50.0,
             kinematics: Kinematics::Strong,
             projection: Projection::Image,
             rate_hz: 1000.0,
