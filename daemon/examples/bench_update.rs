@@ -1,7 +1,5 @@
 //! Controller update time over a closed-loop run (dev tool):
 //! `cargo run -p daemon --example bench_update`.
-#[path = "../tests/support/sim.rs"]
-mod sim;
 
 use daemon::testkit::{joint_line_reference, regulation_reference, PlantModel};
 use daemon::{Controller, ControllerConfig, RunReference};
@@ -15,7 +13,7 @@ fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
         sc.robot.clone(),
         RunReference::from_model(r).unwrap(),
     );
-    let mut plant = sim::SimPlant::new(sc, vec![]);
+    let mut plant = daemon::testkit::SimPlant::new(sc, vec![]);
     let mut inp = plant.observe();
     let mut st = ctrl.start(inp.joints.unwrap().q);
     let mut t = Vec::with_capacity(10_000);

@@ -1,6 +1,4 @@
 //! Gain and kinematics study (dev tool): `cargo run -p daemon --example explore -- [options]`.
-#[path = "../tests/support/sim.rs"]
-mod sim;
 
 use daemon::controller::Projection;
 use daemon::testkit::*;
@@ -8,7 +6,7 @@ use daemon::*;
 use model::scenario::{Interaction, Kinematics, Law};
 use model::Scenario;
 
-struct NoFf(sim::SimPlant);
+struct NoFf(SimPlant);
 impl PlantModel for NoFf {
     fn observe(&mut self) -> Inputs {
         self.0.observe()
@@ -153,7 +151,7 @@ fn main() {
     }
     let ctrl = Controller::new(cfg, crobot, rr);
     let t = std::time::Instant::now();
-    let plant = sim::SimPlant::new(&sc, vec![]);
+    let plant = SimPlant::new(&sc, vec![]);
     let (s, recs) = if let Some((at, len)) = dstall {
         let mut p = DaemonStall::new(plant, at, len);
         run_closed_loop(&ctrl, &mut p, 40000, 300, true)

@@ -11,6 +11,11 @@
 //!   sample against the field of view.
 //! - [`run_closed_loop`]: the lockstep loop `plant.observe -> controller.update -> plant.apply`.
 
+#[cfg(feature = "sim")]
+mod sim_plant;
+#[cfg(feature = "sim")]
+pub use sim_plant::SimPlant;
+
 use crate::controller::{
     CmdMode, Command, Controller, FeatState, FeatureFrame, Inputs, JointInput, Mode, PlantInput,
     State, MAX_FEATURES,

@@ -7,17 +7,14 @@
 //! with a smoothstep, its true images splined (`daemon::testkit::joint_line_reference`, which
 //! checks every sample against the field of view).
 
-#[path = "support/sim.rs"]
-mod sim;
-
 use daemon::controller::{CmdMode, Fault, Mode, Projection};
+use daemon::testkit::SimPlant;
 use daemon::testkit::{
     joint_line_reference, regulation_reference, run_closed_loop, DaemonStall, RunSummary, Stall,
 };
 use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
 use model::scenario::{Interaction, Law};
 use model::{Scenario, Vec5};
-use sim::SimPlant;
 use sim_plant::FaultSpec;
 
 /// The tracking gain of these tests (1/s); see the README's gain design.
@@ -196,10 +193,12 @@ fn classical_ibvs_fails_on_thesis_visibility() {
 /// A stall of the plant's messages (the daemon sees nothing new for `len` ticks, the arm goes on
 /// obeying) at several points of thesis-visibility's path: the run faults on the stale joint
 /// state, resumes from the arm's measured motion and converges. At the plant's full acceleration
-/// (`accel_share = 1`) and with a resume from rest, a stall of 22 ms at 0.27 s lost the target.
+/// (`accel_share = 1`) and with a resume from rest, a stall of 22 ms at 0.27 s lost the target at
+/// gain 100/s. At the default gain.
 #[test]
 fn a_stalled_plant_is_survived() {
-    let sc = visibility(0.0);
+    let mut sc = visibility(0.0);
+    sc.control.gain = model::scenario::ControlConfig::default().gain;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     for (at, len) in [(273, 22), (273, 200), (1000, 24), (4000, 25)] {
         let (s, recs) = run_stalled(&sc, &r, at, len, 12_000);
@@ -215,10 +214,11 @@ fn a_stalled_plant_is_survived() {
 /// A descheduled daemon (no cycle for 28-50 ms, the plant keeping the last command) at several
 /// points of thesis-visibility's path: the run goes on and converges. Without the anti-windup
 /// (`windup_rad`) and with the reference clock following the uncapped `dt`, 4 of these 5 lost
-/// the target at gain 100/s.
+/// the target at gain 100/s. At the default gain.
 #[test]
 fn a_stalled_daemon_is_survived() {
-    let sc = visibility(0.0);
+    let mut sc = visibility(0.0);
+    sc.control.gain = model::scenario::ControlConfig::default().gain;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let cfg = ControllerConfig::from_scenario(&sc);
     let rr = RunReference::from_model(&r).expect("reference");

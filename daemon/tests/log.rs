@@ -1,8 +1,5 @@
 //! The MCAP writer and reader: completeness, truncation, size cap, drops.
 
-#[path = "support/sim.rs"]
-mod sim;
-
 use daemon::log::{read_log, LogConfig, LogWriter, RunInfo};
 use daemon::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
 use daemon::testkit::{joint_line_reference, run_closed_loop};
@@ -32,7 +29,7 @@ fn records(n: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
         sc.robot.clone(),
         RunReference::from_model(&r).unwrap(),
     );
-    let mut plant = sim::SimPlant::new(&sc, vec![]);
+    let mut plant = daemon::testkit::SimPlant::new(&sc, vec![]);
     let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, 1, true);
     (sc, r, recs)
 }

@@ -68,7 +68,7 @@ fn lockstep_processes_give_the_records_of_the_in_process_loop() {
         sc.robot.clone(),
         RunReference::from_model(&reference).unwrap(),
     );
-    let mut plant = sim::SimPlant::new(&sc, vec![]);
+    let mut plant = daemon::testkit::SimPlant::new(&sc, vec![]);
     let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, u64::MAX, true);
     assert_eq!(recs.len() as u64, n);
     let first_diff = recs

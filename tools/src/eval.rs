@@ -14,14 +14,13 @@
 
 use crate::inspect::{summarise, RunContext, Summary};
 use anyhow::Context;
-use daemon::controller::{CmdMode, Command, Inputs, Mode};
+use daemon::controller::Mode;
 use daemon::log::{LogConfig, LogWriter, RunInfo};
 use daemon::record::{CycleRecord, EventRecord, PoseInFrame, POSE_EVERY};
-use daemon::testkit::PlantModel;
+use daemon::testkit::{PlantModel, SimPlant};
 use daemon::{Controller, ControllerConfig, RunReference};
-use ipc_schema::{ClockMode, PlantCounters};
 use model::scenario::{Law, Outcome};
-use model::{Reference, Scenario, Vec5};
+use model::{Reference, Scenario};
 use planner::{inputs, Roadmap, RoadmapKey, RoadmapParams};
 use serde::Serialize;
 use std::io::IsTerminal;
@@ -162,70 +161,6 @@ pub fn prepare_reference(
     }
 }
 
-/// sim-plant's `Plant` as the closed loop's plant, through the wire messages the processes
-/// exchange (as `daemon/tests/support/sim.rs`).
-pub struct SimPlant {
-    pub plant: sim_plant::Plant,
-    pub out: sim_plant::Outputs,
-    seq: u64,
-    seed: u64,
-    latch: daemon::wire::Latch,
-}
-
-impl SimPlant {
-    pub fn new(sc: &Scenario) -> anyhow::Result<SimPlant> {
-        let p = sim_plant::PlantParams::from_scenario(sc);
-        let plant =
-            sim_plant::Plant::new(p).map_err(|e| anyhow::anyhow!("plant parameters: {e}"))?;
-        let out = plant.outputs();
-        Ok(SimPlant {
-            plant,
-            out,
-            seq: 0,
-            seed: sc.plant.seed,
-            latch: daemon::wire::Latch::default(),
-        })
-    }
-}
-
-impl PlantModel for SimPlant {
-    fn observe(&mut self) -> Inputs {
-        use sim_plant::wire::{camera_features, joint_state, plant_status, Stamp};
-        let st = Stamp {
-            seq: self.seq,
-            epoch_ns: 0,
-        };
-        let js = joint_state(&self.out, st);
-        let f = camera_features(&self.out, st);
-        let s = plant_status(
-            &self.out,
-            st,
-            ClockMode::Lockstep,
-            self.seed,
-            &PlantCounters::default(),
-        );
-        let now = js.header.time_ns;
-        self.latch.update(now, Some(&js), f.as_ref(), Some(&s));
-        self.latch.inputs(now, 0)
-    }
-
-    fn apply(&mut self, cmd: &Command) {
-        let c = match cmd.mode {
-            CmdMode::Track => sim_plant::Command::Track {
-                q: Vec5::from(cmd.q),
-                qdot: Vec5::from(cmd.qdot),
-            },
-            CmdMode::Hold => sim_plant::Command::Hold,
-        };
-        self.out = self.plant.step(Some(&c), 1e-3);
-        self.seq += 1;
-    }
-
-    fn q_true(&self) -> Vec5 {
-        self.out.q_true
-    }
-}
-
 /// The metadata the daemon writes into its logs (the keys the tools read), for logs written here.
 pub fn run_info(sc: &Scenario, reference: &Reference, run_id: &str, clock: &str) -> RunInfo {
     let mut info = RunInfo::for_scenario(
@@ -254,7 +189,8 @@ pub fn run_lockstep(
 ) -> anyhow::Result<Vec<CycleRecord>> {
     let rr = RunReference::from_model(reference).map_err(|e| anyhow::anyhow!("{e}"))?;
     let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
-    let mut plant = SimPlant::new(sc)?;
+    let mut plant =
+        SimPlant::try_new(sc, vec![]).map_err(|e| anyhow::anyhow!("plant parameters: {e}"))?;
     let mut inp = plant.observe();
     let q0 = inp.joints.map(|j| j.q).unwrap_or([0.0; 5]);
     let mut st = ctrl.start(q0);

@@ -3,9 +3,6 @@
 
 #![allow(dead_code)]
 
-#[path = "../../../daemon/tests/support/sim.rs"]
-pub mod sim;
-
 use ipc_schema::Prefix;
 use model::Scenario;
 use std::path::{Path, PathBuf};

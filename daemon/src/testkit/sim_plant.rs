@@ -1,38 +1,42 @@
-//! The sim-plant `Plant` as a `daemon::testkit::PlantModel`, through the same wire messages the
-//! processes exchange (shared by daemon/tests and tests/tests through `#[path]`).
+//! sim-plant's `Plant` as a [`PlantModel`], through the same wire messages the processes
+//! exchange (`sim_plant::wire` out, `crate::wire::Latch` in), 1 ms per tick in lockstep. Used by
+//! the daemon's tests and examples, `vservo eval` and the workspace tests (feature `sim`).
 
-#![allow(dead_code)]
-
-use daemon::controller::{CmdMode, Command, Inputs};
-use daemon::testkit::PlantModel;
+use super::PlantModel;
+use crate::controller::{CmdMode, Command, Inputs};
 use ipc_schema::{ClockMode, PlantCounters};
 use model::{Scenario, Vec5};
 use sim_plant::wire::{camera_features, joint_state, plant_status, Stamp};
-use sim_plant::{FaultSpec, Outputs, Plant, PlantParams};
+use sim_plant::{FaultSpec, Outputs, ParamsError, Plant, PlantParams};
 
 /// The plant in lockstep, 1 ms per tick.
 pub struct SimPlant {
     pub plant: Plant,
     pub out: Outputs,
-    pub seq: u64,
-    pub seed: u64,
-    pub latch: daemon::wire::Latch,
+    seq: u64,
+    seed: u64,
+    latch: crate::wire::Latch,
 }
 
 impl SimPlant {
-    /// The scenario's plant with the given faults.
-    pub fn new(sc: &Scenario, faults: Vec<FaultSpec>) -> SimPlant {
+    /// The scenario's plant with the given faults; an error for parameters the plant refuses.
+    pub fn try_new(sc: &Scenario, faults: Vec<FaultSpec>) -> Result<SimPlant, ParamsError> {
         let mut p = PlantParams::from_scenario(sc);
         p.faults = faults;
-        let plant = Plant::new(p).expect("plant parameters");
+        let plant = Plant::new(p)?;
         let out = plant.outputs();
-        SimPlant {
+        Ok(SimPlant {
             plant,
             out,
             seq: 0,
             seed: sc.plant.seed,
-            latch: daemon::wire::Latch::default(),
-        }
+            latch: crate::wire::Latch::default(),
+        })
+    }
+
+    /// [`SimPlant::try_new`] for tests; panics on parameters the plant refuses.
+    pub fn new(sc: &Scenario, faults: Vec<FaultSpec>) -> SimPlant {
+        SimPlant::try_new(sc, faults).expect("plant parameters")
     }
 }
 
