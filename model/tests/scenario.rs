@@ -45,7 +45,8 @@ fn defaults_apply() {
     assert_eq!(s.planner.joint_weights, [1.0, 0.8, 0.8, 0.35, 0.2]);
     assert_eq!(s.planner.smoothing, Smoothing::Shortcut);
     assert_eq!(s.control.law, Law::Tracking);
-    assert_eq!(s.control.gain, 100.0);
+    assert_eq!(s.control.gain, 50.0);
+    assert_eq!(s.control.projection, model::scenario::Projection::Image);
     assert_eq!(s.camera_rate_hz, 1000.0);
     assert_eq!(s.scene.floor_z, Some(0.0));
     assert!((s.focal_length_m - 0.008).abs() < 1e-15);

@@ -91,3 +91,47 @@ fn a_failed_expectation_exits_non_zero() {
     assert_eq!(j["outcome"], "converged");
     assert_eq!(j["complete"], true);
 }
+
+#[test]
+fn stalls_are_survived_and_only_the_outcome_is_checked() {
+    let o = vservo(&[
+        "eval",
+        "scenarios/thesis-visibility.toml",
+        "--stall",
+        "plant:0.273:22",
+        "--stall",
+        "daemon:1.0:28",
+        "--json",
+    ]);
+    let j: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "not JSON ({e}):\n{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    });
+    let results = j["results"].as_array().unwrap();
+    assert_eq!(results.len(), 2, "one run per stall");
+    let kinds: Vec<&str> = results
+        .iter()
+        .map(|r| r["stall"]["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["plant", "daemon"]);
+    for r in results {
+        assert_eq!(r["outcome"], "converged", "{r}");
+        assert!(r["passed"].as_bool().unwrap(), "{r}");
+    }
+    // the plant stall faulted the run on the stale joint state and it resumed
+    assert!(results[0]["summary"]["fault_cycles"].as_u64().unwrap() > 0);
+    assert!(o.status.success());
+}
+
+#[test]
+fn a_malformed_stall_is_refused_with_the_expected_form() {
+    for bad in ["daemon:x:28", "arm:1:28", "daemon:1", "plant:1:-5"] {
+        let o = vservo(&["eval", "thesis-visibility", "--stall", bad]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("expected KIND:AT_S:LEN_MS"), "{bad}: {err}");
+    }
+}

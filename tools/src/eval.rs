@@ -11,13 +11,19 @@
 //! The check: `outcome` must be what happened (`no_path` when the planner finds none), and every
 //! bound given must hold whatever the outcome: `max_tracking_error_px`, `final_error_px` and
 //! `occluded_feature_cycles` from above, `min_fov_margin_px` from below.
+//!
+//! `--stall KIND:AT_S:LEN_MS` (repeatable) runs every scenario once per stall instead, a
+//! robustness check: `plant` stops the plant's messages for `LEN_MS` from `AT_S` (the daemon sees
+//! the same inputs while the arm goes on obeying; `daemon::testkit::Stall`), `daemon` runs no
+//! cycle for as long (a descheduled daemon; `daemon::testkit::DaemonStall`). Only the outcome is
+//! checked then; the figures are reported.
 
 use crate::inspect::{summarise, RunContext, Summary};
 use anyhow::Context;
 use daemon::controller::Mode;
 use daemon::log::{LogConfig, LogWriter, RunInfo};
 use daemon::record::{CycleRecord, EventRecord, PoseInFrame, POSE_EVERY};
-use daemon::testkit::{PlantModel, SimPlant};
+use daemon::testkit::{DaemonStall, PlantModel, SimPlant, Stall};
 use daemon::{Controller, ControllerConfig, RunReference};
 use model::scenario::{Law, Outcome};
 use model::{Reference, Scenario};
@@ -46,6 +52,69 @@ pub struct Args {
     /// ~/.cache/vservo].
     #[arg(long, value_name = "DIR")]
     cache_dir: Option<PathBuf>,
+    /// Run each scenario once per stall KIND:AT_S:LEN_MS (KIND `plant`: its messages stop;
+    /// `daemon`: no cycle runs), checking the outcome only, e.g. `--stall daemon:1.0:28`.
+    #[arg(long, value_name = "KIND:AT_S:LEN_MS")]
+    stall: Vec<StallSpec>,
+}
+
+/// What stalls in a `--stall` run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StallKind {
+    /// The plant's messages stop; the arm goes on obeying the commands.
+    Plant,
+    /// The daemon runs no cycle; the plant keeps the last command.
+    Daemon,
+}
+
+/// A stall of `--stall KIND:AT_S:LEN_MS`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StallSpec {
+    pub kind: StallKind,
+    /// Start on the run clock (s).
+    pub at_s: f64,
+    /// Length (ms).
+    pub len_ms: f64,
+}
+
+impl std::str::FromStr for StallSpec {
+    type Err = String;
+    fn from_str(v: &str) -> Result<StallSpec, String> {
+        let bad = |why: &str| {
+            format!(
+                "{v:?}: {why}; expected KIND:AT_S:LEN_MS with KIND plant or daemon, e.g. daemon:1.0:28"
+            )
+        };
+        let parts: Vec<&str> = v.split(':').collect();
+        let [kind, at, len] = parts[..] else {
+            return Err(bad("three fields separated by ':' needed"));
+        };
+        let kind = match kind {
+            "plant" => StallKind::Plant,
+            "daemon" => StallKind::Daemon,
+            _ => return Err(bad("unknown KIND")),
+        };
+        let num = |x: &str, what: &str| match x.parse::<f64>() {
+            Ok(n) if n.is_finite() && n >= 0.0 => Ok(n),
+            _ => Err(bad(&format!("{what} must be a number >= 0"))),
+        };
+        Ok(StallSpec {
+            kind,
+            at_s: num(at, "AT_S")?,
+            len_ms: num(len, "LEN_MS")?,
+        })
+    }
+}
+
+impl std::fmt::Display for StallSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let k = match self.kind {
+            StallKind::Plant => "plant",
+            StallKind::Daemon => "daemon",
+        };
+        write!(f, "{k} stall {} ms at {} s", self.len_ms, self.at_s)
+    }
 }
 
 /// The roadmap cache folder: `$VSERVO_CACHE_DIR`, else `$XDG_CACHE_HOME/vservo`, else
@@ -184,13 +253,25 @@ pub fn run_lockstep(
     sc: &Scenario,
     reference: &Reference,
     settle_s: f64,
+    stall: Option<&StallSpec>,
     log: Option<&LogWriter>,
     progress: Option<&indicatif::ProgressBar>,
 ) -> anyhow::Result<Vec<CycleRecord>> {
     let rr = RunReference::from_model(reference).map_err(|e| anyhow::anyhow!("{e}"))?;
     let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
-    let mut plant =
+    let sim =
         SimPlant::try_new(sc, vec![]).map_err(|e| anyhow::anyhow!("plant parameters: {e}"))?;
+    // the plant ticks 1 ms
+    let ticks = |s: f64| (s * 1e3).round() as u64;
+    let mut plant: Box<dyn PlantModel> = match stall {
+        None => Box::new(sim),
+        Some(s) => match s.kind {
+            StallKind::Plant => Box::new(Stall::new(sim, ticks(s.at_s), ticks(s.len_ms * 1e-3))),
+            StallKind::Daemon => {
+                Box::new(DaemonStall::new(sim, ticks(s.at_s), ticks(s.len_ms * 1e-3)))
+            }
+        },
+    };
     let mut inp = plant.observe();
     let q0 = inp.joints.map(|j| j.q).unwrap_or([0.0; 5]);
     let mut st = ctrl.start(q0);
@@ -209,8 +290,14 @@ pub fn run_lockstep(
             detail: format!("lockstep in process ({})", sc.name),
         });
     }
-    for cycle in 0..max_cycles {
+    let mut last_command = None;
+    let mut cycle = 0u64;
+    for _tick in 0..max_cycles {
         if cycle > 0 {
+            if let (true, Some(c)) = (plant.controller_stalled(), last_command.as_ref()) {
+                plant.apply(c); // a stalled daemon: no cycle, the plant keeps the last command
+                continue;
+            }
             inp = plant.observe();
         }
         let out = ctrl.update(&inp, &mut st);
@@ -228,7 +315,7 @@ pub fn run_lockstep(
                     detail: st.fault.map(|f| f.name().to_string()).unwrap_or_default(),
                 });
             }
-            if cycle % POSE_EVERY == 0 {
+            if cycle.is_multiple_of(POSE_EVERY) {
                 let t_ns = (rec.t_s * 1e9).round() as u64;
                 w.pose(
                     t_ns,
@@ -240,6 +327,8 @@ pub fn run_lockstep(
         last_mode = st.mode;
         recs.push(rec);
         plant.apply(&out.command);
+        last_command = Some(out.command);
+        cycle += 1;
         if let Some(p) = progress {
             if cycle % 100 == 0 {
                 p.set_position(cycle);
@@ -262,6 +351,9 @@ pub fn run_lockstep(
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalResult {
     pub scenario: String,
+    /// The stall of a `--stall` run (only the outcome is checked then).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stall: Option<StallSpec>,
     pub file: String,
     pub expected: Option<String>,
     pub outcome: String,
@@ -321,10 +413,12 @@ pub fn check(sc: &Scenario, outcome: &str, s: Option<&Summary>) -> Vec<String> {
     f
 }
 
-/// Plans, runs and checks one scenario; writes its log and figures into `out` when given.
+/// Plans, runs and checks one scenario (under `stall`, if given: the outcome only); writes its
+/// log and figures into `out` when given.
 pub fn eval_one(
     sc: &Scenario,
     settle_s: f64,
+    stall: Option<&StallSpec>,
     cache: &Path,
     out: Option<&Path>,
     show_progress: bool,
@@ -333,6 +427,7 @@ pub fn eval_one(
     let (reference, plan) = prepare_reference(sc, cache)?;
     let mut res = EvalResult {
         scenario: sc.name.clone(),
+        stall: stall.copied(),
         file: sc.origin.clone(),
         expected: sc.expect.as_ref().map(|e| outcome_name(e.outcome)),
         outcome: "no_path".into(),
@@ -372,7 +467,7 @@ pub fn eval_one(
             }
             None => None,
         };
-        let recs = run_lockstep(sc, &r, settle_s, writer.as_ref(), bar.as_ref())?;
+        let recs = run_lockstep(sc, &r, settle_s, stall, writer.as_ref(), bar.as_ref())?;
         if let Some(b) = bar {
             b.finish_and_clear();
         }
@@ -398,6 +493,10 @@ pub fn eval_one(
         res.summary = Some(s);
     }
     res.failures = check(sc, &res.outcome, res.summary.as_ref());
+    if stall.is_some() {
+        res.failures
+            .retain(|f| f.starts_with("outcome") || f.starts_with("the scenario"));
+    }
     res.passed = res.failures.is_empty();
     res.wall_s = t0.elapsed().as_secs_f64();
     Ok(res)
@@ -445,7 +544,10 @@ pub fn table(rs: &[EvalResult]) -> String {
         let m = r.summary.as_ref();
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            r.scenario,
+            match &r.stall {
+                Some(st) => format!("{} ({st})", r.scenario),
+                None => r.scenario.clone(),
+            },
             r.expected.clone().unwrap_or("-".into()),
             r.outcome,
             fmt(m.and_then(|m| m.max_tracking_error_px), 3),
@@ -472,12 +574,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cache = cache_dir(args.cache_dir.as_deref());
     let show = std::io::stderr().is_terminal() && !args.json;
     let mut results = Vec::new();
+    let stalls: Vec<Option<&StallSpec>> = if args.stall.is_empty() {
+        vec![None]
+    } else {
+        args.stall.iter().map(Some).collect()
+    };
     for name in &list {
         let sc = match Scenario::resolve(name) {
             Ok(sc) => sc,
             Err(e) => {
                 results.push(EvalResult {
                     scenario: name.clone(),
+                    stall: None,
                     file: name.clone(),
                     expected: None,
                     outcome: "error".into(),
@@ -491,31 +599,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 continue;
             }
         };
-        let r = match eval_one(&sc, args.settle_s, &cache, args.out.as_deref(), show) {
-            Ok(r) => r,
-            Err(e) => EvalResult {
-                scenario: sc.name.clone(),
-                file: sc.origin.clone(),
-                expected: sc.expect.as_ref().map(|e| outcome_name(e.outcome)),
-                outcome: "error".into(),
-                passed: false,
-                failures: vec![format!("{e:#}")],
-                thesis: sc.expect.as_ref().and_then(|e| e.thesis.clone()),
-                plan: None,
-                summary: None,
-                wall_s: 0.0,
-            },
-        };
-        if show {
-            eprintln!(
-                "{:<32} {:<14} {} ({:.1} s)",
-                r.scenario,
-                r.outcome,
-                if r.passed { "pass" } else { "FAIL" },
-                r.wall_s
-            );
+        for &stall in &stalls {
+            let r = match eval_one(&sc, args.settle_s, stall, &cache, args.out.as_deref(), show) {
+                Ok(r) => r,
+                Err(e) => EvalResult {
+                    scenario: sc.name.clone(),
+                    stall: stall.copied(),
+                    file: sc.origin.clone(),
+                    expected: sc.expect.as_ref().map(|e| outcome_name(e.outcome)),
+                    outcome: "error".into(),
+                    passed: false,
+                    failures: vec![format!("{e:#}")],
+                    thesis: sc.expect.as_ref().and_then(|e| e.thesis.clone()),
+                    plan: None,
+                    summary: None,
+                    wall_s: 0.0,
+                },
+            };
+            if show {
+                eprintln!(
+                    "{:<32} {:<14} {} ({:.1} s)",
+                    r.scenario,
+                    r.outcome,
+                    if r.passed { "pass" } else { "FAIL" },
+                    r.wall_s
+                );
+            }
+            results.push(r);
         }
-        results.push(r);
     }
     let failed = results.iter().filter(|r| !r.passed).count();
     if args.json {
