@@ -330,7 +330,7 @@ pub fn run_lockstep(
         last_command = Some(out.command);
         cycle += 1;
         if let Some(p) = progress {
-            if cycle % 100 == 0 {
+            if cycle.is_multiple_of(100) {
                 p.set_position(cycle);
             }
         }
