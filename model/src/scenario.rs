@@ -192,7 +192,7 @@ pub struct ControlConfig {
     /// shipped tracking scenario survived stalls of the plant's messages and of the daemon
     /// (22-200 ms, lockstep): at 100, 5 of 126 such runs lost the target; at 30 and 50, none.
     /// The 1 ms sampling with one tick of delay makes the loop unstable near kappa = 900. A
-    /// 15 frames/s camera with a frame of latency needs kappa <= 10 (see daemon/README.md).
+    /// 15 frames/s camera with a frame of latency needs kappa <= 15 (see daemon/README.md).
     pub gain: f64,
     pub kinematics: Kinematics,
     /// Twist projection of strong kinematic control.
