@@ -849,13 +849,6 @@ impl Controller {
         }
 
         let checked = self.check_inputs(inp, st);
-        let qdot_meas = inp.joints.and_then(|j| {
-            let v = v5(&j.qdot);
-            let r = &self.robot.max_velocity;
-            v.iter()
-                .all(|x| x.is_finite())
-                .then(|| Vec5::from_fn(|i, _| v[i].clamp(-r[i], r[i])))
-        });
         let mut resumed = false;
         if st.mode == Mode::Fault {
             let f = st.fault.unwrap_or(Fault::Internal);
@@ -870,7 +863,14 @@ impl Controller {
                     if let Some(q) = q_meas_opt {
                         st.q_cmd = q;
                     }
-                    st.qdot_cmd = qdot_meas.unwrap_or_else(Vec5::zeros);
+                    let r = &self.robot.max_velocity;
+                    st.qdot_cmd = inp
+                        .joints
+                        .map(|j| v5(&j.qdot))
+                        .filter(|v| v.iter().all(|x| x.is_finite()))
+                        .map_or_else(Vec5::zeros, |v| {
+                            Vec5::from_fn(|i, _| v[i].clamp(-r[i], r[i]))
+                        });
                     resumed = true;
                 }
                 Ok(_) => {
@@ -1003,16 +1003,7 @@ impl Controller {
                 // The interaction matrix and its pseudo-inverse.
                 let (l_mat, l_pinv) = match law {
                     LawUsed::Tracking => {
-                        let px: Vec<Point2<f64>> = (0..n)
-                            .map(|j| Point2::new(out.s_star[2 * j], out.s_star[2 * j + 1]))
-                            .collect();
-                        // Eq. 3.25-3.27
-                        let l = interaction_matrix_rho(
-                            &self.reference.intrinsics,
-                            &px,
-                            &rho[..n],
-                            self.reference.d_star_m,
-                        );
+                        let l = self.interaction_at(&out.s_star[..2 * n], &rho[..n]);
                         let lp = pinv(&l, cfg.pinv_threshold);
                         (l, lp)
                     }
@@ -1263,6 +1254,21 @@ impl Controller {
         Ok((q0 + qdot * dt, *twist, twist - realised))
     }
 
+    /// `I(s*, Psi, C^, d*^)` of Eq. 3.25-3.27 at the planned features `s_star` (`[u1, v1, ..]`,
+    /// px) with the depth ratios `rho`.
+    fn interaction_at(&self, s_star: &[f64], rho: &[f64]) -> DMatrix<f64> {
+        let px: Vec<Point2<f64>> = s_star
+            .chunks_exact(2)
+            .map(|p| Point2::new(p[0], p[1]))
+            .collect();
+        interaction_matrix_rho(
+            &self.reference.intrinsics,
+            &px,
+            rho,
+            self.reference.d_star_m,
+        )
+    }
+
     /// The rate at which the reference clock restarts after a fault (not in the thesis): the
     /// share of the planned image velocity `ds*/dt_ref` that the arm's measured motion makes,
     /// `<I J qdot, ds*/dt_ref> / |ds*/dt_ref|^2` in [0, 1], with `I` of Eq. 3.25 at `s*`, `Psi`
@@ -1275,15 +1281,7 @@ impl Controller {
         if norm2 < 1e-12 {
             return 1.0; // the reference is at rest here
         }
-        let px: Vec<Point2<f64>> = (0..n)
-            .map(|j| Point2::new(star[2 * j], star[2 * j + 1]))
-            .collect();
-        let l = interaction_matrix_rho(
-            &self.reference.intrinsics,
-            &px,
-            &star[2 * n..3 * n],
-            self.reference.d_star_m,
-        );
+        let l = self.interaction_at(&star[..2 * n], &star[2 * n..3 * n]);
         let j = self.robot.jacobian_camera(q);
         let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
         let sdot_arm = l * jd * DVector::from_column_slice(qdot.as_slice());
