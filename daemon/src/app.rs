@@ -1,12 +1,11 @@
 //! The `vservo-daemon` process: iceoryx2 ports, the realtime and lockstep loops, the control
 //! service, signals, sd_notify and the log. `main.rs` only calls [`main`].
 
-use crate::controller::{Controller, ControllerConfig, Fault, Mode, State};
-use crate::log::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
-use crate::record::{CycleRecord, EventRecord, PoseInFrame, Timing, POSE_EVERY};
-use crate::reference::RunReference;
 use crate::rt::{self, LoopSummary, Ticker};
 use crate::wire::{self, Latch};
+use control::{Controller, ControllerConfig, Mode, RunReference};
+use runlog::writer::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
+use runlog::{EndReason, EventRecord, Timing};
 use anyhow::Context;
 use clap::Parser;
 use iceoryx2::port::listener::Listener;
@@ -166,16 +165,19 @@ struct Ports {
     server: Option<ControlServer>,
 }
 
+/// The active run: the per-cycle step's state, and where its log goes.
 struct Run {
-    ctrl: Controller,
-    st: State,
+    run: runlog::Run,
     log: Option<LogWriter>,
-    cycle: u64,
     id: String,
-    last_mode: Mode,
-    last_fault: Option<Fault>,
-    /// Cycles the run has been converged or in a lasting fault.
-    ending_for: u64,
+}
+
+impl Run {
+    fn log_event(&self, e: EventRecord) {
+        if let Some(log) = &self.log {
+            log.event(e);
+        }
+    }
 }
 
 /// Statistics written at exit.
@@ -228,7 +230,7 @@ fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read the reference {}", path.display()))?;
     let r = model::Reference::from_json(&text).with_context(|| path.display().to_string())?;
-    RunReference::from_model(&r).with_context(|| path.display().to_string())
+    crate::reference::from_model(&r).with_context(|| path.display().to_string())
 }
 
 fn check_reference(sc: &Scenario, r: &RunReference) -> Result<(), String> {
@@ -331,7 +333,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
     app.notify
         .send(&[ipc_schema::notify::NotifyState::Stopping]);
     // Hold the arm and finish the log, whatever happened.
-    app.end_run("exit");
+    app.end_run(EndReason::Exit);
     app.publish_hold();
     app.publish_status();
     if let Some(p) = &app.args.stats_json {
@@ -355,7 +357,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
 impl App {
     fn mode(&self) -> ControllerState {
         match &self.run {
-            Some(r) => r.st.mode.state(),
+            Some(r) => wire::controller_state(r.run.st.mode),
             None => self.idle,
         }
     }
@@ -381,11 +383,11 @@ impl App {
             ..ControllerStatus::default()
         };
         match &self.run {
-            Some(r) => wire::fill_status(&mut s, r.st.mode, Some(&r.st), None),
+            Some(r) => wire::fill_status(&mut s, r.run.st.mode, Some(&r.run.st), None),
             None => s.state = self.idle.as_u32(),
         }
         if let Some(r) = &self.run {
-            s.reference_id = r.ctrl.reference.id;
+            s.reference_id = r.run.ctrl.reference.id;
         }
         s
     }
@@ -518,7 +520,9 @@ impl App {
                 }
                 let r = OwnedReference::from_wire(&req.reference, segs)
                     .map_err(|e| e.to_string())
-                    .and_then(|w| RunReference::from_wire(&w).map_err(|e| e.to_string()))
+                    .and_then(|w| {
+                        crate::reference::from_wire(&w).map_err(|e| e.to_string())
+                    })
                     .and_then(|r| check_reference(&self.scenario, &r).map(|()| r));
                 match r {
                     Ok(r) => {
@@ -540,7 +544,7 @@ impl App {
             },
             ControlKind::Stop => {
                 if self.run.is_some() {
-                    self.end_run("stop");
+                    self.end_run(EndReason::Stop);
                     self.idle = ControllerState::Stopped;
                     self.reply_ok(req, "stopped; the arm holds")
                 } else {
@@ -548,8 +552,8 @@ impl App {
                 }
             }
             ControlKind::ClearFault => match &mut self.run {
-                Some(r) if r.st.mode == Mode::Fault => {
-                    r.ctrl.clear_fault(&mut r.st);
+                Some(r) if r.run.st.mode == Mode::Fault => {
+                    r.run.ctrl.clear_fault(&mut r.run.st);
                     self.reply_ok(
                         req,
                         "fault cleared; the run resumes when the inputs are valid",
@@ -588,7 +592,7 @@ impl App {
         let sc = &self.scenario;
         let cfg = ControllerConfig::from_scenario(sc);
         let ctrl = Controller::new(cfg, sc.robot.clone(), reference.clone());
-        let st = ctrl.start(js.q);
+        let (run, start) = runlog::Run::start(ctrl, js.q, self.args.settle_s);
         self.runs += 1;
         let id = self.args.run_id.clone().map_or_else(
             || {
@@ -631,28 +635,18 @@ impl App {
         };
         tracing::info!("run {id} started on reference {:#018x}", reference.id);
         self.run_start_mono = monotonic_ns();
-        let mut run = Run {
-            last_mode: st.mode,
-            ctrl,
-            st,
+        let run = Run {
+            run,
             log,
-            cycle: 0,
             id: id.clone(),
-            last_fault: None,
-            ending_for: 0,
         };
-        event(
-            &mut run,
-            0.0,
-            "start",
-            &format!("reference {:#018x}", reference.id),
-        );
+        run.log_event(start);
         self.run = Some(run);
         Ok(id)
     }
 
     fn run_info(&self, id: &str, r: &RunReference) -> RunInfo {
-        let clock = format!("{:?}", self.args.clock).to_lowercase();
+        let clock = model::text::name(&self.args.clock);
         let mut info = RunInfo::for_scenario(
             &self.scenario,
             &r.intrinsics,
@@ -672,18 +666,18 @@ impl App {
         info
     }
 
-    fn end_run(&mut self, why: &str) {
+    fn end_run(&mut self, why: EndReason) {
         let Some(mut run) = self.run.take() else {
             return;
         };
-        let t = run.st.t_run_s;
-        let outcome = match (run.st.mode, run.st.fault) {
-            (Mode::Converged, _) => "converged".to_string(),
-            (Mode::Fault, Some(f)) => f.name().to_string(),
-            (m, _) => format!("{m:?}").to_lowercase(),
-        };
-        event(&mut run, t, "end", &format!("{why}; outcome {outcome}"));
-        tracing::info!("run {} ended ({why}): {outcome} after {:.3} s", run.id, t);
+        let t = run.run.st.t_run_s;
+        let outcome = run.run.outcome();
+        run.log_event(run.run.end_event(why));
+        tracing::info!(
+            "run {} ended ({}): {outcome} after {t:.3} s",
+            run.id,
+            model::text::name(&why)
+        );
         self.stats.outcome = Some(outcome);
         self.stats.run_wall_s += (monotonic_ns() - self.run_start_mono) as f64 * 1e-9;
         if let Some(log) = run.log.take() {
@@ -774,7 +768,7 @@ impl App {
         let err = self
             .run
             .as_ref()
-            .map(|r| r.st.max_error_px)
+            .map(|r| r.run.st.max_error_px)
             .unwrap_or(f64::NAN);
         self.notify.tick(now, || {
             format!(
@@ -784,7 +778,7 @@ impl App {
         });
     }
 
-    /// One control cycle of the active run; `now_ns` on the run clock.
+    /// One control cycle of the active run (read, step, write); `now_ns` on the run clock.
     fn cycle(&mut self, now_ns: u64, tick: u64, wake: Option<&rt::Wake>) {
         self.cycles += 1;
         let epoch = self.epoch_ns;
@@ -792,75 +786,33 @@ impl App {
             return;
         };
         let inp = self.latch.inputs(now_ns, epoch);
-        let out = run.ctrl.update(&inp, &mut run.st);
-        let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &out.command);
-        // events
-        let t = run.st.t_run_s;
-        if out.fault_now {
-            let f = out.fault.map_or("?", |f| f.name());
-            event(run, t, "fault", f);
-        } else if run.last_mode == Mode::Fault && out.mode != Mode::Fault {
-            event(
-                run,
-                t,
-                "recovered",
-                &format!("{:?}", out.mode).to_lowercase(),
-            );
-        } else if out.fault != run.last_fault && out.mode == Mode::Fault {
-            let f = out.fault.map_or("?", |f| f.name());
-            event(run, t, "fault", f);
-        }
-        if out.converged_now {
-            event(
-                run,
-                t,
-                "converged",
-                &format!("error {:.4} px", out.max_error_px),
-            );
-        }
-        run.last_mode = out.mode;
-        run.last_fault = out.fault;
-        // end of the run for --exit-after-run
-        let lasting_fault = out.mode == Mode::Fault
-            && out
-                .fault
-                .is_some_and(|f| !f.recoverable() || !run.ctrl.cfg.control.recover);
-        if out.mode == Mode::Converged || lasting_fault {
-            run.ending_for += 1;
-        } else {
-            run.ending_for = 0;
-        }
-        let timing = wake.map(|w| Timing {
-            late_ns: w.late_ns,
-            period_ns: w.period_ns,
-            compute_ns: monotonic_ns().saturating_sub(w.now_ns),
-            miss: w.miss,
+        let step = run.run.step(&inp, || {
+            wake.map(|w| Timing {
+                late_ns: w.late_ns,
+                period_ns: w.period_ns,
+                compute_ns: monotonic_ns().saturating_sub(w.now_ns),
+                miss: w.miss,
+            })
         });
-        let rec = CycleRecord::new(run.cycle, &inp, &out, timing);
-        let cycle = run.cycle;
-        run.cycle += 1;
-        let pose = cycle
-            .is_multiple_of(POSE_EVERY)
-            .then_some(rec.q)
-            .flatten()
-            .map(|q| run.ctrl.robot.fk(&model::Vec5::from(q)));
+        let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &step.out.command);
+        let cycle = step.record.cycle;
         if let Some(log) = &run.log {
-            let t_ns = (rec.t_s * 1e9).round() as u64;
-            log.cycle(rec);
-            if let Some(p) = pose {
-                log.pose(t_ns, PoseInFrame::from_isometry(t_ns, &p));
+            for e in step.events {
+                log.event(e);
+            }
+            log.cycle(step.record);
+            if let Some((t_ns, p)) = step.pose {
+                log.pose(t_ns, p);
             }
         }
-        let settle = (self.args.settle_s * run.ctrl.cfg.control.rate_hz).ceil() as u64;
-        let end = self.args.exit_after_run && run.ending_for > settle.max(1);
-        let converged = out.mode == Mode::Converged;
+        let end = step.ended.filter(|_| self.args.exit_after_run);
         self.publish_cmd(m);
         if cycle.is_multiple_of(10) {
             self.publish_status();
         }
-        if end {
-            self.end_run(if converged { "converged" } else { "fault" });
-            self.exit = Some(if converged { 0 } else { 2 });
+        if let Some(why) = end {
+            self.end_run(why);
+            self.exit = Some(if why == EndReason::Converged { 0 } else { 2 });
         }
     }
 
@@ -943,16 +895,5 @@ impl App {
         self.stats.cycles = self.cycles;
         self.stats.runs = self.runs;
         Ok(())
-    }
-}
-
-fn event(run: &mut Run, t_s: f64, what: &str, detail: &str) {
-    if let Some(log) = &run.log {
-        log.event(EventRecord {
-            t_s,
-            cycle: run.cycle,
-            event: what.to_string(),
-            detail: detail.to_string(),
-        });
     }
 }

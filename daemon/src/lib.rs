@@ -1,18 +1,14 @@
 //! # daemon
 //!
-//! The 1 kHz vservo control daemon as a library: the pure controller ([`controller`]), the
-//! reference it runs ([`reference`]), the per-cycle log record ([`record`]) and its MCAP writer
-//! and reader ([`log`]). The `vservo-daemon` binary wires them to iceoryx2.
+//! The `vservo-daemon` process as a library: the iceoryx2 wiring and the realtime and lockstep
+//! loops ([`app`]), the timing and realtime setup ([`rt`]), the read and write steps between the
+//! ipc-schema messages and the controller's types ([`wire`]), and the conversions of the
+//! reference's two travelling forms ([`reference`]).
+//!
+//! Must not: hold control-law code (that is `control`) or log-format code (that is `runlog`);
+//! link the plant simulator or the test harness.
 
 pub mod app;
-pub mod controller;
-pub mod log;
-pub mod record;
 pub mod reference;
 pub mod rt;
-pub mod testkit;
 pub mod wire;
-
-pub use controller::{Controller, ControllerConfig, Inputs, Outputs, State};
-pub use record::CycleRecord;
-pub use reference::RunReference;

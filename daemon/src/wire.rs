@@ -2,14 +2,47 @@
 //! The in-process closed-loop tests go through the same functions, so their records equal the
 //! daemon's bit for bit.
 
-use crate::controller::{
-    CmdMode, Command, FeatState, FeatureFrame, Inputs, JointInput, Mode, Outputs, PlantInput,
-    State, MAX_FEATURES,
+use control::{
+    CmdMode, Command, Fault, FeatState, FeatureFrame, Inputs, JointInput, Mode, Outputs,
+    PlantInput, State, MAX_FEATURES,
 };
 use ipc_schema::{
-    plant_flags, CameraFeatures, CommandMode, ControllerStatus, FeatureState, Header, JointCommand,
-    JointState, PlantState, PlantStatus,
+    plant_flags, CameraFeatures, CommandMode, ControllerState, ControllerStatus, FaultCode,
+    FeatureState, Header, JointCommand, JointState, PlantState, PlantStatus,
 };
+
+// The controller's feature capacity is the wire's.
+const _: () = assert!(MAX_FEATURES == ipc_schema::MAX_FEATURES);
+
+/// The wire code of a fault.
+pub fn fault_code(f: Fault) -> FaultCode {
+    use FaultCode as C;
+    match f {
+        Fault::NanFeatures => C::NanFeatures,
+        Fault::StaleFeatures => C::StaleFeatures,
+        Fault::LostFeatures => C::LostFeatures,
+        Fault::FeatureOutside => C::FeatureOutside,
+        Fault::FeatureOccluded => C::FeatureOccluded,
+        Fault::NanJointState => C::NanJointState,
+        Fault::StaleJointState | Fault::NoJointState => C::StaleJointState,
+        Fault::JointLimit | Fault::IkFailure => C::JointLimit,
+        Fault::Collision => C::Collision,
+        Fault::Timeout | Fault::Internal => C::Internal,
+    }
+}
+
+/// The wire state of a mode.
+pub fn controller_state(m: Mode) -> ControllerState {
+    use ControllerState as S;
+    match m {
+        Mode::Ready => S::Ready,
+        Mode::Tracking => S::Tracking,
+        Mode::Regulating => S::Regulating,
+        Mode::Converged => S::Converged,
+        Mode::Fault => S::Fault,
+        Mode::Stopped => S::Stopped,
+    }
+}
 
 /// Seconds of `ns` on the run clock relative to `epoch_ns` (0 in lockstep).
 pub fn rel_s(ns: u64, epoch_ns: u64) -> f64 {
@@ -145,10 +178,10 @@ pub fn fill_status(
     st: Option<&State>,
     out: Option<&Outputs>,
 ) {
-    s.state = mode.state().as_u32();
+    s.state = controller_state(mode).as_u32();
     s.fault = st
         .and_then(|st| st.fault)
-        .map_or(ipc_schema::FaultCode::None, |f| f.code())
+        .map_or(FaultCode::None, fault_code)
         .as_u32();
     if let Some(st) = st {
         s.faults = st.faults;

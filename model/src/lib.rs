@@ -33,6 +33,7 @@ pub mod scenario;
 pub mod scene;
 pub mod se3;
 pub mod spline;
+pub mod text;
 
 pub use camera::{Camera, Intrinsics};
 pub use error::ModelError;

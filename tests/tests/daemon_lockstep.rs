@@ -4,11 +4,11 @@
 
 mod daemon_support;
 
-use daemon::controller::{CmdMode, Fault, Mode};
-use daemon::log::read_log;
-use daemon::record::records_hash;
-use daemon::testkit::run_closed_loop;
-use daemon::{Controller, ControllerConfig, RunReference};
+use control::controller::{CmdMode, Fault, Mode};
+use runlog::reader::{read_log, LogFile, Topics};
+use runlog::record::records_hash;
+use harness::run_closed_loop;
+use control::{Controller, ControllerConfig};
 use daemon_support::*;
 use ipc_schema::{ControlError, ControllerState, Ipc, Prefix};
 use std::time::Duration;
@@ -56,7 +56,7 @@ fn lockstep_processes_give_the_records_of_the_in_process_loop() {
     assert_eq!(status.code(), Some(0), "daemon log:\n{}", d.log_text());
     let files = mcap_files(&logs);
     assert_eq!(files.len(), 1);
-    let log = read_log(&files[0]).unwrap();
+    let log = read_log(&files[0], Topics::ALL).unwrap();
     assert!(log.complete);
     let n = log.cycles.len() as u64;
     assert!(n > 8000, "{n} cycles");
@@ -66,10 +66,10 @@ fn lockstep_processes_give_the_records_of_the_in_process_loop() {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&model::Scenario::resolve("thesis-visibility").unwrap()),
         sc.robot.clone(),
-        RunReference::from_model(&reference).unwrap(),
+        daemon::reference::from_model(&reference).unwrap(),
     );
-    let mut plant = daemon::testkit::SimPlant::new(&sc, vec![]);
-    let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, u64::MAX, true);
+    let mut plant = harness::SimPlant::new(&sc, vec![]);
+    let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, None);
     assert_eq!(recs.len() as u64, n);
     let first_diff = recs
         .iter()
@@ -89,7 +89,7 @@ fn no_recover_scenario(dir: &std::path::Path) -> std::path::PathBuf {
     p
 }
 
-fn fault_run(plant_args: &[&str], tag: &str) -> daemon::log::LogContents {
+fn fault_run(plant_args: &[&str], tag: &str) -> LogFile {
     let dir = tmpdir(tag);
     let prefix = Prefix::unique(tag);
     let sc = scenario();
@@ -124,10 +124,10 @@ fn fault_run(plant_args: &[&str], tag: &str) -> daemon::log::LogContents {
         "a fault ends the run with 2; log:\n{}",
         d.log_text()
     );
-    read_log(&mcap_files(&logs)[0]).unwrap()
+    read_log(&mcap_files(&logs)[0], Topics::ALL).unwrap()
 }
 
-fn check_fault(log: &daemon::log::LogContents, want: Fault, max_ticks_after_1s: u64) {
+fn check_fault(log: &LogFile, want: Fault, max_ticks_after_1s: u64) {
     let f = log
         .cycles
         .iter()
@@ -257,7 +257,7 @@ fn the_control_service_loads_starts_refuses_and_stops() {
     assert_eq!(d.expect_exit(Duration::from_secs(10)).code(), Some(0));
     let files = mcap_files(&dir.join("logs"));
     assert_eq!(files.len(), 1);
-    let log = read_log(&files[0]).unwrap();
+    let log = read_log(&files[0], Topics::ALL).unwrap();
     assert!(log.complete);
     assert!(log
         .events

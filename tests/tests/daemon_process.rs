@@ -4,7 +4,7 @@
 
 mod daemon_support;
 
-use daemon::log::read_log;
+use runlog::reader::{read_log, Topics};
 use daemon_support::*;
 use ipc_schema::{Ipc, Prefix};
 use std::os::unix::net::UnixDatagram;
@@ -55,7 +55,7 @@ fn sigterm_leaves_a_complete_log_with_one_message_per_cycle() {
     let summary = mcap::Summary::read(&bytes)
         .unwrap()
         .expect("a summary: the file is complete");
-    let log = read_log(&files[0]).unwrap();
+    let log = read_log(&files[0], Topics::ALL).unwrap();
     assert!(log.complete && log.truncated.is_none());
     let n = log.cycles.len();
     assert!(n > 1000, "{n} cycles in 1.5 s");
@@ -69,7 +69,7 @@ fn sigterm_leaves_a_complete_log_with_one_message_per_cycle() {
     let cycle_channel = summary
         .channels
         .values()
-        .find(|c| c.topic == daemon::record::TOPIC_CYCLE)
+        .find(|c| c.topic == runlog::record::TOPIC_CYCLE)
         .unwrap()
         .id;
     assert_eq!(stats.channel_message_counts[&cycle_channel], n as u64);
@@ -94,7 +94,7 @@ fn sigkill_after_n_seconds_leaves_at_least_n_minus_1_seconds() {
     d.signal(libc::SIGKILL);
     let _ = d.expect_exit(Duration::from_secs(5));
     let files = mcap_files(&dir.join("logs"));
-    let log = read_log(&files[0]).unwrap();
+    let log = read_log(&files[0], Topics::ALL).unwrap();
     assert!(!log.complete);
     let last = log.cycles.last().expect("cycles").t_s;
     assert!(

@@ -3,6 +3,7 @@
 
 mod tools_support;
 
+
 use serde_json::Value;
 use tools_support::*;
 
@@ -77,7 +78,7 @@ fn demo_lockstep_leaves_a_complete_run_folder() {
     let printed: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(printed["cycles"], s["cycles"]);
     // the log read by the daemon's own reader holds one cycle record per cycle
-    let log = daemon::log::read_log(&out.join("run.mcap")).unwrap();
+    let log = runlog::reader::read_log(&out.join("run.mcap"), runlog::reader::Topics::ALL).unwrap();
     assert_eq!(log.cycles.len() as u64, s["cycles"].as_u64().unwrap());
     assert!(log.cycles.windows(2).all(|w| w[1].cycle == w[0].cycle + 1));
     // nothing of ours is left running

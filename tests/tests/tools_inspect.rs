@@ -3,8 +3,8 @@
 
 mod tools_support;
 
-use daemon::controller::{Fault, LawUsed, Mode};
-use daemon::record::{CycleRecord, EventRecord};
+use control::controller::{Fault, LawUsed, Mode};
+use runlog::record::{CycleRecord, EventRecord};
 use ipc_schema::plant_flags;
 use model::Scenario;
 use serde_json::Value;
@@ -237,7 +237,7 @@ fn a_truncated_log_is_read_to_its_last_chunk_and_flagged() {
         Duration::from_millis(25),
     );
     let full = std::fs::read(&path).unwrap();
-    let whole = daemon::log::read_log(&path).unwrap();
+    let whole = runlog::reader::read_log(&path, runlog::reader::Topics::ALL).unwrap();
     assert_eq!(whole.cycles.len(), 3000);
     let j = inspect_json(&path);
     assert_eq!(j["cycles"], 3000);
@@ -316,10 +316,10 @@ fn export_writes_every_record_as_csv() {
     assert_eq!(row[col("err_max_px")].parse::<f64>().unwrap(), 7.5);
     assert_eq!(row[col("mode")], "tracking");
     let u1 = row[col("u1")].parse::<f64>().unwrap();
-    assert!((u1 - recs[i].s_px[1].unwrap()[0]).abs() < daemon::record::RES_PX);
+    assert!((u1 - recs[i].s_px[1].unwrap()[0]).abs() < runlog::record::RES_PX);
     let q2 = row[col("q2")].parse::<f64>().unwrap();
     assert!(
-        (q2 - recs[i].q.unwrap()[1]).abs() < daemon::record::RES_RAD,
+        (q2 - recs[i].q.unwrap()[1]).abs() < runlog::record::RES_RAD,
         "{q2}"
     );
     // an outside feature still has its coordinates; the fs column says it is outside

@@ -4,10 +4,10 @@
 //! realtime timing added; the log is written by the daemon's `LogWriter`, then the release
 //! `vservo inspect --json` is timed, process start included. Prints the figures.
 
-use daemon::log::{LogConfig, LogWriter, RunInfo};
-use daemon::record::{CycleRecord, Timing};
-use daemon::testkit::{goal_on_start_branch, joint_line_reference, run_closed_loop, IdealPlant};
-use daemon::{Controller, ControllerConfig, RunReference};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::record::{CycleRecord, Timing};
+use harness::{goal_on_start_branch, joint_line_reference, run_closed_loop, IdealPlant};
+use control::{Controller, ControllerConfig};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -22,9 +22,9 @@ fn main() {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        RunReference::from_model(&r).expect("run reference"),
+        daemon::reference::from_model(&r).expect("run reference"),
     );
-    let (_, base) = run_closed_loop(&ctrl, &mut IdealPlant::new(&sc), 20_000, 1, true);
+    let (_, base) = run_closed_loop(&ctrl, &mut IdealPlant::new(&sc), 20_000, Some(0.001));
 
     let dir = std::env::temp_dir().join(format!("vservo-bench-inspect-{}", std::process::id()));
     let cfg = LogConfig {

@@ -458,7 +458,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             anyhow::bail!("{why}\n{}", daemon.report());
         }
     }
-    let summary = crate::inspect::summarise_path(&mcap)?;
+    let summary = runlog::summary::summarise_path(&mcap)?;
     std::fs::write(
         dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,

@@ -2,11 +2,12 @@
 //! it against its `[expect]` table.
 //!
 //! A run is: the reference (the planner's, with the roadmap built once and cached by its key —
-//! see [`cached_roadmap`] — or a regulation-only reference for classical IBVS), then the daemon's
-//! controller (`daemon::Controller`) against sim-plant's `Plant` through the same wire messages
-//! the processes exchange (`sim_plant::wire`, `daemon::wire::Latch`), one 1 ms tick per cycle,
-//! until the run converged or held a fault for `settle_s`, or `[control] max_duration_s`
-//! passed. Its summary is `vservo inspect`'s, computed from the cycle records.
+//! see [`cached_roadmap`] — or a regulation-only reference for classical IBVS), then the
+//! in-process closed loop of `harness` (the daemon's per-cycle step, `runlog::Run::step`, against
+//! sim-plant's `Plant` through the wire messages the processes exchange), one 1 ms tick per
+//! cycle, until the run converged or held a lasting fault for `settle_s`, as
+//! `vservo-daemon --exit-after-run` ends it, or `[control] max_duration_s` passed. Its summary
+//! is `vservo inspect`'s, computed from the cycle records.
 //!
 //! The check: `outcome` must be what happened (`no_path` when the planner finds none), and every
 //! bound given must hold whatever the outcome: `max_tracking_error_px`, `final_error_px` and
@@ -14,17 +15,16 @@
 //!
 //! `--stall KIND:AT_S:LEN_MS` (repeatable) runs every scenario once per stall instead, a
 //! robustness check: `plant` stops the plant's messages for `LEN_MS` from `AT_S` (the daemon sees
-//! the same inputs while the arm goes on obeying; `daemon::testkit::Stall`), `daemon` runs no
-//! cycle for as long (a descheduled daemon; `daemon::testkit::DaemonStall`). Only the outcome is
+//! the same inputs while the arm goes on obeying; `harness::Stall`), `daemon` runs no
+//! cycle for as long (a descheduled daemon; `harness::DaemonStall`). Only the outcome is
 //! checked then; the figures are reported.
 
-use crate::inspect::{summarise, RunContext, Summary};
 use anyhow::Context;
-use daemon::controller::Mode;
-use daemon::log::{LogConfig, LogWriter, RunInfo};
-use daemon::record::{CycleRecord, EventRecord, PoseInFrame, POSE_EVERY};
-use daemon::testkit::{DaemonStall, PlantModel, SimPlant, Stall};
-use daemon::{Controller, ControllerConfig, RunReference};
+use control::{Controller, ControllerConfig};
+use harness::{closed_loop, DaemonStall, LoopOptions, Observer, PlantModel, SimPlant, Stall};
+use runlog::summary::{summarise, RunContext, Summary};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::{CycleRecord, EventRecord, Step};
 use model::scenario::{Law, Outcome};
 use model::{Reference, Scenario};
 use planner::{inputs, Roadmap, RoadmapKey, RoadmapParams};
@@ -247,6 +247,37 @@ pub fn run_info(sc: &Scenario, reference: &Reference, run_id: &str, clock: &str)
     info
 }
 
+/// What an eval run keeps of the loop: every record, the log when there is one, the progress.
+struct EvalObserver<'a> {
+    records: Vec<CycleRecord>,
+    log: Option<&'a LogWriter>,
+    progress: Option<&'a indicatif::ProgressBar>,
+}
+
+impl Observer for EvalObserver<'_> {
+    fn event(&mut self, e: &EventRecord) {
+        if let Some(w) = self.log {
+            w.event(e.clone());
+        }
+    }
+
+    fn step(&mut self, step: &Step, _q_true: &model::Vec5) {
+        if let Some(w) = self.log {
+            w.cycle(step.record.clone());
+            if let Some((t_ns, p)) = &step.pose {
+                w.pose(*t_ns, p.clone());
+            }
+        }
+        self.records.push(step.record.clone());
+        let n = self.records.len() as u64;
+        if let Some(p) = self.progress {
+            if n.is_multiple_of(100) {
+                p.set_position(n);
+            }
+        }
+    }
+}
+
 /// Runs the lockstep closed loop of `sc` on `reference` (see the module docs); records every
 /// cycle, and writes them to `log` when given.
 pub fn run_lockstep(
@@ -257,8 +288,10 @@ pub fn run_lockstep(
     log: Option<&LogWriter>,
     progress: Option<&indicatif::ProgressBar>,
 ) -> anyhow::Result<Vec<CycleRecord>> {
-    let rr = RunReference::from_model(reference).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
+    let rr = daemon::reference::from_model(reference).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cfg = ControllerConfig::from_scenario(sc);
+    let opts = LoopOptions::for_run(&cfg, settle_s);
+    let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     let sim =
         SimPlant::try_new(sc, vec![]).map_err(|e| anyhow::anyhow!("plant parameters: {e}"))?;
     // the plant ticks 1 ms
@@ -272,79 +305,13 @@ pub fn run_lockstep(
             }
         },
     };
-    let mut inp = plant.observe();
-    let q0 = inp.joints.map(|j| j.q).unwrap_or([0.0; 5]);
-    let mut st = ctrl.start(q0);
-    let period = 1.0 / sc.control.rate_hz;
-    let settle = (settle_s / period).ceil().max(1.0) as u64;
-    // the controller itself times out at max_duration_s; one more second bounds the loop
-    let max_cycles = ((sc.control.max_duration_s + 1.0) / period).ceil() as u64;
-    let mut recs = Vec::new();
-    let mut ended_for = 0u64;
-    let mut last_mode = st.mode;
-    if let Some(w) = log {
-        w.event(EventRecord {
-            t_s: 0.0,
-            cycle: 0,
-            event: "start".into(),
-            detail: format!("lockstep in process ({})", sc.name),
-        });
-    }
-    let mut last_command = None;
-    let mut cycle = 0u64;
-    for _tick in 0..max_cycles {
-        if cycle > 0 {
-            if let (true, Some(c)) = (plant.controller_stalled(), last_command.as_ref()) {
-                plant.apply(c); // a stalled daemon: no cycle, the plant keeps the last command
-                continue;
-            }
-            inp = plant.observe();
-        }
-        let out = ctrl.update(&inp, &mut st);
-        let rec = CycleRecord::new(cycle, &inp, &out, None);
-        if let Some(w) = log {
-            if st.mode != last_mode {
-                w.event(EventRecord {
-                    t_s: rec.t_s,
-                    cycle,
-                    event: match st.mode {
-                        Mode::Fault => "fault".into(),
-                        Mode::Converged => "converged".into(),
-                        m => format!("{m:?}").to_lowercase(),
-                    },
-                    detail: st.fault.map(|f| f.name().to_string()).unwrap_or_default(),
-                });
-            }
-            if cycle.is_multiple_of(POSE_EVERY) {
-                let t_ns = (rec.t_s * 1e9).round() as u64;
-                w.pose(
-                    t_ns,
-                    PoseInFrame::from_isometry(t_ns, &sc.robot.fk(&plant.q_true())),
-                );
-            }
-            w.cycle(rec.clone());
-        }
-        last_mode = st.mode;
-        recs.push(rec);
-        plant.apply(&out.command);
-        last_command = Some(out.command);
-        cycle += 1;
-        if let Some(p) = progress {
-            if cycle.is_multiple_of(100) {
-                p.set_position(cycle);
-            }
-        }
-        match st.mode {
-            Mode::Converged | Mode::Fault => {
-                ended_for += 1;
-                if ended_for >= settle {
-                    break;
-                }
-            }
-            _ => ended_for = 0,
-        }
-    }
-    Ok(recs)
+    let mut obs = EvalObserver {
+        records: Vec::new(),
+        log,
+        progress,
+    };
+    closed_loop(ctrl, plant.as_mut(), opts, &mut obs);
+    Ok(obs.records)
 }
 
 /// The result of one scenario.
@@ -366,10 +333,7 @@ pub struct EvalResult {
 }
 
 fn outcome_name(o: Outcome) -> String {
-    serde_json::to_value(o)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
+    model::text::name(&o)
 }
 
 /// Checks `s` (None: no plan) against `sc`'s `[expect]`.

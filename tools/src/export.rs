@@ -1,7 +1,7 @@
 //! `vservo export LOG.mcap --csv DIR`: the log as CSV files a spreadsheet or pandas opens.
 //!
 //! Writes into DIR:
-//! - `cycles.csv`: one row per cycle record, every field of `daemon::record::CycleRecord`
+//! - `cycles.csv`: one row per cycle record, every field of `runlog::CycleRecord`
 //!   flattened (`u0, v0, ...` for the features, `q1..q5` for joints, ...); an empty cell is a
 //!   `null` in the log (a value that was not finite, or absent).
 //! - `poses.csv`: the camera poses (`foxglove.PoseInFrame`, base frame).
@@ -12,9 +12,9 @@
 //! Floats are written in Rust's shortest round-trip form, so a CSV value parses back to the
 //! logged number exactly.
 
-use crate::logfile::{read_log, Topics};
+use runlog::reader::{read_log, Topics};
 use anyhow::Context;
-use daemon::record::CycleRecord;
+use runlog::CycleRecord;
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -243,7 +243,7 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         std::fs::write(&p, data).with_context(|| format!("cannot write {}", p.display()))?;
         files.push(p);
     }
-    let summary = crate::inspect::summarise_path(log_path)?;
+    let summary = runlog::summary::summarise_path(log_path)?;
     std::fs::write(
         dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,

@@ -1,15 +1,14 @@
 //! `vservo`: the command-line front end of vservo. One module per subcommand; the maths lives in
-//! `model` and `planner`, the processes in `daemon` and `sim-plant`.
+//! `model` and `planner`, the controller in `control`, the log in `runlog`, the
+//! in-process loop in `harness`, the processes in `daemon` and `sim-plant`.
 
 use clap::{Parser, Subcommand};
 
 mod demo;
 mod eval;
 mod export;
-mod fastview;
 mod inspect;
 mod kin;
-mod logfile;
 mod plan;
 mod plot;
 mod roadmap;

@@ -15,9 +15,9 @@
 //! Text uses DejaVu Sans, built into the binary (`tools/assets`), so no font needs installing.
 //! Long runs are decimated to at most [`MAX_POINTS`] points per curve.
 
-use crate::logfile::{read_log, LogFile, Topics};
+use runlog::reader::{read_log, LogFile, Topics};
 use anyhow::Context;
-use daemon::record::CycleRecord;
+use runlog::CycleRecord;
 use model::{Scenario, Vec5};
 use nalgebra::Point3;
 use plotters::coord::Shift;
@@ -112,7 +112,7 @@ impl PlotData {
         }
         let scenario = log.scenario().ok();
         let reference = log.reference().ok();
-        let ctx = crate::inspect::RunContext::from_log(log)?;
+        let ctx = runlog::summary::RunContext::from_log(log)?;
         let n = log.cycles.iter().map(|r| r.fs.len()).max().unwrap_or(0);
         let first = &log.cycles[0];
         let last = &log.cycles[log.cycles.len() - 1];
@@ -128,7 +128,7 @@ impl PlotData {
                 .map(|p| p.unwrap_or([f64::NAN; 2]))
                 .collect(),
         };
-        let s = crate::inspect::summarise(&ctx, &log.cycles);
+        let s = runlog::summary::summarise(&ctx, &log.cycles);
         let f = |v: Option<f64>, u: &str| v.map_or("-".into(), |x| format!("{x:.3} {u}"));
         let summary_lines = vec![
             format!("scenario: {}", s.scenario),
@@ -352,7 +352,7 @@ fn per_feature(d: &PlotData, f: impl Fn(&CycleRecord, usize) -> Option<f64>) -> 
 
 /// The record's s* is meaningful: a law ran (holding records carry no reference).
 fn has_ref(r: &CycleRecord) -> bool {
-    r.law != daemon::controller::LawUsed::None
+    r.law != control::LawUsed::None
 }
 
 fn err_to(r: &CycleRecord, j: usize, target: Option<&[f64; 2]>) -> Option<f64> {

@@ -112,13 +112,13 @@ impl Drop for Proc {
 /// thesis-visibility with the goal on the elbow branch of q_init (the test reference's goal).
 pub fn scenario() -> Scenario {
     let mut sc = Scenario::resolve("thesis-visibility").expect("scenario");
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc
 }
 
-/// Writes the test reference (`daemon::testkit::joint_line_reference`) into `dir`.
+/// Writes the test reference (`harness::joint_line_reference`) into `dir`.
 pub fn write_reference(sc: &Scenario, dir: &Path) -> (PathBuf, model::Reference) {
-    let r = daemon::testkit::joint_line_reference(sc, 0.0).expect("reference");
+    let r = harness::joint_line_reference(sc, 0.0).expect("reference");
     let p = dir.join("reference.json");
     std::fs::write(&p, r.to_json()).expect("write reference");
     // what the daemon will read

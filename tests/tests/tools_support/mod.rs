@@ -1,11 +1,11 @@
 //! Shared by the `tools_*` tests: finding the binaries, temporary folders, and logs written with
-//! the daemon's own writer (`daemon::log::LogWriter`) from hand-made records.
+//! the daemon's own writer (`runlog::writer::LogWriter`) from hand-made records.
 
 #![allow(dead_code)]
 
-use daemon::controller::{CmdMode, LawUsed, Mode};
-use daemon::log::{LogConfig, LogWriter, RunInfo};
-use daemon::record::{CycleRecord, EventRecord, Timing};
+use control::controller::{CmdMode, LawUsed, Mode};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::record::{CycleRecord, EventRecord, Timing};
 use model::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -156,21 +156,21 @@ pub fn write_log(
 }
 
 /// Records of a real in-process closed loop (the daemon's controller and test plant) on
-/// thesis-visibility with the test reference (`daemon::testkit::joint_line_reference`), and that
+/// thesis-visibility with the test reference (`harness::joint_line_reference`), and that
 /// reference. `max_cycles` bounds the run.
 pub fn closed_loop_records(max_cycles: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
-    use daemon::testkit::{joint_line_reference, run_closed_loop, IdealPlant};
-    use daemon::{Controller, ControllerConfig, RunReference};
+    use harness::{joint_line_reference, run_closed_loop, IdealPlant};
+    use control::{Controller, ControllerConfig};
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        RunReference::from_model(&r).unwrap(),
+        daemon::reference::from_model(&r).unwrap(),
     );
     let mut plant = IdealPlant::new(&sc);
-    let (_, recs) = run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true);
+    let (_, recs) = run_closed_loop(&ctrl, &mut plant, max_cycles, Some(0.2));
     (sc, r, recs)
 }

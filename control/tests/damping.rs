@@ -1,7 +1,7 @@
 //! The damped least-squares inverse of strong control's image projection
-//! (`daemon::controller::damped_pinv`).
+//! (`control::controller::damped_pinv`).
 
-use daemon::controller::{damped_pinv, DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
+use control::controller::{damped_pinv, DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
 use model::camera::pinv;
 use nalgebra::DMatrix;
 

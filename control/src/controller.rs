@@ -58,8 +58,9 @@ use model::{se3, Robot, Scenario, Twist, Vec5};
 use nalgebra::{DMatrix, DVector, Point2, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Largest number of features the controller handles (as in ipc-schema).
-pub const MAX_FEATURES: usize = ipc_schema::MAX_FEATURES;
+/// Largest number of features the controller handles (the wire's `ipc_schema::MAX_FEATURES`;
+/// the daemon's wire adapter checks that they agree).
+pub const MAX_FEATURES: usize = 8;
 
 /// State of one feature as the controller sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -220,42 +221,6 @@ impl Fault {
                 | Fault::NoJointState
         )
     }
-
-    /// The wire code.
-    pub fn code(self) -> ipc_schema::FaultCode {
-        use ipc_schema::FaultCode as C;
-        match self {
-            Fault::NanFeatures => C::NanFeatures,
-            Fault::StaleFeatures => C::StaleFeatures,
-            Fault::LostFeatures => C::LostFeatures,
-            Fault::FeatureOutside => C::FeatureOutside,
-            Fault::FeatureOccluded => C::FeatureOccluded,
-            Fault::NanJointState => C::NanJointState,
-            Fault::StaleJointState | Fault::NoJointState => C::StaleJointState,
-            Fault::JointLimit | Fault::IkFailure => C::JointLimit,
-            Fault::Collision => C::Collision,
-            Fault::Timeout | Fault::Internal => C::Internal,
-        }
-    }
-
-    /// The snake-case name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Fault::NanFeatures => "nan_features",
-            Fault::StaleFeatures => "stale_features",
-            Fault::LostFeatures => "lost_features",
-            Fault::FeatureOutside => "feature_outside",
-            Fault::FeatureOccluded => "feature_occluded",
-            Fault::NanJointState => "nan_joint_state",
-            Fault::StaleJointState => "stale_joint_state",
-            Fault::NoJointState => "no_joint_state",
-            Fault::JointLimit => "joint_limit",
-            Fault::IkFailure => "ik_failure",
-            Fault::Collision => "collision",
-            Fault::Timeout => "timeout",
-            Fault::Internal => "internal",
-        }
-    }
 }
 
 /// Mode of a run.
@@ -276,20 +241,6 @@ pub enum Mode {
     Stopped,
 }
 
-impl Mode {
-    /// The wire state.
-    pub fn state(self) -> ipc_schema::ControllerState {
-        use ipc_schema::ControllerState as S;
-        match self {
-            Mode::Ready => S::Ready,
-            Mode::Tracking => S::Tracking,
-            Mode::Regulating => S::Regulating,
-            Mode::Converged => S::Converged,
-            Mode::Fault => S::Fault,
-            Mode::Stopped => S::Stopped,
-        }
-    }
-}
 
 /// Which law produced this cycle's command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -1,8 +1,9 @@
 //! The MCAP writer and reader: completeness, truncation, size cap, drops.
 
-use daemon::log::{read_log, LogConfig, LogWriter, RunInfo};
-use daemon::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
-use daemon::testkit::{joint_line_reference, run_closed_loop};
+use runlog::reader::{read_log, read_log_bytes, LogFile, Topics};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
+use harness::{joint_line_reference, run_closed_loop};
 use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
 use model::Scenario;
 use std::path::PathBuf;
@@ -21,16 +22,16 @@ fn tmpdir(tag: &str) -> PathBuf {
 /// Records of a real closed-loop run (2 s of thesis-visibility).
 fn records(n: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        RunReference::from_model(&r).unwrap(),
+        daemon::reference::from_model(&r).unwrap(),
     );
-    let mut plant = daemon::testkit::SimPlant::new(&sc, vec![]);
-    let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, 1, true);
+    let mut plant = harness::SimPlant::new(&sc, vec![]);
+    let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, Some(0.001));
     (sc, r, recs)
 }
 
@@ -80,7 +81,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     assert_eq!(stats.cycles, 3000);
     assert_eq!(stats.dropped, 0);
     assert_eq!(stats.files.len(), 1);
-    let c = read_log(&stats.files[0]).unwrap();
+    let c = read_log(&stats.files[0], Topics::ALL).unwrap();
     assert!(c.complete && c.truncated.is_none());
     assert_eq!(c.cycles.len(), 3000);
     assert_eq!(records_hash(&c.cycles), records_hash(&recs));
@@ -121,8 +122,8 @@ fn a_finished_file_is_complete_and_holds_every_record() {
 fn schema_names_every_field_of_the_record() {
     let (_, _, mut recs) = records(2);
     // `fault` and `timing` are omitted when absent: give them values
-    recs[1].fault = Some(daemon::controller::Fault::FeatureOutside);
-    recs[1].timing = Some(daemon::record::Timing {
+    recs[1].fault = Some(control::controller::Fault::FeatureOutside);
+    recs[1].timing = Some(runlog::record::Timing {
         late_ns: 1,
         period_ns: 2,
         compute_ns: 3,
@@ -165,7 +166,7 @@ fn a_file_cut_short_reads_up_to_the_last_flush() {
         w.cycle(rec.clone());
     }
     let _ = w.finish().unwrap();
-    let c = daemon::log::read_log_bytes(&snapshot).unwrap();
+    let c = read_log_bytes(&snapshot, Topics::ALL).unwrap();
     assert!(!c.complete);
     assert_eq!(
         c.cycles.len(),
@@ -200,7 +201,7 @@ fn the_size_cap_starts_new_files() {
     assert!(stats.files.len() >= 2, "{:?}", stats.files);
     let mut all = Vec::new();
     for (i, f) in stats.files.iter().enumerate() {
-        let c = read_log(f).unwrap();
+        let c = read_log(f, Topics::ALL).unwrap();
         assert!(c.complete);
         assert_eq!(c.metadata["part"], i.to_string());
         assert!(c.attachments.contains_key("reference.json"));
@@ -235,6 +236,6 @@ fn realtime_never_blocks_and_counts_drops() {
     );
     assert_eq!(stats.cycles, sent);
     assert_eq!(stats.cycles + stats.dropped, 10_000);
-    let c = read_log(&stats.files[0]).unwrap();
+    let c = read_log(&stats.files[0], Topics::ALL).unwrap();
     assert!(c.events.iter().any(|e| e.event == "log_dropped"));
 }

@@ -6,8 +6,8 @@ fn main() {
     if let Some(e) = a.get(3) {
         sc.estimated_intrinsics = sc.camera.intrinsics.scaled(e.parse().unwrap());
     }
-    daemon::testkit::goal_on_start_branch(&mut sc);
-    let r = daemon::testkit::joint_line_reference(&sc, 0.0).expect("reference");
+    harness::goal_on_start_branch(&mut sc);
+    let r = harness::joint_line_reference(&sc, 0.0).expect("reference");
     std::fs::write(&a[2], r.to_json()).unwrap();
     eprintln!("{} s", r.duration_s);
 }

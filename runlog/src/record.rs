@@ -23,7 +23,7 @@
 //! reader takes a missing one as `null`). About 810 B of JSON per cycle in lockstep (was
 //! 880 B), 875 B with timing (was 990 B).
 
-use crate::controller::{CmdMode, Fault, FeatState, Inputs, LawUsed, Mode, Outputs};
+use control::{CmdMode, Fault, FeatState, Inputs, LawUsed, Mode, Outputs};
 use serde::{Deserialize, Serialize};
 
 /// Topic of [`CycleRecord`].
@@ -297,6 +297,36 @@ pub fn records_hash<'a>(records: impl IntoIterator<Item = &'a CycleRecord>) -> S
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// The one event vocabulary of the logs: the serde name of each variant is the word the
+/// `event` field holds (`"start"`, `"fault"`, ...). Written by the per-cycle step
+/// ([`crate::session::Run`]) and the log writer, read by every tool. A word this build does not
+/// know reads as [`EventKind::Unknown`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// A run started; detail: the reference id.
+    Start,
+    /// A fault was entered, or its reason changed while holding; detail: the fault.
+    Fault,
+    /// A recoverable fault cleared; detail: the mode resumed.
+    Recovered,
+    /// Every feature came within `converge_px`; detail: the error.
+    Converged,
+    /// The log writer dropped records (realtime back-pressure); detail: the count so far.
+    LogDropped,
+    /// The run ended; detail: why, and the outcome.
+    End,
+    /// A word this build does not know (a newer writer).
+    #[serde(other)]
+    Unknown,
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&model::text::name(self))
+    }
+}
+
 /// What happened (`vservo.Event`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventRecord {
@@ -304,8 +334,8 @@ pub struct EventRecord {
     pub t_s: f64,
     /// Cycle number.
     pub cycle: u64,
-    /// `start`, `fault`, `recovered`, `converged`, `stop`, `log_dropped`, `end`.
-    pub event: String,
+    /// What happened.
+    pub event: EventKind,
     /// Details (fault reason, counts, ...).
     pub detail: String,
 }

@@ -13,7 +13,7 @@
 //! written whole, so at the last whole chunk), and [`Scan::truncated`] says why.
 
 use anyhow::Context;
-use daemon::record::{CycleRecord, EventRecord, PoseInFrame, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE};
+use crate::record::{CycleRecord, EventRecord, PoseInFrame, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE};
 use mcap::read::ChunkReader;
 use mcap::records::{op, ChunkHeader, Record};
 use rayon::prelude::*;
@@ -442,11 +442,15 @@ pub fn read_bytes(path: &Path) -> anyhow::Result<Vec<u8>> {
 /// [`LogFile::truncated`].
 pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
     let buf = read_bytes(path)?;
-    let mut s = scan(&buf).with_context(|| path.display().to_string())?;
-    let mut log = LogFile {
-        path: path.to_path_buf(),
-        ..LogFile::default()
-    };
+    let mut log = read_log_bytes(&buf, topics).with_context(|| path.display().to_string())?;
+    log.path = path.to_path_buf();
+    Ok(log)
+}
+
+/// [`read_log`] of a file's bytes in memory (`LogFile::path` left empty).
+pub fn read_log_bytes(buf: &[u8], topics: Topics) -> anyhow::Result<LogFile> {
+    let mut s = scan(buf)?;
+    let mut log = LogFile::default();
     let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), String> {
         match k {
             Kind::Cycle if topics.cycles => out.cycles.push(
@@ -469,8 +473,7 @@ pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
         log.cycles.extend(c.cycles);
         log.poses.extend(c.poses);
         log.events.extend(c.events);
-    })
-    .with_context(|| path.display().to_string())?;
+    })?;
     log.metadata = std::mem::take(&mut s.metadata);
     log.attachments = std::mem::take(&mut s.attachments);
     log.complete = s.complete;

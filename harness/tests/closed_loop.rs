@@ -4,12 +4,12 @@
 //! The reference is not the planner's: it is the straight joint-space line from `q_init` to the
 //! goal configuration (the IK branch of the goal pose nearest `q_init`, as a planner that picks
 //! the goal by IK would), time-scaled to the planner's default speed limits (0.10 m/s, 30 deg/s)
-//! with a smoothstep, its true images splined (`daemon::testkit::joint_line_reference`, which
+//! with a smoothstep, its true images splined (`harness::joint_line_reference`, which
 //! checks every sample against the field of view).
 
-use daemon::controller::{CmdMode, Fault, Mode, Projection};
-use daemon::testkit::SimPlant;
-use daemon::testkit::{
+use control::controller::{CmdMode, Fault, Mode, Projection};
+use harness::SimPlant;
+use harness::{
     joint_line_reference, regulation_reference, run_closed_loop, DaemonStall, RunSummary, Stall,
 };
 use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
@@ -23,7 +23,7 @@ const GAIN: f64 = 100.0;
 fn visibility(intrinsics_error: f64) -> Scenario {
     let mut sc = Scenario::resolve("thesis-visibility").expect("built-in scenario");
     sc.estimated_intrinsics = sc.camera.intrinsics.scaled(intrinsics_error);
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc.control.gain = GAIN;
     sc
 }
@@ -37,10 +37,10 @@ fn run(
 ) -> (RunSummary, Vec<CycleRecord>) {
     let mut cfg = ControllerConfig::from_scenario(sc);
     cfg_edit(&mut cfg);
-    let rr = RunReference::from_model(reference).expect("reference");
+    let rr = daemon::reference::from_model(reference).expect("reference");
     let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     let mut plant = SimPlant::new(sc, faults);
-    run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true)
+    run_closed_loop(&ctrl, &mut plant, max_cycles, Some(0.2))
 }
 
 /// [`run`] with the plant's messages stalled for `len` ticks from tick `at` ([`Stall`]).
@@ -52,10 +52,10 @@ fn run_stalled(
     max_cycles: u64,
 ) -> (RunSummary, Vec<CycleRecord>) {
     let cfg = ControllerConfig::from_scenario(sc);
-    let rr = RunReference::from_model(reference).expect("reference");
+    let rr = daemon::reference::from_model(reference).expect("reference");
     let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     let mut plant = Stall::new(SimPlant::new(sc, vec![]), at, len);
-    run_closed_loop(&ctrl, &mut plant, max_cycles, 200, true)
+    run_closed_loop(&ctrl, &mut plant, max_cycles, Some(0.2))
 }
 
 fn assert_tracks(intrinsics_error: f64) {
@@ -107,7 +107,7 @@ fn terminal_regulation_reaches_the_desired_image_with_a_biased_d_star() {
     assert!(s.final_error_px <= 0.1, "{s:?}");
     assert!(recs
         .iter()
-        .any(|r| r.law == daemon::controller::LawUsed::Terminal));
+        .any(|r| r.law == control::controller::LawUsed::Terminal));
 }
 
 fn classical(sc: &mut Scenario, interaction: Interaction, gain: f64) {
@@ -221,11 +221,11 @@ fn a_stalled_daemon_is_survived() {
     sc.control.gain = model::scenario::ControlConfig::default().gain;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let cfg = ControllerConfig::from_scenario(&sc);
-    let rr = RunReference::from_model(&r).expect("reference");
+    let rr = daemon::reference::from_model(&r).expect("reference");
     let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     for (at, len) in [(273, 28), (1000, 28), (3000, 28), (5000, 50)] {
         let mut plant = DaemonStall::new(SimPlant::new(&sc, vec![]), at, len);
-        let (s, recs) = run_closed_loop(&ctrl, &mut plant, 12_000, 200, true);
+        let (s, recs) = run_closed_loop(&ctrl, &mut plant, 12_000, Some(0.2));
         // the cycle after the gap saw it whole
         assert!(
             recs.iter().any(|x| x.dt_s > 0.9e-3 * len as f64),

@@ -12,7 +12,7 @@
 //! ## Durability
 //! Messages go into zstd chunks. Every `flush_interval` (default 0.5 s, at most 1 s) the current
 //! chunk is finished and the file is flushed (`mcap::Writer::flush`), so after a SIGKILL every
-//! cycle older than one flush interval is readable with [`read_log`] (which ignores the missing
+//! cycle older than one flush interval is readable with [`crate::reader::read_log`] (which ignores the missing
 //! summary and end magic). [`LogWriter::finish`] writes the summary and footer: the file is then
 //! complete.
 //!
@@ -22,9 +22,10 @@
 //! lockstep the loop blocks until there is room, so nothing is dropped.
 
 use crate::record::{
-    CycleRecord, EventRecord, PoseInFrame, CYCLE_SCHEMA, EVENT_SCHEMA, POSE_IN_FRAME_SCHEMA,
+    CycleRecord, EventKind, EventRecord, PoseInFrame, CYCLE_SCHEMA, EVENT_SCHEMA, POSE_IN_FRAME_SCHEMA,
     TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE,
 };
+use model::text::name;
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 use mcap::records::MessageHeader;
 use mcap::{Attachment, Compression, WriteOptions, Writer};
@@ -114,9 +115,9 @@ impl RunInfo {
             ("joint_upper_rad", v(&rb.upper)),
             ("max_velocity_rad_s", v(&rb.max_velocity)),
             ("max_acceleration_rad_s2", v(&rb.max_acceleration)),
-            ("law", format!("{:?}", c.law).to_lowercase()),
-            ("interaction", format!("{:?}", c.interaction).to_lowercase()),
-            ("kinematics", format!("{:?}", c.kinematics).to_lowercase()),
+            ("law", name(&c.law)),
+            ("interaction", name(&c.interaction)),
+            ("kinematics", name(&c.kinematics)),
             ("gain", c.gain.to_string()),
             ("terminal_gain", c.terminal_gain.to_string()),
             ("converge_px", c.converge_px.to_string()),
@@ -463,7 +464,7 @@ fn writer_thread(
             let ev = EventRecord {
                 t_s: last_t_s,
                 cycle: last_cycle,
-                event: "log_dropped".into(),
+                event: EventKind::LogDropped,
                 detail: format!("{d} records dropped so far (writer too slow)"),
             };
             buf.clear();
@@ -498,75 +499,4 @@ fn writer_thread(
     stats.dropped = dropped.load(Ordering::Relaxed);
     stats.cpu_ns = thread_cpu_ns();
     Ok(stats)
-}
-
-/// What [`read_log`] found in a file.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LogContents {
-    pub cycles: Vec<CycleRecord>,
-    pub poses: Vec<PoseInFrame>,
-    pub events: Vec<EventRecord>,
-    /// The `vservo` metadata record.
-    pub metadata: BTreeMap<String, String>,
-    /// Attachments: name -> bytes.
-    pub attachments: BTreeMap<String, Vec<u8>>,
-    /// True when the file has its summary and footer (finished cleanly).
-    pub complete: bool,
-    /// Why reading stopped early (a truncated file), if it did.
-    pub truncated: Option<String>,
-}
-
-/// Reads a log file, complete or cut short (a killed daemon): everything up to the last whole
-/// chunk is returned.
-pub fn read_log(path: &Path) -> std::io::Result<LogContents> {
-    let buf = std::fs::read(path)?;
-    read_log_bytes(&buf).map_err(std::io::Error::other)
-}
-
-/// [`read_log`] of bytes in memory.
-pub fn read_log_bytes(buf: &[u8]) -> Result<LogContents, String> {
-    use mcap::read::Options;
-    use mcap::records::Record;
-    let mut out = LogContents {
-        complete: matches!(mcap::Summary::read(buf), Ok(Some(_))),
-        ..LogContents::default()
-    };
-    let stream = mcap::MessageStream::new_with_options(buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| e.to_string())?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                out.truncated = Some(e.to_string());
-                break;
-            }
-        };
-        let parse =
-            |what: &str, e: serde_json::Error| format!("{what} message {}: {e}", m.sequence);
-        match m.channel.topic.as_str() {
-            TOPIC_CYCLE => out
-                .cycles
-                .push(serde_json::from_slice(&m.data).map_err(|e| parse("cycle", e))?),
-            TOPIC_POSE => out
-                .poses
-                .push(serde_json::from_slice(&m.data).map_err(|e| parse("pose", e))?),
-            TOPIC_EVENT => out
-                .events
-                .push(serde_json::from_slice(&m.data).map_err(|e| parse("event", e))?),
-            _ => {}
-        }
-    }
-    let lin = mcap::read::LinearReader::new_with_options(buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| e.to_string())?;
-    for r in lin {
-        match r {
-            Ok(Record::Attachment { header, data, .. }) => {
-                out.attachments.insert(header.name, data.into_owned());
-            }
-            Ok(Record::Metadata(m)) if m.name == "vservo" => out.metadata = m.metadata,
-            Ok(_) => {}
-            Err(_) => break,
-        }
-    }
-    Ok(out)
 }

@@ -1,9 +1,9 @@
 //! sim-plant's `Plant` as a [`PlantModel`], through the same wire messages the processes
-//! exchange (`sim_plant::wire` out, `crate::wire::Latch` in), 1 ms per tick in lockstep. Used by
-//! the daemon's tests and examples, `vservo eval` and the workspace tests (feature `sim`).
+//! exchange (`sim_plant::wire` out, `daemon::wire::Latch` in), 1 ms per tick in lockstep. Used by
+//! the tests and examples, `vservo eval` and the workspace tests.
 
-use super::PlantModel;
-use crate::controller::{CmdMode, Command, Inputs};
+use crate::plant::PlantModel;
+use control::{CmdMode, Command, Inputs};
 use ipc_schema::{ClockMode, PlantCounters};
 use model::{Scenario, Vec5};
 use sim_plant::wire::{camera_features, joint_state, plant_status, Stamp};
@@ -15,7 +15,7 @@ pub struct SimPlant {
     pub out: Outputs,
     seq: u64,
     seed: u64,
-    latch: crate::wire::Latch,
+    latch: daemon::wire::Latch,
 }
 
 impl SimPlant {
@@ -30,7 +30,7 @@ impl SimPlant {
             out,
             seq: 0,
             seed: sc.plant.seed,
-            latch: crate::wire::Latch::default(),
+            latch: daemon::wire::Latch::default(),
         })
     }
 

@@ -1,8 +1,8 @@
 //! Controller update time over a closed-loop run (dev tool):
 //! `cargo run -p daemon --example bench_update`.
 
-use daemon::testkit::{joint_line_reference, regulation_reference, PlantModel};
-use daemon::{Controller, ControllerConfig, RunReference};
+use harness::{joint_line_reference, regulation_reference, PlantModel};
+use control::{Controller, ControllerConfig};
 use model::scenario::{Interaction, Kinematics, Law};
 use model::Scenario;
 use std::time::Instant;
@@ -11,9 +11,9 @@ fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(sc),
         sc.robot.clone(),
-        RunReference::from_model(r).unwrap(),
+        daemon::reference::from_model(r).unwrap(),
     );
-    let mut plant = daemon::testkit::SimPlant::new(sc, vec![]);
+    let mut plant = harness::SimPlant::new(sc, vec![]);
     let mut inp = plant.observe();
     let mut st = ctrl.start(inp.joints.unwrap().q);
     let mut t = Vec::with_capacity(10_000);
@@ -37,7 +37,7 @@ fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
 
 fn main() {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     for kin in [

@@ -1,23 +1,23 @@
 //! Unit behaviour of the pure controller: measured dt, no bursts, limits, staleness, recovery, and
 //! the two reference forms.
 
-use daemon::controller::{
+use control::controller::{
     limited, CmdMode, Fault, FeatState, FeatureFrame, Inputs, JointInput, Mode,
 };
 use daemon::reference::to_wire;
-use daemon::testkit::{joint_line_reference, regulation_reference};
-use daemon::{Controller, ControllerConfig, RunReference};
+use harness::{joint_line_reference, regulation_reference};
+use control::{Controller, ControllerConfig};
 use model::Scenario;
 
 fn setup(gain: f64) -> (Scenario, Controller, model::Reference) {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    daemon::testkit::goal_on_start_branch(&mut sc);
+    harness::goal_on_start_branch(&mut sc);
     sc.control.gain = gain;
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        RunReference::from_model(&r).unwrap(),
+        daemon::reference::from_model(&r).unwrap(),
     );
     (sc, ctrl, r)
 }
@@ -113,10 +113,10 @@ fn no_command_exceeds_the_speed_or_position_limits() {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        RunReference::from_model(&r).unwrap(),
+        daemon::reference::from_model(&r).unwrap(),
     );
-    let mut plant = daemon::testkit::IdealPlant::new(&sc);
-    let (_, recs) = daemon::testkit::run_closed_loop(&ctrl, &mut plant, 3000, 1, true);
+    let mut plant = harness::IdealPlant::new(&sc);
+    let (_, recs) = harness::run_closed_loop(&ctrl, &mut plant, 3000, Some(0.001));
     let mut limited_seen = false;
     for rec in &recs {
         for i in 0..5 {
@@ -215,7 +215,7 @@ fn nan_joints_fault_and_the_run_resumes_when_valid() {
 #[test]
 fn the_wire_form_runs_the_same_reference() {
     let (_, _, r) = setup(30.0);
-    let a = RunReference::from_model(&r).unwrap();
+    let a = daemon::reference::from_model(&r).unwrap();
     let wire = to_wire(&r).unwrap();
     let b = RunReference::from_wire(&wire).unwrap();
     assert_eq!(a.id, b.id);

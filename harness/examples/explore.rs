@@ -1,8 +1,8 @@
 //! Gain and kinematics study (dev tool): `cargo run -p daemon --example explore -- [options]`.
 
-use daemon::controller::Projection;
-use daemon::testkit::*;
-use daemon::*;
+use control::controller::Projection;
+use harness::*;
+use control::*;
 use model::scenario::{Interaction, Kinematics, Law};
 use model::Scenario;
 
@@ -11,7 +11,7 @@ impl PlantModel for NoFf {
     fn observe(&mut self) -> Inputs {
         self.0.observe()
     }
-    fn apply(&mut self, c: &daemon::controller::Command) {
+    fn apply(&mut self, c: &control::controller::Command) {
         let mut c = *c;
         c.qdot = [0.0; 5];
         self.0.apply(&c)
@@ -133,7 +133,7 @@ fn main() {
             }
         }
     };
-    let rr = RunReference::from_model(&r).unwrap();
+    let rr = daemon::reference::from_model(&r).unwrap();
     let mut cfg = ControllerConfig::from_scenario(&sc);
     if let Some(m) = mu {
         cfg.damping_px_per_rad = m;
@@ -154,15 +154,15 @@ fn main() {
     let plant = SimPlant::new(&sc, vec![]);
     let (s, recs) = if let Some((at, len)) = dstall {
         let mut p = DaemonStall::new(plant, at, len);
-        run_closed_loop(&ctrl, &mut p, 40000, 300, true)
+        run_closed_loop(&ctrl, &mut p, 40000, Some(0.3))
     } else if let Some((at, len)) = stall {
         let mut p = Stall::new(plant, at, len);
-        run_closed_loop(&ctrl, &mut p, 40000, 300, true)
+        run_closed_loop(&ctrl, &mut p, 40000, Some(0.3))
     } else if noff {
-        run_closed_loop(&ctrl, &mut NoFf(plant), 40000, 300, true)
+        run_closed_loop(&ctrl, &mut NoFf(plant), 40000, Some(0.3))
     } else {
         let mut p = plant;
-        run_closed_loop(&ctrl, &mut p, 40000, 300, true)
+        run_closed_loop(&ctrl, &mut p, 40000, Some(0.3))
     };
     let last = recs.last().unwrap();
     println!("dur={:.2} mode={:?} fault={:?} track={:.4} max={:.3} final={:.5} fov={:.1} conv={:?} cycles={} ({:?})", r.duration_s, last.mode, last.fault, s.max_tracking_error_px, s.max_error_px, s.final_error_px, s.min_fov_margin_px, s.converged_at_s, s.cycles, t.elapsed());
