@@ -241,7 +241,6 @@ pub enum Mode {
     Stopped,
 }
 
-
 /// Which law produced this cycle's command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -1,12 +1,11 @@
 //! Unit behaviour of the pure controller: measured dt, no bursts, limits, staleness, recovery, and
-//! the two reference forms.
+//! its reference.
 
 use control::controller::{
     limited, CmdMode, Fault, FeatState, FeatureFrame, Inputs, JointInput, Mode,
 };
-use daemon::reference::to_wire;
-use harness::{joint_line_reference, regulation_reference};
 use control::{Controller, ControllerConfig};
+use harness::{joint_line_reference, regulation_reference};
 use model::Scenario;
 
 fn setup(gain: f64) -> (Scenario, Controller, model::Reference) {
@@ -17,7 +16,7 @@ fn setup(gain: f64) -> (Scenario, Controller, model::Reference) {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        daemon::reference::from_model(&r).unwrap(),
+        control::RunReference::from_file(&r, 0).unwrap(),
     );
     (sc, ctrl, r)
 }
@@ -113,7 +112,7 @@ fn no_command_exceeds_the_speed_or_position_limits() {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        daemon::reference::from_model(&r).unwrap(),
+        control::RunReference::from_file(&r, 0).unwrap(),
     );
     let mut plant = harness::IdealPlant::new(&sc);
     let (_, recs) = harness::run_closed_loop(&ctrl, &mut plant, 3000, Some(0.001));
@@ -210,26 +209,4 @@ fn nan_joints_fault_and_the_run_resumes_when_valid() {
     assert_eq!(o.mode, Mode::Tracking, "recovered");
     assert_eq!(o.command.mode, CmdMode::Track);
     assert!(o.fault.is_none());
-}
-
-#[test]
-fn the_wire_form_runs_the_same_reference() {
-    let (_, _, r) = setup(30.0);
-    let a = daemon::reference::from_model(&r).unwrap();
-    let wire = to_wire(&r).unwrap();
-    let b = RunReference::from_wire(&wire).unwrap();
-    assert_eq!(a.id, b.id);
-    assert_eq!(a.id, wire.header.reference_id);
-    let (sa, sb) = (a.spline.as_ref().unwrap(), b.spline.as_ref().unwrap());
-    for i in 0..=100 {
-        let t = r.duration_s * f64::from(i) / 100.0;
-        assert_eq!(sa.value(t), sb.value(t));
-        assert_eq!(sa.derivative(t), sb.derivative(t));
-    }
-    assert_eq!(a.s_desired_px, b.s_desired_px);
-    assert_eq!(a.rho_desired, b.rho_desired);
-    // a damaged wire reference is refused
-    let mut bad = wire.clone();
-    bad.segments[3].s[0][2] = f64::NAN;
-    assert!(RunReference::from_wire(&bad).is_err());
 }

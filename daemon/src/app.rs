@@ -3,11 +3,9 @@
 
 use crate::rt::{self, LoopSummary, Ticker};
 use crate::wire::{self, Latch};
-use control::{Controller, ControllerConfig, Mode, RunReference};
-use runlog::writer::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
-use runlog::{EndReason, EventRecord, Timing};
 use anyhow::Context;
 use clap::Parser;
+use control::{Controller, ControllerConfig, Mode, RunReference};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use ipc_schema::clock::monotonic_ns;
@@ -18,6 +16,8 @@ use ipc_schema::{
     JointState, OwnedReference, PlantStatus, Prefix, ReferenceSegment,
 };
 use model::Scenario;
+use runlog::writer::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
+use runlog::{EndReason, EventRecord, Timing};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -520,9 +520,7 @@ impl App {
                 }
                 let r = OwnedReference::from_wire(&req.reference, segs)
                     .map_err(|e| e.to_string())
-                    .and_then(|w| {
-                        crate::reference::from_wire(&w).map_err(|e| e.to_string())
-                    })
+                    .and_then(|w| crate::reference::from_wire(&w).map_err(|e| e.to_string()))
                     .and_then(|r| check_reference(&self.scenario, &r).map(|()| r));
                 match r {
                     Ok(r) => {

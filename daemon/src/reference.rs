@@ -28,8 +28,7 @@ pub fn from_wire(w: &OwnedReference) -> Result<RunReference, RunReferenceError> 
     w.validate().map_err(|e| RunReferenceError(e.to_string()))?;
     let h = &w.header;
     let n = w.n_features();
-    let px =
-        |a: &[f64]| -> Vec<[f64; 2]> { (0..n).map(|j| [a[2 * j], a[2 * j + 1]]).collect() };
+    let px = |a: &[f64]| -> Vec<[f64; 2]> { (0..n).map(|j| [a[2 * j], a[2 * j + 1]]).collect() };
     let regulation_only = w.is_regulation_only();
     let spline = if regulation_only || w.segments.is_empty() {
         None
@@ -77,7 +76,6 @@ pub fn from_wire(w: &OwnedReference) -> Result<RunReference, RunReferenceError> 
     }
     RunReference::from_parts(h.reference_id, file, spline)
 }
-
 
 /// The shared-memory form of a reference file, as `vservo plan --publish` sends it.
 ///

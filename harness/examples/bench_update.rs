@@ -1,8 +1,8 @@
 //! Controller update time over a closed-loop run (dev tool):
 //! `cargo run -p daemon --example bench_update`.
 
-use harness::{joint_line_reference, regulation_reference, PlantModel};
 use control::{Controller, ControllerConfig};
+use harness::{joint_line_reference, regulation_reference, PlantModel};
 use model::scenario::{Interaction, Kinematics, Law};
 use model::Scenario;
 use std::time::Instant;

@@ -1,8 +1,8 @@
 //! Gain and kinematics study (dev tool): `cargo run -p daemon --example explore -- [options]`.
 
 use control::controller::Projection;
-use harness::*;
 use control::*;
+use harness::*;
 use model::scenario::{Interaction, Kinematics, Law};
 use model::Scenario;
 

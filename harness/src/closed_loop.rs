@@ -108,8 +108,7 @@ pub fn closed_loop<P: PlantModel + ?Sized>(
         if let Some(f) = &inp.features {
             for j in 0..f.n {
                 let m = if f.state[j] == FeatState::Visible {
-                    run.ctrl
-                        .border_margin(&Point2::new(f.px[j][0], f.px[j][1]))
+                    run.ctrl.border_margin(&Point2::new(f.px[j][0], f.px[j][1]))
                 } else {
                     -1.0
                 };

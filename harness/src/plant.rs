@@ -2,7 +2,9 @@
 //! trait, the ideal plant [`IdealPlant`], and the stall wrappers [`Stall`] and [`DaemonStall`].
 //! sim-plant's `Plant` through the wire messages is [`crate::SimPlant`].
 
-use control::{CmdMode, Command, FeatState, FeatureFrame, Inputs, JointInput, PlantInput, MAX_FEATURES};
+use control::{
+    CmdMode, Command, FeatState, FeatureFrame, Inputs, JointInput, PlantInput, MAX_FEATURES,
+};
 use model::{Scenario, Vec5};
 
 /// A plant the closed loop can drive in lockstep, one 1 ms tick per command.
@@ -258,4 +260,3 @@ impl PlantModel for IdealPlant {
         self.q
     }
 }
-

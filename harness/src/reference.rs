@@ -164,4 +164,3 @@ pub fn regulation_reference(sc: &Scenario, q_goal: &Vec5) -> Result<Reference, S
         rho1,
     ))
 }
-

@@ -8,13 +8,14 @@
 //! checks every sample against the field of view).
 
 use control::controller::{CmdMode, Fault, Mode, Projection};
+use control::{Controller, ControllerConfig};
 use harness::SimPlant;
 use harness::{
     joint_line_reference, regulation_reference, run_closed_loop, DaemonStall, RunSummary, Stall,
 };
-use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
 use model::scenario::{Interaction, Law};
 use model::{Scenario, Vec5};
+use runlog::CycleRecord;
 use sim_plant::FaultSpec;
 
 /// The tracking gain of these tests (1/s); see the README's gain design.

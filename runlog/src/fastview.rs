@@ -6,8 +6,8 @@
 //! missing field, a value of another shape) returns `None`, so the caller falls back to serde.
 //! A test checks it against serde on every kind of record.
 
-use crate::view::{CycleView, Letters, Points, MAX_N};
 use crate::record::Timing;
+use crate::view::{CycleView, Letters, Points, MAX_N};
 use serde::de::value::{BorrowedStrDeserializer, Error as DeError};
 use serde::Deserialize;
 

@@ -12,8 +12,8 @@
 //! end magic and may end inside a record: the scan stops at the last whole record (chunks are
 //! written whole, so at the last whole chunk), and [`Scan::truncated`] says why.
 
-use anyhow::Context;
 use crate::record::{CycleRecord, EventRecord, PoseInFrame, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE};
+use anyhow::Context;
 use mcap::read::ChunkReader;
 use mcap::records::{op, ChunkHeader, Record};
 use rayon::prelude::*;

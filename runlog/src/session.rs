@@ -61,11 +61,7 @@ pub struct Run {
 impl Run {
     /// A run from the measured joints `q_meas`, ending after `settle_s` converged or in a lasting
     /// fault; returns it with its `start` event.
-    pub fn start(
-        ctrl: Controller,
-        q_meas: [f64; 5],
-        settle_s: f64,
-    ) -> (Run, EventRecord) {
+    pub fn start(ctrl: Controller, q_meas: [f64; 5], settle_s: f64) -> (Run, EventRecord) {
         let st = ctrl.start(q_meas);
         let reference_id = ctrl.reference.id;
         let settle_cycles = ((settle_s * ctrl.cfg.control.rate_hz).ceil() as u64).max(1);
@@ -128,12 +124,12 @@ impl Run {
                 (t_ns, PoseInFrame::from_isometry(t_ns, &b_t_c))
             });
         self.cycle += 1;
-        let ended = (self.ending_for > self.settle_cycles).then_some(if out.mode == Mode::Converged
-        {
-            EndReason::Converged
-        } else {
-            EndReason::Fault
-        });
+        let ended =
+            (self.ending_for > self.settle_cycles).then_some(if out.mode == Mode::Converged {
+                EndReason::Converged
+            } else {
+                EndReason::Fault
+            });
         Step {
             out,
             record,

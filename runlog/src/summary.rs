@@ -494,7 +494,8 @@ pub fn summarise_path(path: &Path) -> anyhow::Result<FileSummary> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use control::controller::CmdMode;
+    use crate::record::Timing;
+    use control::CmdMode;
 
     fn record() -> CycleRecord {
         CycleRecord {

@@ -117,4 +117,3 @@ impl From<&CycleRecord> for CycleView {
         }
     }
 }
-

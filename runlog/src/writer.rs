@@ -22,13 +22,13 @@
 //! lockstep the loop blocks until there is room, so nothing is dropped.
 
 use crate::record::{
-    CycleRecord, EventKind, EventRecord, PoseInFrame, CYCLE_SCHEMA, EVENT_SCHEMA, POSE_IN_FRAME_SCHEMA,
-    TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE,
+    CycleRecord, EventKind, EventRecord, PoseInFrame, CYCLE_SCHEMA, EVENT_SCHEMA,
+    POSE_IN_FRAME_SCHEMA, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE,
 };
-use model::text::name;
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 use mcap::records::MessageHeader;
 use mcap::{Attachment, Compression, WriteOptions, Writer};
+use model::text::name;
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -1,11 +1,12 @@
 //! The MCAP writer and reader: completeness, truncation, size cap, drops.
 
-use runlog::reader::{read_log, read_log_bytes, LogFile, Topics};
-use runlog::writer::{LogConfig, LogWriter, RunInfo};
-use runlog::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
+use control::{Controller, ControllerConfig};
 use harness::{joint_line_reference, run_closed_loop};
-use daemon::{Controller, ControllerConfig, CycleRecord, RunReference};
 use model::Scenario;
+use runlog::reader::{read_log, read_log_bytes, Topics};
+use runlog::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::CycleRecord;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -28,7 +29,7 @@ fn records(n: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
         sc.robot.clone(),
-        daemon::reference::from_model(&r).unwrap(),
+        control::RunReference::from_file(&r, 0).unwrap(),
     );
     let mut plant = harness::SimPlant::new(&sc, vec![]);
     let (_, recs) = run_closed_loop(&ctrl, &mut plant, n, Some(0.001));
@@ -74,7 +75,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     w.event(EventRecord {
         t_s: 0.0,
         cycle: 0,
-        event: "start".into(),
+        event: runlog::EventKind::Start,
         detail: String::new(),
     });
     let stats = w.finish().unwrap();
@@ -237,5 +238,8 @@ fn realtime_never_blocks_and_counts_drops() {
     assert_eq!(stats.cycles, sent);
     assert_eq!(stats.cycles + stats.dropped, 10_000);
     let c = read_log(&stats.files[0], Topics::ALL).unwrap();
-    assert!(c.events.iter().any(|e| e.event == "log_dropped"));
+    assert!(c
+        .events
+        .iter()
+        .any(|e| e.event == runlog::EventKind::LogDropped));
 }

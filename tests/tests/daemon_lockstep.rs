@@ -5,12 +5,12 @@
 mod daemon_support;
 
 use control::controller::{CmdMode, Fault, Mode};
-use runlog::reader::{read_log, LogFile, Topics};
-use runlog::record::records_hash;
-use harness::run_closed_loop;
 use control::{Controller, ControllerConfig};
 use daemon_support::*;
+use harness::run_closed_loop;
 use ipc_schema::{ControlError, ControllerState, Ipc, Prefix};
+use runlog::reader::{read_log, LogFile, Topics};
+use runlog::record::records_hash;
 use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(120);
@@ -155,7 +155,10 @@ fn check_fault(log: &LogFile, want: Fault, max_ticks_after_1s: u64) {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(moved < 0.01, "moved {moved} rad while holding");
-    assert!(log.events.iter().any(|e| e.event == "fault"));
+    assert!(log
+        .events
+        .iter()
+        .any(|e| e.event == runlog::EventKind::Fault));
 }
 
 #[test]
@@ -262,5 +265,5 @@ fn the_control_service_loads_starts_refuses_and_stops() {
     assert!(log
         .events
         .iter()
-        .any(|e| e.event == "end" && e.detail.starts_with("stop")));
+        .any(|e| e.event == runlog::EventKind::End && e.detail.starts_with("stop")));
 }

@@ -4,9 +4,9 @@
 
 mod daemon_support;
 
-use runlog::reader::{read_log, Topics};
 use daemon_support::*;
 use ipc_schema::{Ipc, Prefix};
+use runlog::reader::{read_log, Topics};
 use std::os::unix::net::UnixDatagram;
 use std::time::{Duration, Instant};
 
@@ -75,7 +75,7 @@ fn sigterm_leaves_a_complete_log_with_one_message_per_cycle() {
     assert_eq!(stats.channel_message_counts[&cycle_channel], n as u64);
     // realtime records carry their timing
     assert!(log.cycles.iter().all(|r| r.timing.is_some()));
-    assert!(log.events.iter().any(|e| e.event == "end"));
+    assert!(log.events.iter().any(|e| e.event == runlog::EventKind::End));
 }
 
 #[test]

@@ -3,7 +3,6 @@
 
 mod tools_support;
 
-
 use serde_json::Value;
 use tools_support::*;
 

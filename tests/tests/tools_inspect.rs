@@ -4,9 +4,9 @@
 mod tools_support;
 
 use control::controller::{Fault, LawUsed, Mode};
-use runlog::record::{CycleRecord, EventRecord};
 use ipc_schema::plant_flags;
 use model::Scenario;
+use runlog::record::{CycleRecord, EventRecord};
 use serde_json::Value;
 use std::time::Duration;
 use tools_support::*;
@@ -86,7 +86,7 @@ fn a_known_log_gives_known_numbers() {
     let dropped = EventRecord {
         t_s: 0.51,
         cycle: 510,
-        event: "log_dropped".into(),
+        event: runlog::EventKind::LogDropped,
         detail: "10 records dropped so far (writer too slow)".into(),
     };
     let recs = known_records(&sc);

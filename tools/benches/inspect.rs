@@ -4,10 +4,10 @@
 //! realtime timing added; the log is written by the daemon's `LogWriter`, then the release
 //! `vservo inspect --json` is timed, process start included. Prints the figures.
 
-use runlog::writer::{LogConfig, LogWriter, RunInfo};
-use runlog::record::{CycleRecord, Timing};
-use harness::{goal_on_start_branch, joint_line_reference, run_closed_loop, IdealPlant};
 use control::{Controller, ControllerConfig};
+use harness::{goal_on_start_branch, joint_line_reference, run_closed_loop, IdealPlant};
+use runlog::record::{CycleRecord, Timing};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use std::process::Command;
 use std::time::{Duration, Instant};
 

@@ -22,12 +22,12 @@
 use anyhow::Context;
 use control::{Controller, ControllerConfig};
 use harness::{closed_loop, DaemonStall, LoopOptions, Observer, PlantModel, SimPlant, Stall};
-use runlog::summary::{summarise, RunContext, Summary};
-use runlog::writer::{LogConfig, LogWriter, RunInfo};
-use runlog::{CycleRecord, EventRecord, Step};
 use model::scenario::{Law, Outcome};
 use model::{Reference, Scenario};
 use planner::{inputs, Roadmap, RoadmapKey, RoadmapParams};
+use runlog::summary::{summarise, RunContext, Summary};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
+use runlog::{CycleRecord, EventRecord, Step};
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};

@@ -12,8 +12,9 @@
 //! Floats are written in Rust's shortest round-trip form, so a CSV value parses back to the
 //! logged number exactly.
 
-use runlog::reader::{read_log, Topics};
 use anyhow::Context;
+use model::text::name;
+use runlog::reader::{read_log, Topics};
 use runlog::CycleRecord;
 use std::fmt::Write as _;
 use std::io::Write;
@@ -41,13 +42,6 @@ fn csv_text(t: &str) -> String {
     } else {
         t.to_string()
     }
-}
-
-fn snake<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
 }
 
 /// The header of `cycles.csv` for `n` features.
@@ -102,9 +96,9 @@ pub fn cycles_row(r: &CycleRecord, n: usize, s: &mut String) {
         r.t_s,
         r.t_ref_s,
         r.dt_s,
-        snake(&r.mode),
-        r.fault.map(|f| f.name()).unwrap_or(""),
-        snake(&r.law),
+        name(&r.mode),
+        r.fault.map(|f| name(&f)).unwrap_or_default(),
+        name(&r.law),
         r.frame,
         r.age_s,
         r.fs
@@ -142,7 +136,7 @@ pub fn cycles_row(r: &CycleRecord, n: usize, s: &mut String) {
     let _ = write!(
         s,
         ",{},{},{},{}",
-        snake(&r.cmd),
+        name(&r.cmd),
         r.limited,
         r.plant_state,
         r.plant_flags
@@ -224,7 +218,7 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
                 "{},{},{},{}",
                 e.t_s,
                 e.cycle,
-                csv_text(&e.event),
+                csv_text(&name(&e.event)),
                 csv_text(&e.detail)
             )?;
         }

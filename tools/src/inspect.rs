@@ -1,8 +1,8 @@
 //! `vservo inspect LOG.mcap [--json]`: the summary of a run, recomputed from the per-cycle
 //! records of the log alone (`runlog::summary`, whose docs define every figure).
 
-use anyhow::Context as _;
-use runlog::summary::{summarise_path, FileSummary};
+use model::text::name;
+use runlog::summary::{summarise_path, FileSummary, Pct};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -50,8 +50,8 @@ pub fn table(f: &FileSummary) -> String {
     row(
         "final mode",
         match (s.final_mode, s.final_fault) {
-            (Some(m), Some(fl)) => format!("{m:?} ({})", fl.name()).to_lowercase(),
-            (Some(m), None) => format!("{m:?}").to_lowercase(),
+            (Some(m), Some(fl)) => format!("{} ({})", name(&m), name(&fl)),
+            (Some(m), None) => name(&m),
             _ => "-".into(),
         },
     );
@@ -150,4 +150,3 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
-

@@ -15,13 +15,13 @@
 //! Text uses DejaVu Sans, built into the binary (`tools/assets`), so no font needs installing.
 //! Long runs are decimated to at most [`MAX_POINTS`] points per curve.
 
-use runlog::reader::{read_log, LogFile, Topics};
 use anyhow::Context;
-use runlog::CycleRecord;
 use model::{Scenario, Vec5};
 use nalgebra::Point3;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use runlog::reader::{read_log, LogFile, Topics};
+use runlog::CycleRecord;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `vservo plot`.

@@ -4,9 +4,9 @@
 #![allow(dead_code)]
 
 use control::controller::{CmdMode, LawUsed, Mode};
-use runlog::writer::{LogConfig, LogWriter, RunInfo};
-use runlog::record::{CycleRecord, EventRecord, Timing};
 use model::Scenario;
+use runlog::record::{CycleRecord, EventRecord, Timing};
+use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -159,8 +159,8 @@ pub fn write_log(
 /// thesis-visibility with the test reference (`harness::joint_line_reference`), and that
 /// reference. `max_cycles` bounds the run.
 pub fn closed_loop_records(max_cycles: u64) -> (Scenario, model::Reference, Vec<CycleRecord>) {
-    use harness::{joint_line_reference, run_closed_loop, IdealPlant};
     use control::{Controller, ControllerConfig};
+    use harness::{joint_line_reference, run_closed_loop, IdealPlant};
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
     harness::goal_on_start_branch(&mut sc);
     sc.control.gain = 100.0;
