@@ -316,9 +316,9 @@ fn run(args: Args) -> anyhow::Result<i32> {
         run_start_mono: 0,
     };
     tracing::info!(
-        "vservo-daemon on prefix {} ({:?}), scenario {}",
+        "vservo-daemon on prefix {} ({}), scenario {}",
         app.ipc.prefix(),
-        args.clock,
+        model::text::name(&args.clock),
         app.scenario.name
     );
     let until = args.duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);

@@ -108,7 +108,22 @@ impl<P: PlantModel> PlantModel for Stall<P> {
     }
 }
 
-/// The ideal plant (see the module docs).
+/// The ideal plant: the joints as second-order position servos with velocity feed-forward,
+/// `qdd = wn^2 (q_cmd - q) + 2 zeta wn (qd_cmd - qd)` with speed and acceleration limits and
+/// hard stops, integrated by semi-implicit Euler at 0.1 ms, and a noise-free camera at 1 kHz
+/// without latency; no obstacles.
+///
+/// It is sim-plant's `Plant` servo exactly where the position error is small (the tracking runs
+/// agree to 1e-9 rad, `tests/ideal_plant.rs`), and differs from `Plant` in exactly these ways,
+/// each tested there:
+/// - no braking-curve cap on the position correction: a large step overshoots as a saturated PD
+///   (the plant's curve `sqrt(2 * 0.8 a_max |e|)` lands within about 0.1 %);
+/// - a `Hold` servoes back to where the hold began (the plant brakes at 80 % of the
+///   acceleration limit and stays where that stop ends);
+/// - no encoder quantisation;
+/// - the camera: no pixel noise, no latency, a 1 kHz frame rate, no occlusion; no collision
+///   checks; instead, fault injection ([`IdealPlant::drop_features`], `nan_features`,
+///   `freeze_camera`).
 #[derive(Debug, Clone)]
 pub struct IdealPlant {
     pub sc: Scenario,
