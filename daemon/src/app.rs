@@ -170,6 +170,8 @@ struct Run {
     run: runlog::Run,
     log: Option<LogWriter>,
     id: String,
+    /// The outputs of the latest cycle (the status reports its error).
+    last: Option<control::Outputs>,
 }
 
 impl Run {
@@ -383,7 +385,7 @@ impl App {
             ..ControllerStatus::default()
         };
         match &self.run {
-            Some(r) => wire::fill_status(&mut s, r.run.st.mode, Some(&r.run.st), None),
+            Some(r) => wire::fill_status(&mut s, r.run.st.mode, Some(&r.run.st), r.last.as_ref()),
             None => s.state = self.idle.as_u32(),
         }
         if let Some(r) = &self.run {
@@ -637,6 +639,7 @@ impl App {
             run,
             log,
             id: id.clone(),
+            last: None,
         };
         run.log_event(start);
         self.run = Some(run);
@@ -793,6 +796,7 @@ impl App {
             })
         });
         let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &step.out.command);
+        run.last = Some(step.out);
         let cycle = step.record.cycle;
         if let Some(log) = &run.log {
             for e in step.events {

@@ -246,6 +246,9 @@ fn the_control_service_loads_starts_refuses_and_stops() {
             .map(|r| r.status.cycles > 100)
             .unwrap_or(false)
     });
+    // the status carries the latest cycle's error norm (it always read 0.0 before)
+    let e = client.status(t).unwrap().status.error_norm_px;
+    assert!(e.is_finite() && e > 0.0 && e < 10.0, "error_norm_px {e}");
     let r = client.load_reference(&wire, t).unwrap();
     assert_eq!(r.error_code(), ControlError::Busy);
     let r = client.stop(t).unwrap();
