@@ -46,17 +46,42 @@
 //! ## Time
 //! `dt` is the measured time since the previous cycle, so a late cycle integrates the time that
 //! really passed; it is capped at `max_dt_s` so a long stall never produces a burst. The reference
-//! time advances by the measured time. Staleness: features are stale when `now - capture_time`
+//! time advances by the integrated (capped) `dt` at the reference clock's rate (1 while tracking,
+//! ramped up over [`RESUME_RAMP_S`] after a resume), so a stalled daemon delays the path instead
+//! of leaving the arm behind it. Staleness: features are stale when `now - capture_time`
 //! exceeds `max((stale_periods + latency_frames) * camera_period, stale_min_s)`; in lockstep the
 //! clock is `tick * 1 ms`, so the same rule is a number of ticks.
+//!
+//! ## Stages of a cycle
+//! [`Controller::update`] is a short pipeline of named stages, as ViSP's `vpServo` separates
+//! `computeInteractionMatrix`, `computeError` and `computeControlLaw`:
+//! 1. `advance_clock`: the measured and the integrated (capped) `dt`.
+//! 2. `supervise`: a run not started or stopped holds; collision and time-out faults.
+//! 3. `admit_inputs` (`check_inputs`, `resume`): input faults, the hold in a fault, the resume.
+//! 4. `advance_reference_clock`, `reference_at`: the reference clock with its resume ramp, then
+//!    `s*`, `Psi` at the features' capture time and `ds*/dt` now (Eq. 3.30).
+//! 5. `compute_error`, `update_convergence`: `e = s - s*` (Eq. 2.17), its norm and largest
+//!    feature error; convergence.
+//! 6. `select_law`, `image_demand`: the law and its gain, the demand `-kappa e + ds*/dt`.
+//! 7. `anti_windup`: where the step is integrated from.
+//! 8. `compute_interaction_matrix`: `I` and `I^+` of the law (Eq. 3.25-3.27, Sec. 2.2.1, Eq. 3.3).
+//! 9. `compute_control_law`: the kinematics, a [`JointStep`] (Eq. 2.32, Eq. 2.31, joint space).
+//! 10. `limit_step`: speed and acceleration scaling, the position limits.
+//!
+//! A stage that ends the cycle without a command returns a `Halt` (hold, or enter a fault).
+//! Stages 4-6 and 8 are in the crate-private `law` module, stage 9 and [`damped_pinv`] in
+//! [`crate::kinematics`]; both add `impl Controller` blocks.
 
+use crate::law::{image_demand, LawDemand};
 use crate::reference::RunReference;
-use model::camera::{interaction_matrix, interaction_matrix_rho, pinv};
-use model::homography;
-use model::scenario::{ControlConfig, Interaction, Kinematics, Law};
-use model::{se3, Robot, Scenario, Twist, Vec5};
-use nalgebra::{DMatrix, DVector, Point2, Vector3};
+use model::camera::{interaction_matrix_rho, pinv};
+use model::scenario::{ControlConfig, Law};
+use model::{Robot, Scenario, Twist, Vec5};
+use nalgebra::{DMatrix, Point2};
 use serde::{Deserialize, Serialize};
+
+pub use crate::kinematics::{damped_pinv, JointStep, DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
+pub use crate::law::estimate_depths;
 
 /// Largest number of features the controller handles (the wire's `ipc_schema::MAX_FEATURES`;
 /// the daemon's wire adapter checks that they agree).
@@ -362,55 +387,6 @@ impl Default for Outputs {
 
 pub use model::scenario::Projection;
 
-/// Default damping `mu` of [`damped_pinv`] (px/rad), reached at a singularity; equal to the band,
-/// so the filter is `s / band^2` under the band (see [`damped_pinv`]). Measured with `vservo eval`
-/// over gains 30-150/s: 15 px/rad passes every tracking scenario (visibility-45 at 3.7-4.6 px);
-/// 10-12 px/rad lets visibility-45 at 100-150/s wander to 18-39 px near the stretched elbow, and
-/// 20 px/rad doubles the tracking error of the calibrated runs (0.21 px on thesis-visibility).
-pub const DAMPING_PX_PER_RAD: f64 = 15.0;
-
-/// Default band of the variable damping (px/rad), see [`damped_pinv`]: the damping acts only
-/// while the smallest singular value of `I J` is under it. Along the calibrated paths the
-/// smallest singular value is 5-15 px/rad, so the damping trims only the weakest direction there.
-pub const DAMPING_BAND_PX_PER_RAD: f64 = 15.0;
-
-/// Damped least-squares inverse `M^T (M M^T + mu^2 I)^-1 = sum_i s_i / (s_i^2 + mu^2) v_i u_i^T`
-/// (not in the thesis, which inverts `I` with Eq. 2.24's `I^+`). Under calibration error the
-/// planned `s*(t)` is not exactly what the true camera sees along any arm motion; on
-/// visibility-45 following it needs the camera beyond the arm's reach for seconds, where `I J`
-/// loses rank (stretched elbow, `q3 = 0`) and the plain pseudo-inverse of Eq. 3.29 asks for
-/// unbounded joint rates. Damped, the arm stays stretched and the error stays at the few pixels
-/// of the unreachable part.
-///
-/// With `band > 0` the damping is variable (Chiaverini): `mu^2 (1 - (s_min / band)^2)` while the
-/// smallest singular value `s_min` is under `band`, none above, so away from singularities it is
-/// the plain pseudo-inverse. With `mu = band` (the defaults) the gain of the weakest direction is
-/// `s / band^2` under the band and `1 / s` above: continuous, never above `1 / band`, and with a
-/// slope of at most `1 / band^2`. A damping larger than the band makes the gain climb steeply just
-/// under it (slope `(2 mu^2 - band^2) / band^4` at the band); measured: with `mu = 20`,
-/// `band = 6` the joint-rate demand of occlusion-spline-40 jumped as `s_min` crossed 6 px/rad,
-/// saturated the elbow's acceleration at 0.22 s and lost the target at 1.3 s.
-pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
-    let svd = m.clone().svd(true, true);
-    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return DMatrix::zeros(m.ncols(), m.nrows());
-    };
-    let smax = svd.singular_values.max();
-    let smin = svd.singular_values.min();
-    let mu = if band > 0.0 {
-        mu * (1.0 - (smin / band).powi(2)).max(0.0).sqrt()
-    } else {
-        mu
-    };
-    let mut s_inv = DMatrix::zeros(vt.nrows(), u.ncols());
-    for (i, &s) in svd.singular_values.iter().enumerate() {
-        if s > 1e-12 * smax && s > 0.0 {
-            s_inv[(i, i)] = s / (s * s + mu * mu);
-        }
-    }
-    vt.transpose() * s_inv * u.transpose()
-}
-
 /// Default share of each joint's acceleration limit that the commanded velocity may change by
 /// (not in the thesis). The plant's servo clips at the full limit; it needs headroom to follow a
 /// command that already changes at that limit. Commanding the full limit, the two clippings in
@@ -437,10 +413,6 @@ pub const WINDUP_RAD: f64 = 0.002;
 /// (a hold of 2 ms, the arm still moving) set the elbow braking and re-accelerating at its limit,
 /// and the run lost the target (measured in lockstep at gain 100/s, and once in a realtime demo).
 pub const RESUME_RAMP_S: f64 = 0.5;
-
-/// Elbow angle (rad) under which strong control steps in joint space rather than through IK
-/// (see `Controller::strong`).
-const ELBOW_MARGIN_RAD: f64 = 0.05;
 
 /// The controller's parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -572,9 +544,9 @@ pub struct Controller {
     pub robot: Robot,
     pub reference: RunReference,
     /// `I(s*, Z*^, C^)` at the desired image (Eq. 3.25 with `Psi = rho*`).
-    l_desired: DMatrix<f64>,
+    pub(crate) l_desired: DMatrix<f64>,
     /// Its pseudo-inverse.
-    l_desired_pinv: DMatrix<f64>,
+    pub(crate) l_desired_pinv: DMatrix<f64>,
 }
 
 fn v5(a: &[f64; 5]) -> Vec5 {
@@ -664,7 +636,11 @@ impl Controller {
     }
 
     /// Checks the inputs; `Ok((q_meas, frame))` or the fault they show.
-    fn check_inputs(&self, inp: &Inputs, st: &mut State) -> Result<(Vec5, FeatureFrame), Fault> {
+    fn check_inputs<'a>(
+        &self,
+        inp: &'a Inputs,
+        st: &mut State,
+    ) -> Result<(Vec5, &'a FeatureFrame), Fault> {
         let j = inp.joints.ok_or(Fault::NoJointState)?;
         if j.q.iter().any(|v| !v.is_finite()) || !j.time_s.is_finite() {
             st.nan_inputs += 1;
@@ -674,7 +650,7 @@ impl Controller {
             return Err(Fault::StaleJointState);
         }
         let q = v5(&j.q);
-        let Some(f) = inp.features else {
+        let Some(f) = inp.features.as_ref() else {
             st.lost_features += 1;
             return Err(Fault::LostFeatures);
         };
@@ -745,17 +721,73 @@ impl Controller {
         self.hold(st, q_meas, out);
     }
 
-    /// One control cycle. Pure: the result depends only on `inp`, `st` and `self`.
+    /// One control cycle. Pure: the result depends only on `inp`, `st` and `self`. The stages
+    /// are listed in the module docs.
     pub fn update(&self, inp: &Inputs, st: &mut State) -> Outputs {
-        let cfg = &self.cfg;
-        let n = self.reference.n;
+        let n2 = 2 * self.reference.n;
         let mut out = Outputs {
-            n,
+            n: self.reference.n,
             ..Outputs::default()
         };
         st.cycles += 1;
+        let (dt_meas, dt) = self.advance_clock(inp, st, &mut out);
 
-        // Time: measured dt, capped so a stall never bursts.
+        // Supervision: start and stop, latched faults, the inputs, hold and resume.
+        if let Err(h) = self.supervise(inp, st, dt_meas) {
+            return self.halt(h, st, out);
+        }
+        let m = match self.admit_inputs(inp, st) {
+            Ok(m) => m,
+            Err(h) => return self.halt(h, st, out),
+        };
+
+        // The reference at the features' capture time (Eq. 3.30) and the error (Eq. 2.17).
+        out.feature_age_s = (inp.now_s - m.frame.capture_s).max(0.0);
+        let tracking = self.advance_reference_clock(st, dt, m.resumed);
+        let rho = self.reference_at(st, tracking, m.resumed, &m.q_meas, &mut out);
+        let max_err = self.compute_error(m.frame, &mut out);
+        out.converged_now = self.update_convergence(st, max_err);
+
+        // The law (Eq. 3.29, Eq. 2.24 or terminal): the image-space demand and its interaction.
+        let (law, gain) = self.select_law(tracking);
+        out.law = law;
+        let sdot = image_demand(&out.e[..n2], &out.s_star_dot[..n2], gain);
+        let q0 = self.anti_windup(&m.q_meas, st);
+        let s_star = &out.s_star[..n2];
+        let interaction =
+            self.compute_interaction_matrix(law, s_star, &rho, m.frame, st, &mut out.limited);
+        let demand = LawDemand {
+            law,
+            sdot,
+            interaction,
+        };
+
+        // The kinematics (Eq. 2.32, Eq. 2.31 or joint space), then the limits.
+        let step = self.compute_control_law(&demand, &q0, &st.qdot_cmd, dt, &mut out.limited);
+        let step = match step {
+            Ok(step) => step,
+            Err(f) => return self.halt(Halt::Fault(f, Some(m.q_meas)), st, out),
+        };
+        out.twist = a6(&step.twist);
+        out.twist_unrealised = a6(&step.twist_unrealised);
+        // Limits: speed and acceleration by uniform scaling, position by fault.
+        if let Err(f) = self.limit_step(&q0, &step.q, st, dt, &mut out) {
+            return self.halt(Halt::Fault(f, Some(m.q_meas)), st, out);
+        }
+        out.command = Command {
+            mode: CmdMode::Track,
+            q: a5(&st.q_cmd),
+            qdot: a5(&st.qdot_cmd),
+        };
+        self.finish(st, &mut out);
+        out
+    }
+
+    /// The clock: the measured time since the previous cycle (the nominal period on the first)
+    /// and the integrated `dt`, capped at `max_dt_s` so a stall never bursts
+    /// ([`limited::DT_CAPPED`]). Returns `(dt_meas, dt)` (s).
+    fn advance_clock(&self, inp: &Inputs, st: &mut State, out: &mut Outputs) -> (f64, f64) {
+        let cfg = &self.cfg;
         let dt_meas = match st.last_now_s {
             Some(t) => (inp.now_s - t).max(0.0),
             None => cfg.period_s(),
@@ -767,316 +799,112 @@ impl Controller {
         }
         out.dt_meas_s = dt_meas;
         out.dt_s = dt;
-        let q_meas_opt = inp
-            .joints
-            .filter(|j| j.q.iter().all(|v| v.is_finite()))
-            .map(|j| v5(&j.q));
+        (dt_meas, dt)
+    }
 
-        let finish = |st: &State, mut out: Outputs| {
-            out.mode = st.mode;
-            out.fault = st.fault;
-            out.t_run_s = st.t_run_s;
-            out.t_ref_s = st.t_ref_s;
-            out
-        };
-
+    /// The run's supervision before the inputs are read: a run not started or stopped holds;
+    /// else the run clock advances by `dt_meas`, and a collision or the time-out latches a fault.
+    fn supervise(&self, inp: &Inputs, st: &mut State, dt_meas: f64) -> Result<(), Halt> {
         if matches!(st.mode, Mode::Ready | Mode::Stopped) {
-            self.hold(st, None, &mut out);
-            return finish(st, out);
+            return Err(Halt::Hold);
         }
         st.t_run_s += dt_meas;
 
         if inp.plant.collision {
-            self.enter_fault(st, Fault::Collision, q_meas_opt, &mut out);
-            return finish(st, out);
+            return Err(Halt::Fault(Fault::Collision, measured_joints(inp)));
         }
 
         // The time-out also ends a recoverable fault that never clears (a target lost for good).
-        let timed_out = st.t_run_s > cfg.control.max_duration_s;
+        let timed_out = st.t_run_s > self.cfg.control.max_duration_s;
         if timed_out && st.mode != Mode::Converged && st.fault != Some(Fault::Timeout) {
-            self.enter_fault(st, Fault::Timeout, q_meas_opt, &mut out);
-            return finish(st, out);
+            return Err(Halt::Fault(Fault::Timeout, measured_joints(inp)));
         }
+        Ok(())
+    }
 
+    /// Checks the inputs ([`Controller::check_inputs`]). In a fault, holds until they are valid
+    /// and the fault may be left (recoverable and `recover` set, or a clear requested), then
+    /// resumes ([`Controller::resume`]); a recoverable fault follows what the inputs show. Out
+    /// of a fault, invalid inputs enter one.
+    fn admit_inputs<'a>(&self, inp: &'a Inputs, st: &mut State) -> Result<Measured<'a>, Halt> {
         let checked = self.check_inputs(inp, st);
         let mut resumed = false;
         if st.mode == Mode::Fault {
             let f = st.fault.unwrap_or(Fault::Internal);
-            let may_resume = (f.recoverable() && cfg.control.recover) || st.clear_requested;
+            let may_resume = (f.recoverable() && self.cfg.control.recover) || st.clear_requested;
             match &checked {
                 Ok(_) if may_resume => {
-                    st.mode = st.resume_mode;
-                    st.fault = None;
-                    st.clear_requested = false;
-                    // Restart the integration from where the arm is and how it moves (a short
-                    // hold leaves it moving); the reference clock restarts below.
-                    if let Some(q) = q_meas_opt {
-                        st.q_cmd = q;
-                    }
-                    let r = &self.robot.max_velocity;
-                    st.qdot_cmd = inp
-                        .joints
-                        .map(|j| v5(&j.qdot))
-                        .filter(|v| v.iter().all(|x| x.is_finite()))
-                        .map_or_else(Vec5::zeros, |v| {
-                            Vec5::from_fn(|i, _| v[i].clamp(-r[i], r[i]))
-                        });
+                    self.resume(inp, st);
                     resumed = true;
                 }
-                Ok(_) => {
-                    self.hold(st, None, &mut out);
-                    return finish(st, out);
-                }
+                Ok(_) => return Err(Halt::Hold),
                 Err(e) => {
                     if f.recoverable() {
                         st.fault = Some(*e);
                     }
-                    self.hold(st, None, &mut out);
-                    return finish(st, out);
+                    return Err(Halt::Hold);
                 }
             }
         }
-        let (q_meas, frame) = match checked {
-            Ok(x) => x,
-            Err(f) => {
-                self.enter_fault(st, f, q_meas_opt, &mut out);
-                return finish(st, out);
-            }
-        };
-
-        // Reference.
-        let age = (inp.now_s - frame.capture_s).max(0.0);
-        out.feature_age_s = age;
-        let rate = st.ref_rate;
-        if st.mode == Mode::Tracking && !resumed {
-            st.ref_rate = (st.ref_rate + dt / RESUME_RAMP_S).min(1.0);
-            // the integrated (capped) dt: a stalled daemon delays the path instead of leaving
-            // the arm behind it
-            st.t_ref_s += dt * 0.5 * (rate + st.ref_rate);
+        match checked {
+            Ok((q_meas, frame)) => Ok(Measured {
+                q_meas,
+                frame,
+                resumed,
+            }),
+            Err(f) => Err(Halt::Fault(f, measured_joints(inp))),
         }
-        let mut rho = [0.0; MAX_FEATURES];
-        let tracking = st.mode == Mode::Tracking && st.t_ref_s < self.reference.duration_s;
-        if st.mode == Mode::Tracking && !tracking {
-            st.mode = Mode::Regulating;
-        }
-        if tracking {
-            let sp = self
-                .reference
-                .spline
-                .as_ref()
-                .expect("tracking has a spline");
-            let mut val = [0.0; 3 * MAX_FEATURES];
-            let mut dval = [0.0; 3 * MAX_FEATURES];
-            // s*, Psi at the capture time; ds*/dt now (Eq. 3.30).
-            sp.eval_into_cached(
-                (st.t_ref_s - age * st.ref_rate).max(0.0),
-                &mut st.cursor,
-                &mut val[..3 * n],
-                &mut [],
-            );
-            let mut c2 = st.cursor;
-            sp.eval_into_cached(st.t_ref_s, &mut c2, &mut [], &mut dval[..3 * n]);
-            out.s_star[..2 * n].copy_from_slice(&val[..2 * n]);
-            if resumed {
-                st.ref_rate =
-                    self.resume_rate(&q_meas, &st.qdot_cmd, &val[..3 * n], &dval[..2 * n]);
-            }
-            // d s*(t_ref(t)) / dt = ds*/dt_ref * rate (the reference clock's rate after a resume)
-            for (o, d) in out.s_star_dot[..2 * n].iter_mut().zip(&dval[..2 * n]) {
-                *o = d * st.ref_rate;
-            }
-            rho[..n].copy_from_slice(&val[2 * n..3 * n]);
-        } else {
-            for j in 0..n {
-                out.s_star[2 * j] = self.reference.s_desired_px[j][0];
-                out.s_star[2 * j + 1] = self.reference.s_desired_px[j][1];
-            }
-            rho[..n].copy_from_slice(&self.reference.rho_desired);
-        }
-
-        // Error (Eq. 2.17).
-        let mut max_err: f64 = 0.0;
-        let mut norm2 = 0.0;
-        for j in 0..n {
-            let du = frame.px[j][0] - out.s_star[2 * j];
-            let dv = frame.px[j][1] - out.s_star[2 * j + 1];
-            out.e[2 * j] = du;
-            out.e[2 * j + 1] = dv;
-            max_err = max_err.max((du * du + dv * dv).sqrt());
-            norm2 += du * du + dv * dv;
-        }
-        out.error_norm_px = norm2.sqrt();
-        out.max_error_px = max_err;
-        st.max_error_px = st.max_error_px.max(max_err);
-
-        if matches!(st.mode, Mode::Regulating) && max_err < cfg.control.converge_px {
-            st.mode = Mode::Converged;
-            st.converged_at_s = Some(st.t_run_s);
-            out.converged_now = true;
-        }
-
-        let e = DVector::from_column_slice(&out.e[..2 * n]);
-        let sdot = DVector::from_column_slice(&out.s_star_dot[..2 * n]);
-        let terminal = !tracking
-            && cfg.control.law == Law::Tracking
-            && cfg.control.terminal_regulation
-            && !self.reference.regulation_only();
-        let (law, gain) = if tracking {
-            (LawUsed::Tracking, cfg.control.gain)
-        } else if terminal {
-            (LawUsed::Terminal, cfg.control.terminal_gain)
-        } else if cfg.control.law == Law::Classical || self.reference.regulation_only() {
-            (LawUsed::Classical, cfg.control.gain)
-        } else {
-            // Tracking law past the end without terminal regulation: Eq. 3.29 with constant s*.
-            (LawUsed::Tracking, cfg.control.gain)
-        };
-        out.law = law;
-        // Image-space velocity demand (px/s): -kappa e + ds*/dt.
-        let demand = &sdot - &e * gain;
-
-        // Anti-windup (not in the thesis): integrate from the command, but never more than
-        // `windup_rad` from the measured joints, so a plant that could not follow (its own
-        // limits, a stalled daemon) is not left behind an ever further setpoint.
-        let w = cfg.windup_rad;
-        let q0 = Vec5::from_fn(|i, _| q_meas[i] + (st.q_cmd[i] - q_meas[i]).clamp(-w, w));
-        st.q_cmd = q0;
-        let step = match (law, cfg.control.kinematics) {
-            (LawUsed::Terminal, _) => self.joint_space(
-                &q0,
-                &self.l_desired,
-                &demand,
-                dt,
-                cfg.terminal_damping_px_per_rad,
-            ),
-            (_, kin) => {
-                // The interaction matrix and its pseudo-inverse.
-                let (l_mat, l_pinv) = match law {
-                    LawUsed::Tracking => {
-                        let l = self.interaction_at(&out.s_star[..2 * n], &rho[..n]);
-                        let lp = pinv(&l, cfg.pinv_threshold);
-                        (l, lp)
-                    }
-                    _ => match cfg.control.interaction {
-                        Interaction::Desired => {
-                            (self.l_desired.clone(), self.l_desired_pinv.clone())
-                        }
-                        Interaction::Current | Interaction::Mean => {
-                            let (l, ok) = self.current_interaction(&frame, st);
-                            if !ok {
-                                out.limited |= limited::DEPTH_FALLBACK;
-                            }
-                            let lp = pinv(&l, cfg.pinv_threshold);
-                            if cfg.control.interaction == Interaction::Current {
-                                (l, lp)
-                            } else {
-                                // Sec. 2.2.1: the mean of the two pseudo-inverses.
-                                let lm = (&l + &self.l_desired) * 0.5;
-                                (lm, (&lp + &self.l_desired_pinv) * 0.5)
-                            }
-                        }
-                    },
-                };
-                match kin {
-                    Kinematics::JointSpace => {
-                        let mu = if law == LawUsed::Tracking {
-                            cfg.damping_px_per_rad
-                        } else {
-                            0.0
-                        };
-                        self.joint_space(&q0, &l_mat, &demand, dt, mu)
-                    }
-                    Kinematics::Strong | Kinematics::ResolvedRate => {
-                        // Eq. 3.29 / 2.24: r_dot = I^+ (-kappa e + ds*/dt).
-                        let tw = &l_pinv * &demand;
-                        let wanted = Twist::from_column_slice(tw.as_slice());
-                        if kin == Kinematics::Strong {
-                            let j = self.robot.jacobian_camera(&q0);
-                            let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
-                            // The joint rates of the twist (first order): exact for the image
-                            // projection, J^+ of the twist for the literal one.
-                            let qd = match cfg.strong_projection {
-                                Projection::Euclidean => {
-                                    pinv(&jd, cfg.pinv_threshold)
-                                        * DVector::from_column_slice(wanted.as_slice())
-                                }
-                                // The realisable twist that best makes the demanded image
-                                // motion: J (I J)^+ (-kappa e + ds*/dt).
-                                // Eq. 3.29 with a damped (I J)^+: the planned s*(t) under a
-                                // calibration error may need the camera beyond reach (the
-                                // stretched elbow), see `damped_pinv`. Classical IBVS (Eq. 2.24)
-                                // keeps the thesis's plain pseudo-inverse.
-                                Projection::Image if law == LawUsed::Tracking => {
-                                    damped_pinv(
-                                        &(&l_mat * &jd),
-                                        cfg.damping_px_per_rad,
-                                        cfg.damping_band_px_per_rad,
-                                    ) * &demand
-                                }
-                                Projection::Image => {
-                                    pinv(&(&l_mat * &jd), cfg.pinv_threshold) * &demand
-                                }
-                            };
-                            let qd = Vec5::from_column_slice(qd.as_slice());
-                            let mut twist = match cfg.strong_projection {
-                                Projection::Euclidean => wanted,
-                                Projection::Image => j * qd,
-                            };
-                            // Scale the twist to the speed limits before integrating, so IK
-                            // never has to jump (the step is limited again after IK).
-                            let sv = (0..5)
-                                .map(|i| qd[i].abs() / self.robot.max_velocity[i])
-                                .fold(0.0, f64::max);
-                            if sv > 1.0 {
-                                twist /= sv;
-                                out.limited |= limited::VELOCITY;
-                            }
-                            let qd_step = qd / sv.max(1.0); // the joint rates of `twist`
-                            let first_order =
-                                (cfg.strong_projection == Projection::Image).then_some(qd_step);
-                            self.strong(&q0, &st.qdot_cmd, &twist, dt, first_order).map(
-                                |(q, _, _)| {
-                                    let realised = if dt > 0.0 {
-                                        se3::log_body(&self.robot.fk(&q0), &self.robot.fk(&q)) / dt
-                                    } else {
-                                        Twist::zeros()
-                                    };
-                                    (q, twist, wanted - realised)
-                                },
-                            )
-                        } else {
-                            self.resolved_rate(&q0, &wanted, dt)
-                        }
-                    }
-                }
-            }
-        };
-        let (q_new, twist, unreal) = match step {
-            Ok(x) => x,
-            Err(f) => {
-                self.enter_fault(st, f, Some(q_meas), &mut out);
-                return finish(st, out);
-            }
-        };
-        out.twist = a6(&twist);
-        out.twist_unrealised = a6(&unreal);
-
-        // Limits: speed and acceleration by uniform scaling, position by fault.
-        match self.limit_step(&q0, &q_new, st, dt, &mut out) {
-            Ok(()) => {}
-            Err(f) => {
-                self.enter_fault(st, f, Some(q_meas), &mut out);
-                return finish(st, out);
-            }
-        }
-        out.command = Command {
-            mode: CmdMode::Track,
-            q: a5(&st.q_cmd),
-            qdot: a5(&st.qdot_cmd),
-        };
-        finish(st, out)
     }
 
+    /// Leaves a fault for the mode it interrupted.
+    fn resume(&self, inp: &Inputs, st: &mut State) {
+        st.mode = st.resume_mode;
+        st.fault = None;
+        st.clear_requested = false;
+        // Restart the integration from where the arm is and how it moves (a short
+        // hold leaves it moving); the reference clock restarts in `reference_at`.
+        if let Some(q) = measured_joints(inp) {
+            st.q_cmd = q;
+        }
+        let r = &self.robot.max_velocity;
+        st.qdot_cmd = inp
+            .joints
+            .map(|j| v5(&j.qdot))
+            .filter(|v| v.iter().all(|x| x.is_finite()))
+            .map_or_else(Vec5::zeros, |v| {
+                Vec5::from_fn(|i, _| v[i].clamp(-r[i], r[i]))
+            });
+    }
+
+    /// Ends a cycle without a command: holds, or enters the fault (holding at the measured
+    /// joints when they are known).
+    fn halt(&self, h: Halt, st: &mut State, mut out: Outputs) -> Outputs {
+        match h {
+            Halt::Hold => self.hold(st, None, &mut out),
+            Halt::Fault(f, q_meas) => self.enter_fault(st, f, q_meas, &mut out),
+        }
+        self.finish(st, &mut out);
+        out
+    }
+
+    /// The run's state in the outputs.
+    fn finish(&self, st: &State, out: &mut Outputs) {
+        out.mode = st.mode;
+        out.fault = st.fault;
+        out.t_run_s = st.t_run_s;
+        out.t_ref_s = st.t_ref_s;
+    }
+
+    /// Anti-windup (not in the thesis): integrate from the command, but never more than
+    /// `windup_rad` from the measured joints, so a plant that could not follow (its own
+    /// limits, a stalled daemon) is not left behind an ever further setpoint. Returns the
+    /// integration start `q0`, also stored as `q_cmd`.
+    fn anti_windup(&self, q_meas: &Vec5, st: &mut State) -> Vec5 {
+        let w = self.cfg.windup_rad;
+        let q0 = Vec5::from_fn(|i, _| q_meas[i] + (st.q_cmd[i] - q_meas[i]).clamp(-w, w));
+        st.q_cmd = q0;
+        q0
+    }
     /// Applies the speed and acceleration limits to the step `q0 -> q_new` and stores the result
     /// in `st` (`q_cmd`, `qdot_cmd`).
     fn limit_step(
@@ -1127,200 +955,31 @@ impl Controller {
         st.qdot_cmd = qdot;
         Ok(())
     }
-
-    /// Strong kinematic control (Eq. 2.32): integrate on SE(3) from `FK(q0)`, then IK.
-    fn strong(
-        &self,
-        q0: &Vec5,
-        qdot0: &Vec5,
-        twist: &Twist,
-        dt: f64,
-        qd: Option<Vec5>,
-    ) -> Result<(Vec5, Twist, Twist), Fault> {
-        let t0 = self.robot.fk(q0);
-        let tb = se3::twist_camera_to_base(&t0, twist); // Eq. 2.25, corrected
-        let target = se3::integrate_spatial(&t0, &tb, dt);
-        // The branch: the nearest IK answer to the predicted position on the elbow branch of q0.
-        // A switch of elbow branch is only possible through the stretched-elbow singularity,
-        // where both branches meet and the nearest answer flips back and forth with every
-        // perturbation; staying on the branch keeps the command continuous (the arm stays
-        // stretched and the rest is reported as unrealised). Both branches give the same camera
-        // poses, so the image task is unaffected.
-        let seed = q0 + qdot0 * dt;
-        let elbow = |q: &Vec5| self.robot.dh[2].theta(q[2]);
-        let e0 = elbow(q0);
-        let sols = self
-            .robot
-            .ik_all(&target, Some(self.robot.dh[0].theta(q0[0])))
-            .map_err(|_| Fault::IkFailure)?;
-        let ik = sols
-            .iter()
-            .filter(|s| e0.abs() < 1e-9 || elbow(&s.q) * e0 >= 0.0)
-            .min_by(|a, b| {
-                (a.q - seed)
-                    .norm_squared()
-                    .total_cmp(&(b.q - seed).norm_squared())
-            })
-            .ok_or(Fault::IkFailure)?;
-        let mut ik_q = ik.q;
-        // At the reach boundary the SE(3) step of a twist tangent to it lands just outside, and IK
-        // clamps the elbow to exactly stretched, a saddle where the image no longer depends on
-        // the elbow to first order and no law can fold it back. Near it (|theta3| < 0.05 rad and
-        // closing), take the first-order joint step of the realisable twist instead (Eq. 2.31),
-        // which the damped inverse only lets approach the singularity asymptotically.
-        if let Some(qd) = qd {
-            let e1 = elbow(&ik_q);
-            let q1 = q0 + qd * dt;
-            if e1.abs() < ELBOW_MARGIN_RAD && e1.abs() < e0.abs() && self.robot.within_limits(&q1) {
-                ik_q = q1;
-            }
-        }
-        let jump = (ik_q - q0).amax();
-        if jump.is_nan() || jump > self.cfg.ik_jump_rad {
-            // The nearest branch left the limits; IK jumped to another one.
-            return Err(Fault::IkFailure);
-        }
-        let realised = if dt > 0.0 {
-            se3::log_body(&t0, &self.robot.fk(&ik_q)) / dt
-        } else {
-            Twist::zeros()
-        };
-        Ok((ik_q, *twist, twist - realised))
-    }
-
-    /// Resolved-rate control (Eq. 2.31): `qdot = J^+ r_dot`.
-    fn resolved_rate(
-        &self,
-        q0: &Vec5,
-        twist: &Twist,
-        dt: f64,
-    ) -> Result<(Vec5, Twist, Twist), Fault> {
-        let j = self.robot.jacobian_camera(q0);
-        let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
-        let jp = pinv(&jd, self.cfg.pinv_threshold);
-        let qd = &jp * DVector::from_column_slice(twist.as_slice());
-        let qdot = Vec5::from_column_slice(qd.as_slice());
-        let realised = j * qdot;
-        Ok((q0 + qdot * dt, *twist, twist - realised))
-    }
-
-    /// `I(s*, Psi, C^, d*^)` of Eq. 3.25-3.27 at the planned features `s_star` (`[u1, v1, ..]`,
-    /// px) with the depth ratios `rho`.
-    fn interaction_at(&self, s_star: &[f64], rho: &[f64]) -> DMatrix<f64> {
-        let px: Vec<Point2<f64>> = s_star
-            .chunks_exact(2)
-            .map(|p| Point2::new(p[0], p[1]))
-            .collect();
-        interaction_matrix_rho(
-            &self.reference.intrinsics,
-            &px,
-            rho,
-            self.reference.d_star_m,
-        )
-    }
-
-    /// The rate at which the reference clock restarts after a fault (not in the thesis): the
-    /// share of the planned image velocity `ds*/dt_ref` that the arm's measured motion makes,
-    /// `<I J qdot, ds*/dt_ref> / |ds*/dt_ref|^2` in [0, 1], with `I` of Eq. 3.25 at `s*`, `Psi`
-    /// (`star` = `[s*, Psi]`). An arm held to rest restarts the reference from rest; after a hold
-    /// of a few ms, still moving, it goes on at nearly full rate. The rate then ramps to 1 over
-    /// [`RESUME_RAMP_S`].
-    fn resume_rate(&self, q: &Vec5, qdot: &Vec5, star: &[f64], sdot_ref: &[f64]) -> f64 {
-        let n = self.reference.n;
-        let norm2: f64 = sdot_ref.iter().map(|v| v * v).sum();
-        if norm2 < 1e-12 {
-            return 1.0; // the reference is at rest here
-        }
-        let l = self.interaction_at(&star[..2 * n], &star[2 * n..3 * n]);
-        let j = self.robot.jacobian_camera(q);
-        let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
-        let sdot_arm = l * jd * DVector::from_column_slice(qdot.as_slice());
-        let dot: f64 = sdot_arm.iter().zip(sdot_ref).map(|(a, b)| a * b).sum();
-        (dot / norm2).clamp(0.0, 1.0)
-    }
-
-    /// Joint-space IBVS: `qdot = (I J)^+ demand`.
-    fn joint_space(
-        &self,
-        q0: &Vec5,
-        l: &DMatrix<f64>,
-        demand: &DVector<f64>,
-        dt: f64,
-        mu: f64,
-    ) -> Result<(Vec5, Twist, Twist), Fault> {
-        let j = self.robot.jacobian_camera(q0);
-        let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
-        let lj = l * &jd;
-        let qd = if mu > 0.0 {
-            damped_pinv(&lj, mu, self.cfg.damping_band_px_per_rad)
-        } else {
-            pinv(&lj, self.cfg.pinv_threshold)
-        } * demand;
-        let qdot = Vec5::from_column_slice(qd.as_slice());
-        let twist = j * qdot;
-        let wanted = pinv(l, self.cfg.pinv_threshold) * demand;
-        let wanted = Twist::from_column_slice(wanted.as_slice());
-        Ok((q0 + qdot * dt, twist, wanted - twist))
-    }
-
-    /// `I(s, Z^, C^)` at the measured features with the depths estimated from the homography
-    /// between the desired and the current image (Eq. 3.3). `false` when the estimate failed and
-    /// the last good depths were used.
-    fn current_interaction(&self, f: &FeatureFrame, st: &mut State) -> (DMatrix<f64>, bool) {
-        let n = self.reference.n;
-        let k = &self.reference.intrinsics;
-        let cur: Vec<Point2<f64>> = (0..n)
-            .map(|j| Point2::new(f.px[j][0], f.px[j][1]))
-            .collect();
-        let ok = match estimate_depths(
-            k,
-            &self.reference.s_desired_px,
-            &cur,
-            self.reference.d_star_m,
-            &self.reference.normal_desired,
-        ) {
-            Some(z) => {
-                st.depths = z;
-                true
-            }
-            None => false,
-        };
-        (interaction_matrix(k, &cur, &st.depths), ok)
-    }
 }
 
-/// Depths (m) of the current features, from the homography between the desired image `s*`
-/// and the current image `s` (both px) with the estimated intrinsics and d* (Sec. 3.2, Eq. 3.3):
-/// `G = estimate(s*, s)`, `H = C^-1 G C`, the decomposition candidates that keep every point in
-/// front of both cameras, the one whose normal is nearest `normal_desired`, and the scaled
-/// reconstruction in the current frame. `None` when any step fails or a depth is not positive.
-pub fn estimate_depths(
-    k: &model::Intrinsics,
-    s_desired_px: &[[f64; 2]],
-    current_px: &[Point2<f64>],
-    d_star_m: f64,
-    normal_desired: &Vector3<f64>,
-) -> Option<Vec<f64>> {
-    let star: Vec<Point2<f64>> = s_desired_px
-        .iter()
-        .map(|p| Point2::new(p[0], p[1]))
-        .collect();
-    let g = homography::estimate(&star, current_px).ok()?;
-    let h = homography::euclidean(&g, k);
-    let cands = homography::decompose(&h);
-    let hom = |p: &Point2<f64>| {
-        let m = k.normalize(p);
-        Vector3::new(m.x, m.y, 1.0)
-    };
-    let m_star: Vec<Vector3<f64>> = star.iter().map(hom).collect();
-    let m_cur: Vec<Vector3<f64>> = current_px.iter().map(hom).collect();
-    let vis = homography::visible_candidates(&cands, &m_star, &m_cur);
-    let best = homography::closest_normal(&vis, normal_desired)?;
-    let rec = homography::Reconstruction::new(&best, d_star_m, k, current_px).ok()?;
-    let z: Vec<f64> = rec.points_initial().iter().map(|p| p.z).collect();
-    if z.iter().all(|z| z.is_finite() && *z > 0.0) {
-        Some(z)
-    } else {
-        None
-    }
+/// Why a cycle ends without a command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Halt {
+    /// Hold the command (not started, stopped, or waiting in a fault).
+    Hold,
+    /// Enter (or stay in) the fault, holding at the measured joints when they are known.
+    Fault(Fault, Option<Vec5>),
+}
+
+/// The inputs a cycle runs on, once admitted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Measured<'a> {
+    /// Measured joints (rad).
+    q_meas: Vec5,
+    /// The camera frame.
+    frame: &'a FeatureFrame,
+    /// The cycle resumes from a fault.
+    resumed: bool,
+}
+
+/// The measured joints, when the reading is finite.
+fn measured_joints(inp: &Inputs) -> Option<Vec5> {
+    inp.joints
+        .filter(|j| j.q.iter().all(|v| v.is_finite()))
+        .map(|j| v5(&j.q))
 }

@@ -12,6 +12,8 @@
 //! daemon's `wire` module adapts the messages to these types, and `runlog` records them.
 
 pub mod controller;
+pub mod kinematics;
+mod law;
 pub mod reference;
 
 pub use controller::{

@@ -96,7 +96,10 @@ fn a_large_step_differs_by_the_plants_braking_curve() {
     // the ideal plant is a saturated PD: it overshoots the step by far more than the plant, whose
     // braking curve lands within about 0.1 % of it
     assert!(over_b < 0.3 * 2e-3, "plant overshoot {over_b} rad");
-    assert!(over_a > 10.0 * over_b.max(1e-6), "ideal {over_a}, plant {over_b}");
+    assert!(
+        over_a > 10.0 * over_b.max(1e-6),
+        "ideal {over_a}, plant {over_b}"
+    );
 }
 
 #[test]
@@ -131,7 +134,15 @@ fn a_hold_ends_where_the_plant_brakes_but_where_the_ideal_plant_was() {
     // the plant stops at its braking point q + v |v| / (2 * 0.8 a_max)
     let amax = sc.robot.max_acceleration[0];
     let brake = v * v / (2.0 * 0.8 * amax);
-    assert!((qb[0] - (at_hold_a + brake)).abs() < 0.01, "plant held at {}", qb[0]);
+    assert!(
+        (qb[0] - (at_hold_a + brake)).abs() < 0.01,
+        "plant held at {}",
+        qb[0]
+    );
     // the ideal plant returns to where the hold began
-    assert!((a.q_true()[0] - at_hold_a).abs() < 1e-3, "ideal held at {}", a.q_true()[0]);
+    assert!(
+        (a.q_true()[0] - at_hold_a).abs() < 1e-3,
+        "ideal held at {}",
+        a.q_true()[0]
+    );
 }

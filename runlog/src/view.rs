@@ -25,7 +25,7 @@ impl<'de> Deserialize<'de> for Letters {
                 f.write_str("a string of feature-state letters")
             }
             fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Letters, E> {
-                Ok(Letters::from_str(s))
+                Ok(Letters::of(s))
             }
         }
         d.deserialize_str(V)
@@ -34,7 +34,7 @@ impl<'de> Deserialize<'de> for Letters {
 
 impl Letters {
     /// The letters of `s` (the first [`MAX_N`]).
-    pub fn from_str(s: &str) -> Letters {
+    pub fn of(s: &str) -> Letters {
         let mut l = Letters::default();
         for (i, b) in s.bytes().take(MAX_N).enumerate() {
             l.c[i] = b;
@@ -107,7 +107,7 @@ impl From<&CycleRecord> for CycleView {
             mode: r.mode,
             fault: r.fault,
             law: r.law,
-            fs: Letters::from_str(&r.fs),
+            fs: Letters::of(&r.fs),
             s_px,
             err_max_px: r.err_max_px,
             twist_unrealised: r.twist_unrealised,
