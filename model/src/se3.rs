@@ -104,22 +104,63 @@ pub fn twist_camera_to_base(b_t_c: &Isometry3<f64>, twist_c: &Twist) -> Twist {
     out
 }
 
-/// The exponential of a twist `[v; w]`: the rigid motion it produces in unit time.
+/// Below this rotation angle (rad) the `[w]x^2` coefficients of [`exp_twist`] and [`log_body`]
+/// are taken from their Taylor series: the closed forms subtract two nearly equal numbers and
+/// keep only about `eps / theta^2` relative accuracy, while three terms of the series are exact
+/// to `theta^6 / 362880 < 3e-30` here.
+const SERIES_BELOW: f64 = 1e-4;
+
+/// `(1 - cos theta) / theta^2`, computed as `(sin(theta/2) / (theta/2))^2 / 2`: no cancellation
+/// at any angle (the direct form loses `eps / theta^2` relative, all of it just above 1e-8 rad).
+fn one_minus_cos_over_sq(theta: f64) -> f64 {
+    if theta == 0.0 {
+        return 0.5;
+    }
+    let half = 0.5 * theta;
+    let sinc = half.sin() / half;
+    0.5 * sinc * sinc
+}
+
+/// `(theta - sin theta) / theta^3`: Taylor series `1/6 - theta^2/120 + theta^4/5040` below
+/// [`SERIES_BELOW`], the closed form above (its relative error `~6 eps / theta^2 < 2e-7` there
+/// is multiplied by `|[w]x^2| = theta^2`, so it costs at most ~`eps |v|` in the translation).
+fn theta_minus_sin_over_cube(theta: f64) -> f64 {
+    if theta < SERIES_BELOW {
+        let t2 = theta * theta;
+        1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 / 5040.0)
+    } else {
+        (theta - theta.sin()) / (theta * theta * theta)
+    }
+}
+
+/// `(1 - (theta/2) cot(theta/2)) / theta^2`, the `[w]x^2` coefficient of `V^-1` in [`log_body`].
+/// It cancels like `(theta - sin theta)/theta^3`: Taylor series below [`SERIES_BELOW`]
+/// (`1 - x cot x = x^2/3 + x^4/45 + 2 x^6/945 + ...`, `x = theta/2`), closed form above.
+fn one_minus_half_cot_half_over_sq(theta: f64) -> f64 {
+    if theta < SERIES_BELOW {
+        let t2 = theta * theta;
+        1.0 / 12.0 + t2 * (1.0 / 720.0 + t2 / 30240.0)
+    } else {
+        let half = 0.5 * theta;
+        (1.0 - half * half.cos() / half.sin()) / (theta * theta)
+    }
+}
+
+/// The exponential of a twist `[v; w]` (linear first): the rigid motion it produces in unit time,
+/// `R = exp([w]x)` and `t = V v` with
+/// `V = I + (1 - cos theta)/theta^2 [w]x + (theta - sin theta)/theta^3 [w]x^2`, `theta = |w|`.
+/// Forms: `(sin(theta/2)/(theta/2))^2 / 2` for the `[w]x` coefficient, a Taylor series below
+/// 1e-4 rad for the `[w]x^2` one, as the textbook forms cancel at small angles (thesis silent).
+/// Every entry of `R` and `t` is then within 1e-15 of the exact exponential for `|v| <= 1`,
+/// `theta <= pi` (`tests/se3_precision.rs`).
 pub fn exp_twist(xi: &Twist) -> Isometry3<f64> {
     let v = xi.fixed_rows::<3>(0).into_owned();
     let w = xi.fixed_rows::<3>(3).into_owned();
     let theta = w.norm();
     let rot = UnitQuaternion::from_scaled_axis(w);
     let wx = skew(&w);
-    // V = I + (1 - cos)/theta^2 [w]x + (theta - sin)/theta^3 [w]x^2
-    let (a, b) = if theta < 1e-8 {
-        (0.5, 1.0 / 6.0)
-    } else {
-        (
-            (1.0 - theta.cos()) / (theta * theta),
-            (theta - theta.sin()) / (theta * theta * theta),
-        )
-    };
+    let a = one_minus_cos_over_sq(theta);
+    let b = theta_minus_sin_over_cube(theta);
     let vmat = Matrix3::identity() + wx * a + wx * wx * b;
     Isometry3::from_parts(Translation3::from(vmat * v), rot)
 }
@@ -136,21 +177,63 @@ pub fn integrate_body(b_t_c: &Isometry3<f64>, twist_c: &Twist, dt: f64) -> Isome
 }
 
 /// The twist (in the frame of `a`) that takes `a` to `b` in unit time: `log(a^-1 b)`.
+/// The `[w]x^2` coefficient of `V^-1` is a Taylor series below 1e-4 rad, as in [`exp_twist`].
 pub fn log_body(a: &Isometry3<f64>, b: &Isometry3<f64>) -> Twist {
     let d = a.inverse() * b;
     let w = d.rotation.scaled_axis();
     let theta = w.norm();
     let wx = skew(&w);
-    let vinv = if theta < 1e-8 {
-        Matrix3::identity() - wx * 0.5 + wx * wx / 12.0
-    } else {
-        let half = 0.5 * theta;
-        Matrix3::identity() - wx * 0.5
-            + wx * wx * ((1.0 - half * half.cos() / half.sin()) / (theta * theta))
-    };
+    // V^-1 = I - [w]x / 2 + (1 - (theta/2) cot(theta/2)) / theta^2 [w]x^2.
+    let vinv = Matrix3::identity() - wx * 0.5 + wx * wx * one_minus_half_cot_half_over_sq(theta);
     let v = vinv * d.translation.vector;
     let mut out = Twist::zeros();
     out.fixed_rows_mut::<3>(0).copy_from(&v);
     out.fixed_rows_mut::<3>(3).copy_from(&w);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The three coefficients against 60-digit mpmath values (theta, a, b, c): relative error
+    /// within 2 eps on the series side and the half-angle `a`, `20 eps / theta^2` for the closed
+    /// forms of `b` and `c` above the switch. The old direct forms fail at 1.1e-8: `a` gave
+    /// 0.918, `b` and `c` gave 0.
+    #[test]
+    fn coefficients_match_high_precision() {
+        // theta, a, b, c (mpmath, 20 digits; parsed to the nearest f64).
+        const CASES: &str = "
+            1e-12    0.5                    0.16666666666666666667 0.083333333333333333333
+            1.1e-08  0.49999999999999999496 0.16666666666666666566 0.083333333333333333501
+            1e-06    0.49999999999995833333 0.16666666666665833333 0.083333333333334722222
+            9.9e-05  0.49999999959162500013 0.16666666658499166669 0.083333333346945833337
+            0.000101 0.49999999957495833348 0.16666666658165833335 0.083333333347501388892
+            0.001    0.49999995833333472222 0.16666665833333353175 0.083333334722222255291
+            0.1      0.4995834721974233904  0.16658335317184769318 0.083347225529927457499
+            1.0      0.4596976941318602826  0.15852901519210349335 0.084756139143774040366
+            3.0      0.22111027740004949525 0.10588444414593084363 0.099291970394002369646";
+        let cases = CASES.lines().filter(|l| !l.trim().is_empty()).map(|l| {
+            let x: Vec<f64> = l.split_whitespace().map(|s| s.parse().unwrap()).collect();
+            (x[0], x[1], x[2], x[3])
+        });
+        let eps = f64::EPSILON;
+        for (th, a, b, c) in cases {
+            let closed = if th < SERIES_BELOW {
+                2.0 * eps
+            } else {
+                20.0 * eps / (th * th)
+            };
+            let rel = |x: f64, y: f64| ((x - y) / y).abs();
+            let ea = rel(one_minus_cos_over_sq(th), a);
+            let eb = rel(theta_minus_sin_over_cube(th), b);
+            let ec = rel(one_minus_half_cot_half_over_sq(th), c);
+            assert!(ea <= 2.0 * eps, "a({th:e}): rel {ea:e}");
+            assert!(eb <= closed.max(2.0 * eps), "b({th:e}): rel {eb:e}");
+            assert!(ec <= closed.max(2.0 * eps), "c({th:e}): rel {ec:e}");
+        }
+        assert_eq!(one_minus_cos_over_sq(0.0), 0.5);
+        assert_eq!(theta_minus_sin_over_cube(0.0), 1.0 / 6.0);
+        assert_eq!(one_minus_half_cot_half_over_sq(0.0), 1.0 / 12.0);
+    }
 }
