@@ -16,11 +16,12 @@ fn rerr<T>(m: impl Into<String>) -> Result<T, RunReferenceError> {
     Err(RunReferenceError(m.into()))
 }
 
-/// From a reference file (validated), with the id of its wire form.
+/// From a reference file (validated once, by [`RunReference::from_file`]), with the id of its
+/// wire form.
 pub fn from_model(r: &model::Reference) -> Result<RunReference, RunReferenceError> {
-    r.validate().map_err(|e| RunReferenceError(e.to_string()))?;
-    let wire = to_wire(r)?;
-    RunReference::from_file(r, wire.header.reference_id)
+    let mut run = RunReference::from_file(r, 0)?;
+    run.id = to_wire(r)?.header.reference_id;
+    Ok(run)
 }
 
 /// From the shared-memory form (already copied out and validated by ipc-schema).
