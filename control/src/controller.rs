@@ -72,10 +72,12 @@
 //! Stages 4-6 and 8 are in the crate-private `law` module, stage 9 and [`damped_pinv`] in
 //! [`crate::kinematics`]; both add `impl Controller` blocks.
 
+use crate::guard::{Guard, Motion, Violation};
 use crate::law::{image_demand, LawDemand};
 use crate::reference::RunReference;
 use model::camera::{interaction_matrix_rho, pinv};
 use model::scenario::{ControlConfig, Law};
+use model::scene::Obstacle;
 use model::{Robot, Scenario, Twist, Vec5};
 use nalgebra::{DMatrix, Point2};
 use serde::{Deserialize, Serialize};
@@ -227,6 +229,13 @@ pub enum Fault {
     Collision,
     /// `max_duration_s` passed without convergence (latched).
     Timeout,
+    /// The execution guard refused a command: its motion, braking included, could come closer
+    /// than `min_clearance_m` to an obstacle, the floor or another body (latched; the reason is
+    /// in [`Outputs::guard`]).
+    WouldCollide,
+    /// The execution guard refused a command: its motion, braking included, goes deeper into the
+    /// `joint_limit_margin_deg` band next to a joint limit (latched).
+    WouldPassJointLimit,
     /// A numerical failure (non-finite command) (latched).
     Internal,
 }
@@ -352,6 +361,11 @@ pub struct Outputs {
     pub converged_now: bool,
     /// True on the cycle a fault was entered.
     pub fault_now: bool,
+    /// The execution guard's certified clearance over this command's predicted motion (m;
+    /// NaN when no command was checked).
+    pub clearance_m: f64,
+    /// Why the guard refused this cycle's command.
+    pub guard: Option<Violation>,
 }
 
 impl Default for Outputs {
@@ -381,6 +395,8 @@ impl Default for Outputs {
             limited: 0,
             converged_now: false,
             fault_now: false,
+            clearance_m: f64::NAN,
+            guard: None,
         }
     }
 }
@@ -454,6 +470,11 @@ pub struct ControllerConfig {
     pub accel_share: f64,
     /// Largest gap between the integrated command and the measured joints (rad, [`WINDUP_RAD`]).
     pub windup_rad: f64,
+    /// The collision scene the execution guard checks commands against (the scenario's
+    /// obstacles and floor; [`crate::guard`]).
+    pub obstacles: Vec<Obstacle>,
+    /// Floor height (m), or `None`.
+    pub floor_z: Option<f64>,
 }
 
 impl ControllerConfig {
@@ -479,6 +500,8 @@ impl ControllerConfig {
             terminal_damping_px_per_rad: 0.0,
             accel_share: ACCEL_SHARE,
             windup_rad: WINDUP_RAD,
+            obstacles: sc.scene.obstacles.clone(),
+            floor_z: sc.scene.floor_z,
         }
     }
 
@@ -547,6 +570,8 @@ pub struct Controller {
     pub(crate) l_desired: DMatrix<f64>,
     /// Its pseudo-inverse.
     pub(crate) l_desired_pinv: DMatrix<f64>,
+    /// The execution guard.
+    pub guard: Guard,
 }
 
 fn v5(a: &[f64; 5]) -> Vec5 {
@@ -576,12 +601,20 @@ impl Controller {
             reference.d_star_m,
         );
         let l_desired_pinv = pinv(&l_desired, cfg.pinv_threshold);
+        let guard = Guard::new(
+            cfg.obstacles.clone(),
+            cfg.floor_z,
+            cfg.control.min_clearance_m,
+            cfg.control.joint_limit_margin_deg.to_radians(),
+            robot.max_acceleration * cfg.accel_share,
+        );
         Controller {
             cfg,
             robot,
             reference,
             l_desired,
             l_desired_pinv,
+            guard,
         }
     }
 
@@ -774,6 +807,10 @@ impl Controller {
         if let Err(f) = self.limit_step(&q0, &step.q, st, dt, &mut out) {
             return self.halt(Halt::Fault(f, Some(m.q_meas)), st, out);
         }
+        // The execution guard: the command's motion, braking included, against the scene.
+        if let Err(f) = self.guard_step(inp, &m.q_meas, st, &mut out) {
+            return self.halt(Halt::Fault(f, Some(m.q_meas)), st, out);
+        }
         out.command = Command {
             mode: CmdMode::Track,
             q: a5(&st.q_cmd),
@@ -905,6 +942,41 @@ impl Controller {
         st.q_cmd = q0;
         q0
     }
+    /// The execution guard ([`crate::guard`]) on the command `limit_step` stored in `st`: its
+    /// certified clearance goes to `out.clearance_m`; a violation to `out.guard` and a fault.
+    fn guard_step(
+        &self,
+        inp: &Inputs,
+        q_meas: &Vec5,
+        st: &State,
+        out: &mut Outputs,
+    ) -> Result<(), Fault> {
+        let qdot_meas = inp
+            .joints
+            .map(|j| v5(&j.qdot))
+            .filter(|v| v.iter().all(|x| x.is_finite()))
+            .unwrap_or(st.qdot_cmd);
+        let motion = Motion {
+            q_meas: *q_meas,
+            qdot_meas,
+            q_cmd: st.q_cmd,
+            qdot_cmd: st.qdot_cmd,
+        };
+        match self.guard.check(&self.robot, &motion) {
+            Ok(c) => {
+                out.clearance_m = c;
+                Ok(())
+            }
+            Err(v) => {
+                out.guard = Some(v);
+                Err(match v {
+                    Violation::Collision { .. } => Fault::WouldCollide,
+                    Violation::JointLimit { .. } => Fault::WouldPassJointLimit,
+                })
+            }
+        }
+    }
+
     /// Applies the speed and acceleration limits to the step `q0 -> q_new` and stores the result
     /// in `st` (`q_cmd`, `qdot_cmd`).
     fn limit_step(

@@ -25,8 +25,9 @@ pub fn fault_code(f: Fault) -> FaultCode {
         Fault::FeatureOccluded => C::FeatureOccluded,
         Fault::NanJointState => C::NanJointState,
         Fault::StaleJointState | Fault::NoJointState => C::StaleJointState,
-        Fault::JointLimit | Fault::IkFailure => C::JointLimit,
+        Fault::JointLimit | Fault::IkFailure | Fault::WouldPassJointLimit => C::JointLimit,
         Fault::Collision => C::Collision,
+        Fault::WouldCollide => C::WouldCollide,
         Fault::Timeout | Fault::Internal => C::Internal,
     }
 }

@@ -154,6 +154,8 @@ u32_enum! {
         InvalidReference = 14,
         /// Anything else (see the message or the log).
         Internal = 15,
+        /// The daemon's execution guard refused a command that could collide (see the log).
+        WouldCollide = 16,
     } unknown Unknown
 }
 

@@ -122,6 +122,8 @@ pub enum Outcome {
     FeatureLost,
     JointLimit,
     Collision,
+    /// The controller's execution guard stopped the arm before a predicted collision.
+    WouldCollide,
     Timeout,
     NoPath,
 }
@@ -207,6 +209,22 @@ pub struct ControlConfig {
     pub converge_px: f64,
     /// Recover from FAULT when the inputs are valid again.
     pub recover: bool,
+    /// Convergence under pixel noise: the per-feature error is also averaged over new camera
+    /// frames with this time constant (s), and the run counts as converged once that average
+    /// stays within `converge_px` plus three standard errors of the average for
+    /// `converge_hold_s`. The raw rule (every feature within `converge_px` on one cycle) still
+    /// holds, so noise-free runs converge as before.
+    pub converge_window_s: f64,
+    /// How long the averaged error must stay under its threshold (s).
+    pub converge_hold_s: f64,
+    /// The execution guard's clearance margin (m): a command whose predicted motion, braking
+    /// included, could bring any body closer than this to an obstacle, the floor or another body
+    /// is not sent; the arm brakes and the run faults (`would_collide`). 0 checks contact only.
+    pub min_clearance_m: f64,
+    /// The execution guard's joint-limit margin (deg): a command whose predicted motion, braking
+    /// included, goes deeper than this into the band next to a joint limit is not sent
+    /// (`would_pass_joint_limit`).
+    pub joint_limit_margin_deg: f64,
 }
 
 impl Default for ControlConfig {
@@ -223,9 +241,22 @@ impl Default for ControlConfig {
             terminal_gain: 5.0,
             converge_px: 0.05,
             recover: true,
+            converge_window_s: CONVERGE_WINDOW_S,
+            converge_hold_s: CONVERGE_HOLD_S,
+            min_clearance_m: GUARD_MIN_CLEARANCE_M,
+            joint_limit_margin_deg: GUARD_JOINT_LIMIT_MARGIN_DEG,
         }
     }
 }
+
+/// Default `[control] converge_window_s` (s).
+pub const CONVERGE_WINDOW_S: f64 = 0.1;
+/// Default `[control] converge_hold_s` (s).
+pub const CONVERGE_HOLD_S: f64 = 0.2;
+/// Default `[control] min_clearance_m` (m), chosen by measurement (README).
+pub const GUARD_MIN_CLEARANCE_M: f64 = 0.005;
+/// Default `[control] joint_limit_margin_deg` (deg), chosen by measurement (README).
+pub const GUARD_JOINT_LIMIT_MARGIN_DEG: f64 = 0.5;
 
 /// The plant simulator's parameters (`[plant]`).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
@@ -1008,6 +1039,25 @@ fn validate_params(
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(None, k, format!("expected a number >= 0, found {v}")));
+        }
+    }
+    for (k, v, lo, hi) in [
+        ("control.min_clearance_m", c.min_clearance_m, 0.0, 0.2),
+        (
+            "control.joint_limit_margin_deg",
+            c.joint_limit_margin_deg,
+            0.0,
+            20.0,
+        ),
+        ("control.converge_window_s", c.converge_window_s, 0.0, 10.0),
+        ("control.converge_hold_s", c.converge_hold_s, 0.0, 10.0),
+    ] {
+        if !(v.is_finite() && (lo..=hi).contains(&v)) {
+            return Err(ctx.err(
+                None,
+                k,
+                format!("expected a number in [{lo}, {hi}], found {v}"),
+            ));
         }
     }
     Ok(())

@@ -111,8 +111,9 @@ pub enum Body {
     Camera,
 }
 
-/// The first contact found, in the check order of the module docs (floor, self, obstacles); not
-/// the deepest one.
+/// A checked pair of bodies: the first contact found ([`Scene::first_contact`], in the check order
+/// of the module docs: floor, self, obstacles; not the deepest one), or the nearest pair
+/// ([`Scene::nearest`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Contact {
     /// `body` touches `obstacles[obstacle]`.
@@ -121,6 +122,28 @@ pub enum Contact {
     Floor { body: Body },
     /// Two bodies of the arm touch.
     SelfCollision { a: Body, b: Body },
+}
+
+impl std::fmt::Display for Body {
+    /// `base`, `link i`, `camera`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Body::Base => f.write_str("base"),
+            Body::Link(i) => write!(f, "link {i}"),
+            Body::Camera => f.write_str("camera"),
+        }
+    }
+}
+
+impl std::fmt::Display for Contact {
+    /// The two bodies, e.g. `camera vs obstacle 0`, `link 1 vs floor`, `camera vs base`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Contact::Obstacle { body, obstacle } => write!(f, "{body} vs obstacle {obstacle}"),
+            Contact::Floor { body } => write!(f, "{body} vs floor"),
+            Contact::SelfCollision { a, b } => write!(f, "{a} vs {b}"),
+        }
+    }
 }
 
 /// Precomputed data of one obstacle.
@@ -196,6 +219,8 @@ enum Mode {
 struct Scan {
     best: f64,
     contact: Option<Contact>,
+    /// The pair whose distance is `best`.
+    nearest: Option<Contact>,
 }
 
 impl Scan {
@@ -212,10 +237,12 @@ impl Scan {
         if d <= 0.0 || d.is_nan() {
             self.best = if d.is_nan() { 0.0 } else { d };
             self.contact = Some(contact);
+            self.nearest = Some(contact);
             return true;
         }
         if d < self.best {
             self.best = d;
+            self.nearest = Some(contact);
         }
         false
     }
@@ -290,6 +317,13 @@ impl Scene {
         self.scan(robot, q, Mode::Clearance).best
     }
 
+    /// [`Scene::clearance`] and the pair of bodies that has it (the first contact when the scan
+    /// met one); `None` only for a scene with no checked pair.
+    pub fn nearest(&self, robot: &Robot, q: &Vec5) -> (f64, Option<Contact>) {
+        let s = self.scan(robot, q, Mode::Clearance);
+        (s.best, s.nearest)
+    }
+
     /// The first obstacle (nearest the eye) that the segment from `eye` to `corner` passes
     /// through, the segment stopping [`OCCLUSION_EPSILON_M`] short of `corner`. An eye inside a
     /// box is occluded by it; a corner closer than the epsilon is never occluded. Boxes are solid.
@@ -324,6 +358,7 @@ impl Scene {
         let mut s = Scan {
             best: f64::INFINITY,
             contact: None,
+            nearest: None,
         };
         let origin = |i: usize| -> Option<Point3<f64>> {
             frames.get(i).map(|f| Point3::from(f.translation.vector))

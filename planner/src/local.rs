@@ -37,8 +37,9 @@
 //! certified counts as a collision ([`LocalFailure::Uncertified`], a grazing contact).
 
 use crate::ik::IkTracker;
+use model::motion::{displacement_bound, lever_arms};
 use model::{se3, Robot, Scene, Vec5, N_JOINTS};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::Isometry3;
 
 /// Largest joint step (rad, any joint) between two consecutive IK states of a local path.
 pub const MAX_JOINT_STEP: f64 = 0.1;
@@ -100,61 +101,6 @@ pub struct LocalPlanner<'a> {
     pub robot: &'a Robot,
     pub scene: &'a Scene,
     ik: IkTracker,
-}
-
-/// `r_i(q)` of the module docs for the five joints (m).
-pub fn lever_arms(robot: &Robot, q: &Vec5) -> [f64; N_JOINTS] {
-    let frames = robot.link_frames(q);
-    let origin = |i: usize| Point3::from(frames[i].translation.vector);
-    let cb = &robot.camera_body;
-    let h = cb.half_extents.abs();
-    let cam: [Point3<f64>; 8] = std::array::from_fn(|k| {
-        let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
-        frames[N_JOINTS]
-            * Point3::from(cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z))
-    });
-    let mut r = [0.0; N_JOINTS];
-    for (i, ri) in r.iter_mut().enumerate() {
-        // joint i+1 turns about z_i through o_i (frame i) and moves frames i+1..=5
-        let axis_o = origin(i);
-        let axis_z = frames[i].rotation * Vector3::z();
-        let dist = |p: &Point3<f64>| {
-            let v = p - axis_o;
-            (v - axis_z * v.dot(&axis_z)).norm()
-        };
-        let mut m: f64 = 0.0;
-        for l in &robot.links {
-            if l.from_frame.max(l.to_frame) > i
-                && l.from_frame <= N_JOINTS
-                && l.to_frame <= N_JOINTS
-            {
-                m = m.max(dist(&origin(l.from_frame)).max(dist(&origin(l.to_frame))) + l.radius);
-            }
-        }
-        if i == 0 {
-            // the base column turns with the waist (it is symmetric about z0, kept for safety)
-            m = m.max(dist(&origin(0)).max(dist(&origin(1))) + robot.base_radius);
-        }
-        for p in &cam {
-            m = m.max(dist(p));
-        }
-        *ri = m;
-    }
-    r
-}
-
-/// The bound `D` of the module docs for a joint path with total variations `tv`, lever arms
-/// `r` measured at its start.
-pub fn displacement_bound(r: &[f64; N_JOINTS], tv: &[f64; N_JOINTS]) -> f64 {
-    let mut rho = [0.0; N_JOINTS];
-    let mut beyond = 0.0; // sum_{j>i} TV_j rho_j
-    let mut d = 0.0;
-    for i in (0..N_JOINTS).rev() {
-        rho[i] = r[i] + beyond;
-        beyond += tv[i] * rho[i];
-        d += tv[i] * rho[i];
-    }
-    d
 }
 
 impl<'a> LocalPlanner<'a> {
@@ -330,50 +276,5 @@ impl<'a> LocalPlanner<'a> {
         let poly = self.ik_path(qa, qb, stats)?;
         self.certify(&poly, stats)?;
         Ok(poly)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::{Rng, SeedableRng};
-
-    /// The bound really bounds the motion of every body point: compare with the sampled motion of
-    /// capsule end points and camera corners along random chords.
-    #[test]
-    fn displacement_bound_covers_sampled_motion() {
-        let robot = Robot::crs_a255(0.008);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let points = |q: &Vec5| -> Vec<Point3<f64>> {
-            let f = robot.link_frames(q);
-            let mut v: Vec<Point3<f64>> = (0..=N_JOINTS)
-                .map(|i| Point3::from(f[i].translation.vector))
-                .collect();
-            let cb = &robot.camera_body;
-            for k in 0..8 {
-                let s = |bit: usize| if k & (1 << bit) != 0 { 1.0 } else { -1.0 };
-                let h = cb.half_extents;
-                v.push(
-                    f[N_JOINTS]
-                        * Point3::from(
-                            cb.center + Vector3::new(s(0) * h.x, s(1) * h.y, s(2) * h.z),
-                        ),
-                );
-            }
-            v
-        };
-        for _ in 0..300 {
-            let a = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..robot.upper[i]));
-            let d = Vec5::from_fn(|_, _| rng.gen_range(-0.6..0.6));
-            let tv: [f64; N_JOINTS] = std::array::from_fn(|i| d[i].abs());
-            let bound = displacement_bound(&lever_arms(&robot, &a), &tv);
-            let pa = points(&a);
-            for k in 1..=50 {
-                let q = a + d * (f64::from(k) / 50.0);
-                for (p0, p1) in pa.iter().zip(points(&q)) {
-                    assert!((p1 - p0).norm() <= bound + 1e-12);
-                }
-            }
-        }
     }
 }

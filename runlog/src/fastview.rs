@@ -241,6 +241,7 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
     let mut p = P { b, i: 0 };
     p.eat(b'{')?;
     let (mut cycle, mut t_s, mut mode, mut fault, mut law) = (None, None, None, None, None);
+    let mut clearance = None;
     let (mut fs, mut s_px, mut err, mut tu, mut q, mut flags, mut timing) =
         (None, None, None, None, None, None, None);
     if p.peek()? == b'}' {
@@ -295,6 +296,7 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
                 s_px = Some(pts);
             }
             b"err_max_px" => err = Some(p.opt_f64()?),
+            b"clearance_m" => clearance = p.opt_f64()?,
             b"twist_unrealised" => tu = Some(p.arr::<6>()?),
             b"q" => q = Some(if p.null() { None } else { Some(p.arr::<5>()?) }),
             b"plant_flags" => flags = Some(u32::try_from(p.u64()?).ok()?),
@@ -319,6 +321,7 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
         twist_unrealised: tu?,
         q: q?,
         plant_flags: flags?,
+        clearance_m: clearance, // omitted when holding, and before this field existed
         timing: timing.unwrap_or(None),
     })
 }

@@ -114,6 +114,10 @@ pub struct CycleRecord {
     /// Commanded joint velocities (rad/s).
     #[serde(serialize_with = "ser::rate5")]
     pub qdot_cmd: [f64; 5],
+    /// The execution guard's certified clearance over the command's predicted motion (m);
+    /// omitted when no command was checked (holding).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clearance_m: Option<f64>,
     /// Command mode.
     pub cmd: CmdMode,
     /// `controller::limited` bits (speed, acceleration, dt cap, depth fallback).
@@ -166,6 +170,11 @@ pub const RES_RAD: f64 = 1e-7;
 pub const RES_RAD_S: f64 = 1e-6;
 /// Resolution of logged errors (px).
 pub const RES_ERR_PX: f64 = 1e-5;
+/// Resolution of clearances (m): 1 um.
+pub const RES_M: f64 = 1e-6;
+/// Clearances are logged up to this (m); a scene without obstacles reports the distance to the
+/// floor or the arm itself, which no plot needs beyond a metre.
+pub const CLEARANCE_CAP_M: f64 = 1.0;
 
 /// `serialize_with` functions: each field at its resolution.
 mod ser {
@@ -264,6 +273,7 @@ impl CycleRecord {
             q: inp.joints.and_then(|j| finite(&j.q, RES_RAD)),
             q_cmd: rnd_n(&out.command.q, RES_RAD),
             qdot_cmd: rnd_n(&out.command.qdot, RES_RAD_S),
+            clearance_m: fin(out.clearance_m.min(CLEARANCE_CAP_M), RES_M),
             cmd: out.command.mode,
             limited: out.limited,
             plant_state: inp.plant.state,

@@ -93,7 +93,12 @@ impl Run {
         let out = self.ctrl.update(inp, &mut self.st);
         let mut events = Vec::new();
         if out.fault_now || (out.mode == Mode::Fault && out.fault != self.last_fault) {
-            events.push(self.event(EventKind::Fault, out.fault.map_or("?".into(), |f| name(&f))));
+            // The guard's reason names the bodies and the clearance.
+            let detail = match out.guard {
+                Some(v) => v.to_string(),
+                None => out.fault.map_or("?".into(), |f| name(&f)),
+            };
+            events.push(self.event(EventKind::Fault, detail));
         } else if self.last_mode == Mode::Fault && out.mode != Mode::Fault {
             events.push(self.event(EventKind::Recovered, name(&out.mode)));
         }

@@ -137,6 +137,8 @@ pub struct Summary {
     pub lost_feature_cycles: u64,
     pub fault_cycles: u64,
     pub joint_limit_margin_deg: Option<f64>,
+    /// Smallest certified clearance of the execution guard over the run (m).
+    pub min_clearance_m: Option<f64>,
     pub at_stop_cycles: u64,
     pub collisions: u64,
     pub max_unrealised_twist: f64,
@@ -250,6 +252,7 @@ impl Summariser {
                 lost_feature_cycles: 0,
                 fault_cycles: 0,
                 joint_limit_margin_deg: None,
+                min_clearance_m: None,
                 at_stop_cycles: 0,
                 collisions: 0,
                 max_unrealised_twist: 0.0,
@@ -312,6 +315,9 @@ impl Summariser {
             if r.law == LawUsed::Tracking {
                 s.max_tracking_error_px = fmax(s.max_tracking_error_px, e);
             }
+        }
+        if let Some(c) = r.clearance_m {
+            s.min_clearance_m = Some(s.min_clearance_m.map_or(c, |m: f64| m.min(c)));
         }
         let tu = r.twist_unrealised.iter().map(|x| x * x).sum::<f64>().sqrt();
         s.max_unrealised_twist = s.max_unrealised_twist.max(tu);
@@ -385,6 +391,10 @@ impl Summariser {
             "collision"
         } else if s.converged {
             "converged"
+        } else if s.final_fault == Some(Fault::WouldCollide) {
+            "would_collide"
+        } else if s.final_fault == Some(Fault::WouldPassJointLimit) {
+            "joint_limit"
         } else {
             match (first_lost, self.first_limit) {
                 (Some(a), Some(b)) if b < a => "joint_limit",

@@ -91,6 +91,7 @@ pub struct CycleView {
     pub twist_unrealised: [f64; 6],
     pub q: Option<[f64; 5]>,
     pub plant_flags: u32,
+    pub clearance_m: Option<f64>,
     pub timing: Option<Timing>,
 }
 
@@ -113,6 +114,7 @@ impl From<&CycleRecord> for CycleView {
             twist_unrealised: r.twist_unrealised,
             q: r.q,
             plant_flags: r.plant_flags,
+            clearance_m: r.clearance_m,
             timing: r.timing,
         }
     }
