@@ -83,7 +83,7 @@ use nalgebra::{DMatrix, Point2};
 use serde::{Deserialize, Serialize};
 
 pub use crate::kinematics::{damped_pinv, JointStep, DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
-pub use crate::law::estimate_depths;
+pub use crate::law::{estimate_depths, ErrorAverage};
 
 /// Largest number of features the controller handles (the wire's `ipc_schema::MAX_FEATURES`;
 /// the daemon's wire adapter checks that they agree).
@@ -558,6 +558,8 @@ pub struct State {
     pub max_error_px: f64,
     /// A request to leave a latched fault, honoured when the inputs are valid.
     pub clear_requested: bool,
+    /// The averaged error of the convergence rule under noise.
+    pub error_avg: ErrorAverage,
 }
 
 /// The controller of one run: configuration, arm model and reference (all immutable).
@@ -652,6 +654,7 @@ impl Controller {
             nan_inputs: 0,
             max_error_px: 0.0,
             clear_requested: false,
+            error_avg: ErrorAverage::default(),
         }
     }
 
@@ -779,7 +782,7 @@ impl Controller {
         let tracking = self.advance_reference_clock(st, dt, m.resumed);
         let rho = self.reference_at(st, tracking, m.resumed, &m.q_meas, &mut out);
         let max_err = self.compute_error(m.frame, &mut out);
-        out.converged_now = self.update_convergence(st, max_err);
+        out.converged_now = self.update_convergence(st, m.frame, &out.e[..n2], max_err);
 
         // The law (Eq. 3.29, Eq. 2.24 or terminal): the image-space demand and its interaction.
         let (law, gain) = self.select_law(tracking);

@@ -293,6 +293,9 @@ pub struct Expect {
     pub outcome: Outcome,
     pub max_tracking_error_px: Option<f64>,
     pub final_error_px: Option<f64>,
+    /// Bound on the mean error over the run's last 0.5 s (px): under pixel noise the last
+    /// sample is one draw of the noise.
+    pub final_error_mean_px: Option<f64>,
     pub min_fov_margin_px: Option<f64>,
     pub occluded_feature_cycles: Option<u64>,
     /// What the thesis reports for this case (free text, e.g. "Fig. 4.9: under 10 px"); only

@@ -5,7 +5,9 @@
 //! - `duration_s`: `t_s` of the last record minus that of the first.
 //! - `converged`: the last record's mode is `converged`; `converged_at_s` the start of that final
 //!   converged stretch.
-//! - `final_error_px`: `err_max_px` of the last record that has one; `max_tracking_error_px` the
+//! - `final_error_px`: `err_max_px` of the last record that has one; `final_error_mean_px` the
+//!   mean `err_max_px` over the records of the run's last [`FINAL_WINDOW_S`] (under pixel noise
+//!   the last sample is one draw of the noise); `max_tracking_error_px` the
 //!   largest `err_max_px` of the records whose law is `tracking` (Eq. 3.29); `max_error_px` over
 //!   all records.
 //! - `min_fov_margin_px`: the smallest distance of a measured feature (visible, outside or
@@ -19,7 +21,9 @@
 //!   `late_us`: wake-up minus deadline; `compute_us`: read + update + write.
 //! - `dropped_log_records`: cycle numbers missing between the first and the last record read;
 //!   `dropped_log_records_reported`: what the writer's `log_dropped` events said.
-//! - `outcome`: `collision` if the arm collided; else `converged` if it converged; else whichever
+//! - `min_clearance_m`: the smallest clearance the controller's execution guard certified.
+//! - `outcome`: `collision` if the arm collided; else `converged` if it converged; else
+//!   `would_collide` or `joint_limit` when the execution guard stopped the run; else whichever
 //!   came first of `feature_lost` (a feature outside / behind / missing, or a final occlusion
 //!   fault) and `joint_limit` (a joint at its stop or a joint-limit / IK fault); else `timeout`.
 
@@ -130,6 +134,8 @@ pub struct Summary {
     pub final_mode: Option<Mode>,
     pub final_fault: Option<Fault>,
     pub final_error_px: Option<f64>,
+    /// Mean `err_max_px` over the last [`FINAL_WINDOW_S`] (px).
+    pub final_error_mean_px: Option<f64>,
     pub max_tracking_error_px: Option<f64>,
     pub max_error_px: Option<f64>,
     pub min_fov_margin_px: Option<f64>,
@@ -229,7 +235,12 @@ pub struct Summariser {
     collided: bool,
     conv_since: Option<f64>,
     margin_rad: f64,
+    /// `(t_s, err_max_px)` of the records of the last [`FINAL_WINDOW_S`].
+    tail: std::collections::VecDeque<(f64, f64)>,
 }
+
+/// The window of `final_error_mean_px` (s).
+pub const FINAL_WINDOW_S: f64 = 0.5;
 
 impl Summariser {
     pub fn new(ctx: &RunContext) -> Summariser {
@@ -245,6 +256,7 @@ impl Summariser {
                 final_mode: None,
                 final_fault: None,
                 final_error_px: None,
+                final_error_mean_px: None,
                 max_tracking_error_px: None,
                 max_error_px: None,
                 min_fov_margin_px: None,
@@ -273,6 +285,7 @@ impl Summariser {
             collided: false,
             conv_since: None,
             margin_rad: f64::INFINITY,
+            tail: std::collections::VecDeque::new(),
         }
     }
 
@@ -311,6 +324,14 @@ impl Summariser {
         // errors
         if let Some(e) = r.err_max_px {
             s.final_error_px = Some(e);
+            self.tail.push_back((r.t_s, e));
+            while self
+                .tail
+                .front()
+                .is_some_and(|&(t, _)| t < r.t_s - FINAL_WINDOW_S)
+            {
+                self.tail.pop_front();
+            }
             s.max_error_px = fmax(s.max_error_px, e);
             if r.law == LawUsed::Tracking {
                 s.max_tracking_error_px = fmax(s.max_tracking_error_px, e);
@@ -380,6 +401,10 @@ impl Summariser {
         }
         if self.margin_rad.is_finite() {
             s.joint_limit_margin_deg = Some(self.margin_rad.to_degrees());
+        }
+        if !self.tail.is_empty() {
+            let sum: f64 = self.tail.iter().map(|&(_, e)| e).sum();
+            s.final_error_mean_px = Some(sum / self.tail.len() as f64);
         }
         s.converged = s.final_mode == Some(Mode::Converged);
         s.converged_at_s = if s.converged { self.conv_since } else { None };

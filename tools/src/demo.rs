@@ -482,5 +482,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(f) = failure {
         anyhow::bail!("{f}");
     }
+    // The exit status says whether the run ended as expected: the scenario's [expect] outcome,
+    // or `converged` when it has none.
+    let want = sc
+        .expect
+        .as_ref()
+        .map_or("converged".to_string(), |e| model::text::name(&e.outcome));
+    if summary.summary.outcome != want {
+        anyhow::bail!(
+            "the run ended {}, expected {want} (the run folder holds its log)",
+            summary.summary.outcome
+        );
+    }
     Ok(())
 }

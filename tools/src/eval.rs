@@ -359,6 +359,15 @@ pub fn check(sc: &Scenario, outcome: &str, s: Option<&Summary>) -> Vec<String> {
             None => f.push("no final error (no usable features)".into()),
         }
     }
+    if let Some(b) = e.final_error_mean_px {
+        match s.final_error_mean_px {
+            Some(v) if v <= b => {}
+            Some(v) => f.push(format!(
+                "final error over the last 0.5 s {v:.4} px > {b} px"
+            )),
+            None => f.push("no final error (no usable features)".into()),
+        }
+    }
     if let Some(b) = e.min_fov_margin_px {
         match s.min_fov_margin_px {
             Some(v) if v >= b => {}

@@ -57,6 +57,14 @@ pub fn table(f: &FileSummary) -> String {
     );
     row("converged at", opt(s.converged_at_s, 3, "s"));
     row("final error", opt(s.final_error_px, 4, "px"));
+    row(
+        "final error, last 0.5 s",
+        opt(s.final_error_mean_px, 4, "px (mean)"),
+    );
+    row(
+        "min guard clearance",
+        opt(s.min_clearance_m.map(|c| c * 1e3), 1, "mm"),
+    );
     row("max tracking error", opt(s.max_tracking_error_px, 3, "px"));
     row("max error", opt(s.max_error_px, 3, "px"));
     row("min FOV margin", opt(s.min_fov_margin_px, 1, "px"));
