@@ -5,7 +5,10 @@
 //! **true** camera at `q_init` and `q_goal`, as the plant does. The query itself
 //! ([`crate::query`]) receives only these pixels.
 
-use crate::query::QueryInput;
+use crate::plan::QueryInput;
+use crate::post::TimingOptions;
+use crate::query::Planner;
+use crate::roadmap::Roadmap;
 use model::Scenario;
 use nalgebra::Point2;
 
@@ -44,14 +47,14 @@ pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, String> {
 }
 
 /// A planner for a scenario with a roadmap built or loaded for it.
-pub fn scenario_planner<'a>(sc: &'a Scenario, roadmap: &'a crate::Roadmap) -> crate::Planner<'a> {
-    crate::Planner {
+pub fn scenario_planner<'a>(sc: &'a Scenario, roadmap: &'a Roadmap) -> Planner<'a> {
+    Planner {
         robot: &sc.robot,
         scene: &sc.scene,
         roadmap,
         config: &sc.planner,
         image_size: (sc.camera.width_px, sc.camera.height_px),
-        timing: crate::TimingOptions::default(),
+        timing: TimingOptions::default(),
     }
 }
 

@@ -17,10 +17,12 @@
 // `!(x > 0.0)` is deliberate throughout: it is true for NaN, which must fail a check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod checker;
 pub mod file;
 pub mod ik;
 pub mod inputs;
 pub mod local;
+pub mod plan;
 pub mod post;
 pub mod query;
 pub mod roadmap;
@@ -28,14 +30,9 @@ pub mod search;
 pub mod view;
 
 pub use file::RoadmapFileError;
+pub use plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 pub use post::TimingOptions;
-pub use query::{FailureKind, Plan, PlanError, PlanReport, Planner, QueryInput};
-pub use roadmap::{build, BuildStats, Progress, Roadmap, RoadmapKey, RoadmapParams, Stage};
-
-/// Errors of roadmap construction.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum PlannerError {
-    /// Bad parameters or a robot the planner cannot use, or an empty free space.
-    #[error("roadmap build: {0}")]
-    Build(String),
-}
+pub use query::Planner;
+pub use roadmap::{
+    build, BuildStats, PlannerError, Progress, Roadmap, RoadmapKey, RoadmapParams, Stage,
+};

@@ -43,12 +43,13 @@
 //! last `blend_fraction` of the path, so that the last sample is exactly the measured desired
 //! image. Its size is the reference's `goal_blend_px`.
 
+use crate::checker::{Checker, PathFailure};
 use crate::local::LocalStats;
-use crate::query::{Checker, FailureKind, GoalCandidate, Plan, PlanError, PlanReport, Planner};
-use crate::query::{QueryInput, SearchStats};
-use model::reference::{Sample, REFERENCE_VERSION};
-use model::scenario::Smoothing;
+use crate::plan::QueryInput;
+use model::reference::{ReferenceError, Sample, REFERENCE_VERSION};
+use model::scenario::{PlannerConfig, Smoothing};
 use model::spline::{CubicSpline, EndCondition};
+use model::ModelError;
 use model::{se3, Reference, Vec5, N_JOINTS};
 use nalgebra::{Isometry3, Point2};
 use rayon::prelude::*;
@@ -81,6 +82,51 @@ impl Default for TimingOptions {
             blend_fraction: 0.3,
         }
     }
+}
+
+/// Why spline smoothing was rejected (the shortcut path is kept; the report names the reason).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SmoothingRejected {
+    /// The joint spline through the kept vertices could not be made.
+    #[error("{0}")]
+    Spline(ModelError),
+    /// The smoothed path fails a constraint at every blend distance tried.
+    #[error("{0}")]
+    Check(PathFailure),
+}
+
+/// Why the reference could not be made from a checked path.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PostError {
+    #[error("the reference spline failed: {0}")]
+    Spline(ModelError),
+    #[error("the planned reference is inconsistent: {0}")]
+    Reference(ReferenceError),
+}
+
+/// The post-processed path: the reference, the joint path it follows, and its figures.
+#[derive(Debug, Clone)]
+pub struct Processed {
+    pub reference: Reference,
+    /// The certified joint path the reference follows (every vertex is a reference sample).
+    pub path: Vec<Vec5>,
+    /// Waypoints after smoothing, start and goal included.
+    pub waypoints: usize,
+    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`).
+    pub smoothing: String,
+    /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).
+    pub min_fov_margin_px: f64,
+    /// Largest pixel difference blended in at the goal (module docs).
+    pub goal_blend_px: f64,
+}
+
+/// The post-processing of one query's path (module docs). Like OMPL's path simplifier, which
+/// needs only the space information, it needs only the validity checker of the query (its robot
+/// and view model), the planner parameters of the scenario and the timing options.
+pub struct PostProcessor<'c, 'a> {
+    pub checker: &'c Checker<'a>,
+    pub config: &'c PlannerConfig,
+    pub timing: &'c TimingOptions,
 }
 
 /// One sample of the path: configuration, camera pose, predicted image.
@@ -129,17 +175,16 @@ fn concat(polys: &[Vec<Vec5>]) -> (Vec<Vec5>, Vec<usize>) {
 }
 
 /// Shortcut smoothing over the waypoints of `polys` (module docs).
-fn shortcut(planner: &Planner, checker: &Checker, polys: Vec<Vec<Vec5>>) -> Vec<Vec<Vec5>> {
+fn shortcut(checker: &Checker, config: &PlannerConfig, polys: Vec<Vec<Vec5>>) -> Vec<Vec<Vec5>> {
     let l = polys.len() + 1;
     if l <= 2 {
         return polys;
     }
     let mut w: Vec<Vec5> = vec![polys[0][0]];
     w.extend(polys.iter().map(|p| *p.last().expect("non-empty")));
-    let poses: Vec<Isometry3<f64>> = w.iter().map(|q| planner.robot.fk(q)).collect();
-    let cost = |i: usize, j: usize| {
-        se3::workspace_distance(&poses[i], &poses[j], planner.config.w_t, planner.config.w_r)
-    };
+    let poses: Vec<Isometry3<f64>> = w.iter().map(|q| checker.lp.robot.fk(q)).collect();
+    let cost =
+        |i: usize, j: usize| se3::workspace_distance(&poses[i], &poses[j], config.w_t, config.w_r);
     let pairs: Vec<(usize, usize)> = (0..l)
         .flat_map(|i| (i + 2..l).map(move |j| (i, j)))
         .filter(|(i, j)| l <= 40 || j - i <= 12)
@@ -190,15 +235,15 @@ fn shortcut(planner: &Planner, checker: &Checker, polys: Vec<Vec<Vec5>>) -> Vec<
 
 /// Spline smoothing of the break points (module docs).
 fn spline_smooth(
-    planner: &Planner,
     checker: &Checker,
+    config: &PlannerConfig,
     polys: &[Vec<Vec5>],
-) -> Result<Vec<Vec5>, String> {
+) -> Result<Vec<Vec5>, SmoothingRejected> {
     let (dense, corners) = concat(polys);
     if corners.is_empty() {
         return Ok(dense);
     }
-    let w: Vec5 = planner.config.joint_weights.into();
+    let w: Vec5 = config.joint_weights.into();
     // strictly increasing arc length
     let mut sigma = vec![0.0];
     let mut pts = vec![dense[0]];
@@ -217,7 +262,7 @@ fn spline_smooth(
     let mut bounds = vec![0.0];
     bounds.extend(&corner_sigma);
     bounds.push(total);
-    let mut last_err = String::new();
+    let mut last_err = None;
     for attempt in 0..4 {
         let frac = 0.4 / f64::from(1 << attempt);
         let blend: Vec<f64> = (1..bounds.len() - 1)
@@ -238,8 +283,8 @@ fn spline_smooth(
             .iter()
             .map(|&k| pts[k].iter().copied().collect())
             .collect();
-        let spline =
-            CubicSpline::interpolate(&t, &y, EndCondition::NotAKnot).map_err(|e| e.to_string())?;
+        let spline = CubicSpline::interpolate(&t, &y, EndCondition::NotAKnot)
+            .map_err(SmoothingRejected::Spline)?;
         let at = |s: f64| -> Vec5 {
             let v = spline.value(s);
             Vec5::from_fn(|i, _| v[i])
@@ -261,23 +306,24 @@ fn spline_smooth(
         let mut st = LocalStats::default();
         match checker.check_polyline(&out, &mut st) {
             Ok(_) => return Ok(out),
-            Err(e) => last_err = e.to_string(),
+            Err(e) => last_err = Some(e),
         }
     }
-    Err(last_err)
+    Err(SmoothingRejected::Check(
+        last_err.expect("four attempts were checked"),
+    ))
 }
 
 /// Splits `a..b` until every piece meets the sampling rules (module docs).
 fn refine(
     checker: &Checker,
-    planner: &Planner,
+    cfg: &PlannerConfig,
     opts: &TimingOptions,
     a: &Pt,
     b: &Pt,
     out: &mut Vec<Pt>,
     depth: u32,
 ) {
-    let cfg = planner.config;
     let dw = se3::workspace_distance(&a.pose, &b.pose, cfg.w_t, cfg.w_r);
     let need = (dw / cfg.zeta)
         .max((b.q - a.q).amax() / opts.max_joint_step_rad)
@@ -294,7 +340,7 @@ fn refine(
         } else {
             pt(checker, a.q + (b.q - a.q) * (i as f64 / n as f64))
         };
-        refine(checker, planner, opts, &prev, &next, out, depth + 1);
+        refine(checker, cfg, opts, &prev, &next, out, depth + 1);
         prev = next;
     }
 }
@@ -303,13 +349,13 @@ fn refine(
 /// `max_sample_dt_s` (which inserts points).
 fn timing(
     checker: &Checker,
-    planner: &Planner,
+    config: &PlannerConfig,
     opts: &TimingOptions,
     pts: &mut Vec<Pt>,
 ) -> (Vec<f64>, Vec<f64>) {
-    let robot = planner.robot;
-    let v_max = planner.config.max_speed_m_s;
-    let w_max = planner.config.max_rot_speed_deg_s.to_radians();
+    let robot = checker.lp.robot;
+    let v_max = config.max_speed_m_s;
+    let w_max = config.max_rot_speed_deg_s.to_radians();
     let a_max = robot.max_acceleration;
     for _outer in 0..200 {
         let k = pts.len();
@@ -442,192 +488,165 @@ fn smootherstep(x: f64) -> f64 {
     x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 }
 
-/// From the A* path to the plan (module docs).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn finish(
-    planner: &Planner,
-    checker: &Checker,
-    scenario: &str,
-    input: &QueryInput,
-    goal: &GoalCandidate,
-    polys: Vec<Vec<Vec5>>,
-    path_cost: f64,
-    path_nodes: usize,
-    stats: SearchStats,
-    query_ms: f64,
-) -> Result<Plan, PlanError> {
-    let opts = &planner.timing;
-    let (polys, smoothing) = match planner.config.smoothing {
-        Smoothing::None => (polys, "none".to_string()),
-        Smoothing::Shortcut => (shortcut(planner, checker, polys), "shortcut".to_string()),
-        Smoothing::Spline => {
-            let short = shortcut(planner, checker, polys);
-            match spline_smooth(planner, checker, &short) {
-                Ok(p) => (vec![p], "spline".to_string()),
-                Err(e) => (short, format!("shortcut (spline rejected: {e})")),
+impl PostProcessor<'_, '_> {
+    /// The smoothing of the scenario (module docs) over the path's local polylines; returns the
+    /// smoothed polylines and what was applied.
+    pub fn smooth(&self, polys: Vec<Vec<Vec5>>) -> (Vec<Vec<Vec5>>, String) {
+        let (checker, config) = (self.checker, self.config);
+        match config.smoothing {
+            Smoothing::None => (polys, "none".to_string()),
+            Smoothing::Shortcut => (shortcut(checker, config, polys), "shortcut".to_string()),
+            Smoothing::Spline => {
+                let short = shortcut(checker, config, polys);
+                match spline_smooth(checker, config, &short) {
+                    Ok(p) => (vec![p], "spline".to_string()),
+                    Err(e) => (short, format!("shortcut (spline rejected: {e})")),
+                }
             }
         }
-    };
-    let waypoints = polys.len() + 1;
-    let (dense, _) = concat(&polys);
-
-    // re-discretisation
-    let mut pts = vec![pt(checker, dense[0])];
-    for q in dense.iter().skip(1) {
-        let a = pts.last().expect("non-empty").clone();
-        let b = pt(checker, *q);
-        refine(checker, planner, opts, &a, &b, &mut pts, 0);
     }
-    let (t, lambda) = timing(checker, planner, opts, &mut pts);
 
-    // the goal blend
-    let n = input.s_desired.len();
-    let end = pts.last().expect("non-empty");
-    let rho_desired: Vec<f64> = goal
-        .recon
-        .image_at(&goal.recon.desired_pose_in_initial().inverse())
-        .iter()
-        .map(|(_, r)| *r)
-        .collect();
-    let dpx: Vec<nalgebra::Vector2<f64>> = input
-        .s_desired
-        .iter()
-        .zip(&end.px)
-        .map(|(d, p)| d - p)
-        .collect();
-    let drho: Vec<f64> = rho_desired
-        .iter()
-        .zip(&end.rho)
-        .map(|(d, r)| d - r)
-        .collect();
-    let goal_blend_px = dpx.iter().map(|d| d.norm()).fold(0.0, f64::max);
-    let l_end = *lambda.last().expect("non-empty");
-    let l_start = l_end * (1.0 - opts.blend_fraction);
-    let mut values: Vec<Vec<f64>> = Vec::with_capacity(pts.len());
-    for (p, l) in pts.iter().zip(&lambda) {
-        let w = if l_end > l_start {
-            smootherstep((l - l_start) / (l_end - l_start))
-        } else {
-            1.0
-        };
-        let mut v = Vec::with_capacity(3 * n);
-        for (px, d) in p.px.iter().zip(&dpx) {
-            v.push(px.x + w * d.x);
-            v.push(px.y + w * d.y);
+    /// From the checked path (local polylines in travel order, joined end to start) to the
+    /// reference: smoothing, re-discretisation, timing, the goal blend towards the measured
+    /// desired image and `rho_desired` (`Z*/d*` of the goal's reconstruction), the spline.
+    /// `scenario` names the reference.
+    pub fn process(
+        &self,
+        polys: Vec<Vec<Vec5>>,
+        scenario: &str,
+        input: &QueryInput,
+        rho_desired: Vec<f64>,
+    ) -> Result<Processed, PostError> {
+        let (checker, opts) = (self.checker, self.timing);
+        let (polys, smoothing) = self.smooth(polys);
+        let waypoints = polys.len() + 1;
+        let (dense, _) = concat(&polys);
+
+        // re-discretisation
+        let mut pts = vec![pt(checker, dense[0])];
+        for q in dense.iter().skip(1) {
+            let a = pts.last().expect("non-empty").clone();
+            let b = pt(checker, *q);
+            refine(checker, self.config, opts, &a, &b, &mut pts, 0);
         }
-        for (r, d) in p.rho.iter().zip(&drho) {
-            v.push(r + w * d);
-        }
-        values.push(v);
-    }
-    // exactly the measured images at both ends (the prediction at q_init is the initial image up
-    // to rounding: the reconstruction was made from it)
-    for (j, p) in input.s_init.iter().enumerate() {
-        values[0][2 * j] = p.x;
-        values[0][2 * j + 1] = p.y;
-    }
-    let last = values.last_mut().expect("non-empty");
-    for (j, d) in input.s_desired.iter().enumerate() {
-        last[2 * j] = d.x;
-        last[2 * j + 1] = d.y;
-    }
-    last[2 * n..].copy_from_slice(&rho_desired);
+        let (t, lambda) = timing(checker, self.config, opts, &mut pts);
 
-    let (spline, duration) = if pts.len() >= 2 {
-        let s = CubicSpline::interpolate(&t, &values, EndCondition::Clamped).map_err(|e| {
-            PlanError {
-                kind: FailureKind::NoPath,
-                message: format!("the reference spline failed: {e}"),
-                query_ms,
-            }
-        })?;
-        let d = s.t_end();
-        (Some(s), d)
-    } else {
-        (None, 0.0)
-    };
-
-    // margin of s*(t) every millisecond
-    let (w_img, h_img) = (
-        f64::from(planner.image_size.0),
-        f64::from(planner.image_size.1),
-    );
-    let margin = |v: &[f64]| {
-        (0..n)
-            .map(|j| {
-                let (x, y) = (v[2 * j], v[2 * j + 1]);
-                x.min(w_img - x).min(y).min(h_img - y)
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
-    let mut min_margin = values
-        .iter()
-        .map(|v| margin(v))
-        .fold(f64::INFINITY, f64::min);
-    if let Some(s) = &spline {
-        let steps = (duration / 1e-3).ceil() as usize;
-        let mut v = vec![0.0; 3 * n];
-        for i in 0..=steps {
-            s.eval_into((i as f64 * 1e-3).min(duration), &mut v, &mut []);
-            min_margin = min_margin.min(margin(&v));
-        }
-    }
-
-    let k = &input.intrinsics;
-    let mut reference = Reference {
-        version: REFERENCE_VERSION,
-        scenario: scenario.to_string(),
-        estimated_intrinsics: [k.fx, k.fy, k.cx, k.cy],
-        d_star_m: input.d_star,
-        s_init_px: input.s_init.iter().map(|p| [p.x, p.y]).collect(),
-        s_desired_px: input.s_desired.iter().map(|p| [p.x, p.y]).collect(),
-        rho_desired,
-        regulation_only: false,
-        duration_s: duration,
-        segments: Vec::new(),
-        samples: pts
+        // the goal blend
+        let n = input.s_desired.len();
+        let end = pts.last().expect("non-empty");
+        let dpx: Vec<nalgebra::Vector2<f64>> = input
+            .s_desired
             .iter()
-            .zip(&t)
-            .zip(&values)
-            .map(|((p, t), v)| Sample {
-                t_s: *t,
-                q_rad: std::array::from_fn(|i| p.q[i]),
-                s_px: (0..n).map(|j| [v[2 * j], v[2 * j + 1]]).collect(),
-                rho: v[2 * n..].to_vec(),
-            })
-            .collect(),
-        goal_blend_px,
-    };
-    match &spline {
-        Some(s) => reference.set_spline(s),
-        None => reference.regulation_only = true,
+            .zip(&end.px)
+            .map(|(d, p)| d - p)
+            .collect();
+        let drho: Vec<f64> = rho_desired
+            .iter()
+            .zip(&end.rho)
+            .map(|(d, r)| d - r)
+            .collect();
+        let goal_blend_px = dpx.iter().map(|d| d.norm()).fold(0.0, f64::max);
+        let l_end = *lambda.last().expect("non-empty");
+        let l_start = l_end * (1.0 - opts.blend_fraction);
+        let mut values: Vec<Vec<f64>> = Vec::with_capacity(pts.len());
+        for (p, l) in pts.iter().zip(&lambda) {
+            let w = if l_end > l_start {
+                smootherstep((l - l_start) / (l_end - l_start))
+            } else {
+                1.0
+            };
+            let mut v = Vec::with_capacity(3 * n);
+            for (px, d) in p.px.iter().zip(&dpx) {
+                v.push(px.x + w * d.x);
+                v.push(px.y + w * d.y);
+            }
+            for (r, d) in p.rho.iter().zip(&drho) {
+                v.push(r + w * d);
+            }
+            values.push(v);
+        }
+        // exactly the measured images at both ends (the prediction at q_init is the initial image
+        // up to rounding: the reconstruction was made from it)
+        for (j, p) in input.s_init.iter().enumerate() {
+            values[0][2 * j] = p.x;
+            values[0][2 * j + 1] = p.y;
+        }
+        let last = values.last_mut().expect("non-empty");
+        for (j, d) in input.s_desired.iter().enumerate() {
+            last[2 * j] = d.x;
+            last[2 * j + 1] = d.y;
+        }
+        last[2 * n..].copy_from_slice(&rho_desired);
+
+        let (spline, duration) = if pts.len() >= 2 {
+            let s = CubicSpline::interpolate(&t, &values, EndCondition::Clamped)
+                .map_err(PostError::Spline)?;
+            let d = s.t_end();
+            (Some(s), d)
+        } else {
+            (None, 0.0)
+        };
+
+        // margin of s*(t) every millisecond
+        let (w_img, h_img) = checker.view.image_size();
+        let margin = |v: &[f64]| {
+            (0..n)
+                .map(|j| {
+                    let (x, y) = (v[2 * j], v[2 * j + 1]);
+                    x.min(w_img - x).min(y).min(h_img - y)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut min_margin = values
+            .iter()
+            .map(|v| margin(v))
+            .fold(f64::INFINITY, f64::min);
+        if let Some(s) = &spline {
+            let steps = (duration / 1e-3).ceil() as usize;
+            let mut v = vec![0.0; 3 * n];
+            for i in 0..=steps {
+                s.eval_into((i as f64 * 1e-3).min(duration), &mut v, &mut []);
+                min_margin = min_margin.min(margin(&v));
+            }
+        }
+
+        let k = &input.intrinsics;
+        let mut reference = Reference {
+            version: REFERENCE_VERSION,
+            scenario: scenario.to_string(),
+            estimated_intrinsics: [k.fx, k.fy, k.cx, k.cy],
+            d_star_m: input.d_star,
+            s_init_px: input.s_init.iter().map(|p| [p.x, p.y]).collect(),
+            s_desired_px: input.s_desired.iter().map(|p| [p.x, p.y]).collect(),
+            rho_desired,
+            regulation_only: false,
+            duration_s: duration,
+            segments: Vec::new(),
+            samples: pts
+                .iter()
+                .zip(&t)
+                .zip(&values)
+                .map(|((p, t), v)| Sample {
+                    t_s: *t,
+                    q_rad: std::array::from_fn(|i| p.q[i]),
+                    s_px: (0..n).map(|j| [v[2 * j], v[2 * j + 1]]).collect(),
+                    rho: v[2 * n..].to_vec(),
+                })
+                .collect(),
+            goal_blend_px,
+        };
+        match &spline {
+            Some(s) => reference.set_spline(s),
+            None => reference.regulation_only = true,
+        }
+        reference.validate().map_err(PostError::Reference)?;
+        Ok(Processed {
+            reference,
+            path: pts.iter().map(|p| p.q).collect(),
+            waypoints,
+            smoothing,
+            min_fov_margin_px: min_margin,
+            goal_blend_px,
+        })
     }
-    reference.validate().map_err(|e| PlanError {
-        kind: FailureKind::NoPath,
-        message: format!("the planned reference is inconsistent: {e}"),
-        query_ms,
-    })?;
-    let report = PlanReport {
-        roadmap_nodes: planner.roadmap.len(),
-        path_nodes,
-        waypoints,
-        samples: reference.samples.len(),
-        duration_s: duration,
-        min_fov_margin_px: min_margin,
-        query_ms,
-        post_ms: 0.0,
-        goal_blend_px,
-        smoothing,
-        path_cost,
-        q_goal: goal.q,
-        goal_residual_m: goal.residual_m,
-        goal_residual_rad: goal.residual_rad,
-        goal_image_error_px: goal.image_error_px,
-        search: stats,
-    };
-    Ok(Plan {
-        reference,
-        report,
-        path: pts.iter().map(|p| p.q).collect(),
-    })
 }

@@ -26,13 +26,16 @@
 //! the border margin is concave along a straight line, so the margin holds between them up to the
 //! curvature of the image motion over a few pixels.
 
-use crate::local::{LocalFailure, LocalPlanner, LocalStats};
-use crate::post::{self, TimingOptions};
+use crate::checker::{max_motion, Checker, PathFailure};
+use crate::local::{LocalPlanner, LocalStats};
+use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
+use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
 use crate::search::{SearchGraph, Step};
 use crate::view::{View, ViewFailure};
 use model::homography::{self, Reconstruction};
 use model::scenario::PlannerConfig;
+use model::scene::Contact;
 use model::{se3, Intrinsics, Reference, Robot, Scene, Vec5};
 use nalgebra::{Isometry3, Point2, Vector3};
 use rayon::prelude::*;
@@ -44,71 +47,18 @@ pub const GOAL_TIE_PX: f64 = 1.0;
 /// The query's nodes are linked to the roadmap by widening the neighbour search until this many
 /// links pass (or the widest search is done).
 pub const MIN_LINKS: usize = 5;
-/// Deepest bisection of a segment by the feature-motion rule (2^20 states).
-const MAX_VIEW_DEPTH: u32 = 20;
-
-/// What a query needs: pixels only, plus the start configuration and the estimated camera.
-#[derive(Debug, Clone, PartialEq)]
-pub struct QueryInput {
-    /// The initial image `s_i` (px), measured at `q_init`.
-    pub s_init: Vec<Point2<f64>>,
-    /// The desired image `s*` (px).
-    pub s_desired: Vec<Point2<f64>>,
-    /// The arm's configuration when `s_init` was taken.
-    pub q_init: Vec5,
-    /// Estimated intrinsics `C^`.
-    pub intrinsics: Intrinsics,
-    /// Estimated desired depth `d^*` (m).
-    pub d_star: f64,
-}
-
-/// Why a query failed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum FailureKind {
-    /// The images or parameters are unusable.
-    InvalidInput,
-    /// `q_init` itself violates a constraint.
-    StartInvalid,
-    /// No decomposition and IK branch gives a goal the arm reaches under the constraints.
-    GoalUnreachable,
-    /// No roadmap node can be reached from `q_init` under the constraints.
-    StartNotConnectable,
-    /// No roadmap node reaches `q_goal` under the constraints.
-    GoalNotConnectable,
-    /// Start and goal are connected to the roadmap but no path satisfies the constraints.
-    NoPath,
-}
-
-impl FailureKind {
-    /// Short machine-readable code (`--json`'s `reason` starts with it).
-    pub fn code(&self) -> &'static str {
-        match self {
-            FailureKind::InvalidInput => "invalid_input",
-            FailureKind::StartInvalid => "start_invalid",
-            FailureKind::GoalUnreachable => "goal_unreachable",
-            FailureKind::StartNotConnectable => "start_not_connectable",
-            FailureKind::GoalNotConnectable => "goal_not_connectable",
-            FailureKind::NoPath => "no_path",
-        }
-    }
-}
-
-/// A failed query: what and why.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{}: {message}", kind.code())]
-pub struct PlanError {
-    pub kind: FailureKind,
-    pub message: String,
-    /// Time spent before failing (ms).
-    pub query_ms: f64,
-}
 
 fn fail(kind: FailureKind, message: impl Into<String>) -> PlanError {
-    PlanError {
-        kind,
-        message: message.into(),
-        query_ms: 0.0,
-    }
+    PlanError::new(kind, message)
+}
+
+/// Why a goal candidate is not valid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum GoalFault {
+    #[error("the arm collides there ({0:?})")]
+    Collides(Contact),
+    #[error("{0}")]
+    View(ViewFailure),
 }
 
 /// One (homography candidate, IK branch) for the goal.
@@ -126,153 +76,17 @@ pub struct GoalCandidate {
     /// Largest distance between the image predicted at `q` and the measured desired image (px).
     pub image_error_px: f64,
     /// Collision-free and passing the view constraints, or why not.
-    pub status: Result<(), String>,
+    pub status: Result<(), GoalFault>,
 }
 
-/// Figures of a successful or failed search.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SearchStats {
-    pub goal_candidates: usize,
-    pub goals_tried: usize,
-    pub start_links: usize,
-    pub goal_links: usize,
-    pub expanded: usize,
-    pub edges_checked: usize,
-    pub edges_failed: usize,
-    pub checked_states: u64,
-}
-
-/// The report of a plan (`vservo plan --json` prints it).
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlanReport {
-    pub roadmap_nodes: usize,
-    /// Nodes of the A* path, start and goal included.
-    pub path_nodes: usize,
-    /// Waypoints after smoothing, start and goal included.
-    pub waypoints: usize,
-    pub samples: usize,
-    pub duration_s: f64,
-    /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).
-    pub min_fov_margin_px: f64,
-    /// Goal selection, connection and A* (Algorithm 3), in ms.
-    pub query_ms: f64,
-    /// Post-processing and the reference, in ms.
-    pub post_ms: f64,
-    pub goal_blend_px: f64,
-    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`).
-    pub smoothing: String,
-    pub path_cost: f64,
-    pub q_goal: Vec5,
-    pub goal_residual_m: f64,
-    pub goal_residual_rad: f64,
-    pub goal_image_error_px: f64,
-    pub search: SearchStats,
-}
-
-/// A plan: the reference file and its report.
-#[derive(Debug, Clone)]
-pub struct Plan {
-    pub reference: Reference,
-    pub report: PlanReport,
-    /// The certified joint path the reference follows (every vertex is a reference sample).
-    pub path: Vec<Vec5>,
-}
-
-/// The checks of one query: local planner, view model and step rule.
-pub struct Checker<'a> {
-    pub lp: LocalPlanner<'a>,
-    pub view: View,
-    /// Largest feature motion between two checked states (px).
-    pub step_px: f64,
-}
-
-/// Why a query-time local path failed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum PathFailure {
-    Local(LocalFailure),
-    View(ViewFailure),
-}
-
-impl std::fmt::Display for PathFailure {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            PathFailure::Local(l) => l.fmt(f),
-            PathFailure::View(v) => v.fmt(f),
-        }
-    }
-}
-
-fn max_motion(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(p, q)| (p - q).norm())
-        .fold(0.0, f64::max)
-}
-
-impl<'a> Checker<'a> {
-    /// The view check of one state.
-    fn state(&self, q: &Vec5, states: &mut u64) -> Result<(Vec<Point2<f64>>, f64), ViewFailure> {
-        *states += 1;
-        let pose = self.lp.robot.fk(q);
-        let (pred, res) = self.view.check(&pose);
-        res?;
-        Ok((pred.px, pred.min_margin))
-    }
-
-    /// PRMCONSTRAINT's view part on a joint polyline (module docs): the smallest margin seen.
-    pub fn view_check(&self, poly: &[Vec5], states: &mut u64) -> Result<f64, ViewFailure> {
-        let Some(first) = poly.first() else {
-            return Ok(f64::INFINITY);
-        };
-        let (mut prev, mut min_margin) = self.state(first, states)?;
-        for w in poly.windows(2) {
-            let (next, m) = self.state(&w[1], states)?;
-            min_margin = min_margin.min(m);
-            let mut stack = vec![(w[0], prev.clone(), w[1], next.clone(), 0u32)];
-            while let Some((qa, pa, qb, pb, depth)) = stack.pop() {
-                if max_motion(&pa, &pb) <= self.step_px {
-                    continue;
-                }
-                if depth >= MAX_VIEW_DEPTH {
-                    return Err(ViewFailure::Unresolved);
-                }
-                let qm = (qa + qb) * 0.5;
-                let (pm, m) = self.state(&qm, states)?;
-                min_margin = min_margin.min(m);
-                stack.push((qm, pm.clone(), qb, pb, depth + 1));
-                stack.push((qa, pa, qm, pm, depth + 1));
-            }
-            prev = next;
-        }
-        Ok(min_margin)
-    }
-
-    /// Every constraint on a new local path from `qa` to `qb`: IK polyline, exact collision
-    /// check, view check. Returns the polyline.
-    pub fn connect(
-        &self,
-        qa: &Vec5,
-        qb: &Vec5,
-        stats: &mut LocalStats,
-    ) -> Result<Vec<Vec5>, PathFailure> {
-        let poly = self.lp.connect(qa, qb, stats).map_err(PathFailure::Local)?;
-        self.view_check(&poly, &mut stats.checked_states)
-            .map_err(PathFailure::View)?;
-        Ok(poly)
-    }
-
-    /// Collision and view checks of an arbitrary joint polyline (a smoothed path).
-    pub fn check_polyline(
-        &self,
-        poly: &[Vec5],
-        stats: &mut LocalStats,
-    ) -> Result<f64, PathFailure> {
-        if poly.iter().any(|q| !self.lp.robot.within_limits(q)) {
-            return Err(PathFailure::Local(LocalFailure::Limits));
-        }
-        self.lp.certify(poly, stats).map_err(PathFailure::Local)?;
-        self.view_check(poly, &mut stats.checked_states)
-            .map_err(PathFailure::View)
+impl GoalCandidate {
+    /// The depth ratios `Z*/d*` of the decomposed desired pose (the reference's `rho_desired`).
+    pub fn rho_desired(&self) -> Vec<f64> {
+        self.recon
+            .image_at(&self.recon.desired_pose_in_initial().inverse())
+            .iter()
+            .map(|(_, r)| *r)
+            .collect()
     }
 }
 
@@ -471,9 +285,9 @@ pub fn goal_candidates(
             let (pred, res) = view.check(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
             let status = if let Some(c) = scene.first_contact(robot, &s.q) {
-                Err(format!("the arm collides there ({c:?})"))
+                Err(GoalFault::Collides(c))
             } else {
-                res.map_err(|f| f.to_string())
+                res.map_err(GoalFault::View)
             };
             out.push(GoalCandidate {
                 homography: hi,
@@ -642,7 +456,10 @@ impl<'a> Planner<'a> {
                         c.residual_m * 1e3,
                         c.residual_rad.to_degrees(),
                         c.image_error_px,
-                        c.status.as_ref().err().map_or("ok", |s| s.as_str())
+                        c.status
+                            .as_ref()
+                            .err()
+                            .map_or("ok".to_string(), |s| s.to_string())
                     )
                 })
                 .collect::<Vec<_>>()
@@ -844,25 +661,38 @@ impl<'a> Planner<'a> {
                 polys.push(poly);
             }
             let t_post = Instant::now();
-            let out = post::finish(
-                self,
-                &checker,
-                scenario,
-                input,
-                goal,
-                polys,
-                found.cost,
-                found.nodes.len(),
-                stats,
-                query_ms,
-            );
-            return match out {
-                Ok(mut plan) => {
-                    plan.report.post_ms = ms(t_post);
-                    Ok(plan)
-                }
-                Err(e) => Err(with_time(e)),
+            let post = PostProcessor {
+                checker: &checker,
+                config: self.config,
+                timing: &self.timing,
             };
+            let out = match post.process(polys, scenario, input, goal.rho_desired()) {
+                Ok(out) => out,
+                Err(e) => return Err(with_time(fail(FailureKind::NoPath, e.to_string()))),
+            };
+            let report = PlanReport {
+                roadmap_nodes: self.roadmap.len(),
+                path_nodes: found.nodes.len(),
+                waypoints: out.waypoints,
+                samples: out.reference.samples.len(),
+                duration_s: out.reference.duration_s,
+                min_fov_margin_px: out.min_fov_margin_px,
+                query_ms,
+                post_ms: ms(t_post),
+                goal_blend_px: out.goal_blend_px,
+                smoothing: out.smoothing,
+                path_cost: found.cost,
+                q_goal: goal.q,
+                goal_residual_m: goal.residual_m,
+                goal_residual_rad: goal.residual_rad,
+                goal_image_error_px: goal.image_error_px,
+                search: stats,
+            };
+            return Ok(Plan {
+                reference: out.reference,
+                report,
+                path: out.path,
+            });
         }
         Err(with_time(first_error.unwrap_or_else(|| {
             fail(FailureKind::GoalUnreachable, "no goal candidate to try")
@@ -888,12 +718,7 @@ pub fn regulation_only_reference(
             "no IK branch reaches the decomposed desired pose",
         )
     })?;
-    let rho: Vec<f64> = c
-        .recon
-        .image_at(&c.recon.desired_pose_in_initial().inverse())
-        .iter()
-        .map(|(_, r)| *r)
-        .collect();
+    let rho = c.rho_desired();
     Ok(Reference::regulation_only(
         scenario,
         &input.intrinsics,

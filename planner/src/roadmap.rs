@@ -11,7 +11,6 @@
 //! given seed whatever the number of threads (tested).
 
 use crate::local::{LocalPlanner, LocalStats};
-use crate::PlannerError;
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use model::scenario::PlannerConfig;
@@ -24,6 +23,14 @@ use sha2::{Digest, Sha256};
 use std::num::NonZero;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
+
+/// Errors of roadmap construction.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlannerError {
+    /// Bad parameters or a robot the planner cannot use, or an empty free space.
+    #[error("roadmap build: {0}")]
+    Build(String),
+}
 
 /// Version of the roadmap file format and of the construction (local planner constants
 /// included). Part of the roadmap key.

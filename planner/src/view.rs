@@ -166,6 +166,11 @@ impl View {
         self
     }
 
+    /// The image size (px) the margins are measured in: width, height.
+    pub fn image_size(&self) -> (f64, f64) {
+        (self.width, self.height)
+    }
+
     /// Number of features.
     pub fn n_features(&self) -> usize {
         self.points_b.len()

@@ -321,7 +321,8 @@ fn roadmap_file_round_trip_and_corruption() {
 /// the occlusion scenario, between random roadmap nodes that see the target.
 #[test]
 fn astar_cost_equals_dijkstra_with_the_real_constraints() {
-    use planner::query::{goal_candidates, Checker};
+    use planner::checker::Checker;
+    use planner::query::goal_candidates;
     use planner::view::View;
     let (sc, p) = occlusion(5000);
     let map = planner::build(&sc.robot, &sc.scene, &p, None).unwrap();

@@ -1,0 +1,107 @@
+//! The validity checker of a query (the planner's "space information"): the local planner, the
+//! view model of one reconstruction and the step rule of PRMCONSTRAINT (Algorithm 5). The query
+//! and the post-processing both check paths through it; it knows nothing of either.
+//!
+//! Every segment of a joint polyline is split in joint space until no feature moves more than
+//! [`Checker::step_px`] between two checked states; every checked state must pass
+//! [`View::check`]. See [`crate::query`] for why this bounds the margin between checks.
+
+use crate::local::{LocalFailure, LocalPlanner, LocalStats};
+use crate::view::{View, ViewFailure};
+use model::Vec5;
+use nalgebra::Point2;
+
+/// Deepest bisection of a segment by the feature-motion rule (2^20 states).
+const MAX_VIEW_DEPTH: u32 = 20;
+
+/// The checks of one query: local planner, view model and step rule.
+pub struct Checker<'a> {
+    pub lp: LocalPlanner<'a>,
+    pub view: View,
+    /// Largest feature motion between two checked states (px).
+    pub step_px: f64,
+}
+
+/// Why a query-time local path failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
+pub enum PathFailure {
+    #[error("{0}")]
+    Local(LocalFailure),
+    #[error("{0}")]
+    View(ViewFailure),
+}
+
+/// Largest distance between corresponding features of two images (px).
+pub fn max_motion(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max)
+}
+
+impl<'a> Checker<'a> {
+    /// The view check of one state.
+    fn state(&self, q: &Vec5, states: &mut u64) -> Result<(Vec<Point2<f64>>, f64), ViewFailure> {
+        *states += 1;
+        let pose = self.lp.robot.fk(q);
+        let (pred, res) = self.view.check(&pose);
+        res?;
+        Ok((pred.px, pred.min_margin))
+    }
+
+    /// PRMCONSTRAINT's view part on a joint polyline (module docs): the smallest margin seen.
+    pub fn view_check(&self, poly: &[Vec5], states: &mut u64) -> Result<f64, ViewFailure> {
+        let Some(first) = poly.first() else {
+            return Ok(f64::INFINITY);
+        };
+        let (mut prev, mut min_margin) = self.state(first, states)?;
+        for w in poly.windows(2) {
+            let (next, m) = self.state(&w[1], states)?;
+            min_margin = min_margin.min(m);
+            let mut stack = vec![(w[0], prev.clone(), w[1], next.clone(), 0u32)];
+            while let Some((qa, pa, qb, pb, depth)) = stack.pop() {
+                if max_motion(&pa, &pb) <= self.step_px {
+                    continue;
+                }
+                if depth >= MAX_VIEW_DEPTH {
+                    return Err(ViewFailure::Unresolved);
+                }
+                let qm = (qa + qb) * 0.5;
+                let (pm, m) = self.state(&qm, states)?;
+                min_margin = min_margin.min(m);
+                stack.push((qm, pm.clone(), qb, pb, depth + 1));
+                stack.push((qa, pa, qm, pm, depth + 1));
+            }
+            prev = next;
+        }
+        Ok(min_margin)
+    }
+
+    /// Every constraint on a new local path from `qa` to `qb`: IK polyline, exact collision
+    /// check, view check. Returns the polyline.
+    pub fn connect(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, PathFailure> {
+        let poly = self.lp.connect(qa, qb, stats).map_err(PathFailure::Local)?;
+        self.view_check(&poly, &mut stats.checked_states)
+            .map_err(PathFailure::View)?;
+        Ok(poly)
+    }
+
+    /// Collision and view checks of an arbitrary joint polyline (a smoothed path).
+    pub fn check_polyline(
+        &self,
+        poly: &[Vec5],
+        stats: &mut LocalStats,
+    ) -> Result<f64, PathFailure> {
+        if poly.iter().any(|q| !self.lp.robot.within_limits(q)) {
+            return Err(PathFailure::Local(LocalFailure::Limits));
+        }
+        self.lp.certify(poly, stats).map_err(PathFailure::Local)?;
+        self.view_check(poly, &mut stats.checked_states)
+            .map_err(PathFailure::View)
+    }
+}

@@ -1,0 +1,122 @@
+//! What a query starts from and what it returns: [`QueryInput`], [`Plan`] with its
+//! [`PlanReport`], and [`PlanError`] with its [`FailureKind`]. Plain data: no module of the crate
+//! is imported here, so the query and the post-processing can both use these types.
+
+use model::{Intrinsics, Reference, Vec5};
+use nalgebra::Point2;
+
+/// What a query needs: pixels only, plus the start configuration and the estimated camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryInput {
+    /// The initial image `s_i` (px), measured at `q_init`.
+    pub s_init: Vec<Point2<f64>>,
+    /// The desired image `s*` (px).
+    pub s_desired: Vec<Point2<f64>>,
+    /// The arm's configuration when `s_init` was taken.
+    pub q_init: Vec5,
+    /// Estimated intrinsics `C^`.
+    pub intrinsics: Intrinsics,
+    /// Estimated desired depth `d^*` (m).
+    pub d_star: f64,
+}
+
+/// Why a query failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FailureKind {
+    /// The images or parameters are unusable.
+    InvalidInput,
+    /// `q_init` itself violates a constraint.
+    StartInvalid,
+    /// No decomposition and IK branch gives a goal the arm reaches under the constraints.
+    GoalUnreachable,
+    /// No roadmap node can be reached from `q_init` under the constraints.
+    StartNotConnectable,
+    /// No roadmap node reaches `q_goal` under the constraints.
+    GoalNotConnectable,
+    /// Start and goal are connected to the roadmap but no path satisfies the constraints.
+    NoPath,
+}
+
+impl FailureKind {
+    /// Short machine-readable code (`--json`'s `reason` starts with it).
+    pub fn code(&self) -> &'static str {
+        match self {
+            FailureKind::InvalidInput => "invalid_input",
+            FailureKind::StartInvalid => "start_invalid",
+            FailureKind::GoalUnreachable => "goal_unreachable",
+            FailureKind::StartNotConnectable => "start_not_connectable",
+            FailureKind::GoalNotConnectable => "goal_not_connectable",
+            FailureKind::NoPath => "no_path",
+        }
+    }
+}
+
+/// A failed query: what and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {message}", kind.code())]
+pub struct PlanError {
+    pub kind: FailureKind,
+    pub message: String,
+    /// Time spent before failing (ms).
+    pub query_ms: f64,
+}
+
+impl PlanError {
+    /// A failure of `kind`; its time is filled in by the query.
+    pub fn new(kind: FailureKind, message: impl Into<String>) -> PlanError {
+        PlanError {
+            kind,
+            message: message.into(),
+            query_ms: 0.0,
+        }
+    }
+}
+
+/// Figures of a successful or failed search.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SearchStats {
+    pub goal_candidates: usize,
+    pub goals_tried: usize,
+    pub start_links: usize,
+    pub goal_links: usize,
+    pub expanded: usize,
+    pub edges_checked: usize,
+    pub edges_failed: usize,
+    pub checked_states: u64,
+}
+
+/// The report of a plan (`vservo plan --json` prints it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanReport {
+    pub roadmap_nodes: usize,
+    /// Nodes of the A* path, start and goal included.
+    pub path_nodes: usize,
+    /// Waypoints after smoothing, start and goal included.
+    pub waypoints: usize,
+    pub samples: usize,
+    pub duration_s: f64,
+    /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).
+    pub min_fov_margin_px: f64,
+    /// Goal selection, connection and A* (Algorithm 3), in ms.
+    pub query_ms: f64,
+    /// Post-processing and the reference, in ms.
+    pub post_ms: f64,
+    pub goal_blend_px: f64,
+    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`).
+    pub smoothing: String,
+    pub path_cost: f64,
+    pub q_goal: Vec5,
+    pub goal_residual_m: f64,
+    pub goal_residual_rad: f64,
+    pub goal_image_error_px: f64,
+    pub search: SearchStats,
+}
+
+/// A plan: the reference file and its report.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub reference: Reference,
+    pub report: PlanReport,
+    /// The certified joint path the reference follows (every vertex is a reference sample).
+    pub path: Vec<Vec5>,
+}
