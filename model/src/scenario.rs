@@ -156,7 +156,20 @@ pub struct PlannerConfig {
     /// It absorbs the error of the predicted obstacle image under calibration error; query time
     /// only, so not in the roadmap key.
     pub occlusion_margin_px: f64,
+    /// Distance every planned state keeps from each joint limit (deg; not in the thesis). Larger
+    /// than the execution guard's `[control] joint_limit_margin_deg`, so the tracking error has
+    /// room before the guard stops the arm.
+    pub joint_limit_margin_deg: f64,
+    /// Clearance every planned state, and every point between checked states, keeps from the
+    /// obstacles, the floor and the arm itself (m; not in the thesis). Larger than the guard's
+    /// `[control] min_clearance_m`.
+    pub min_clearance_m: f64,
 }
+
+/// Default `[planner] joint_limit_margin_deg` (deg), chosen by measurement (README).
+pub const PLANNER_JOINT_LIMIT_MARGIN_DEG: f64 = 2.0;
+/// Default `[planner] min_clearance_m` (m), chosen by measurement (README).
+pub const PLANNER_MIN_CLEARANCE_M: f64 = 0.015;
 
 impl Default for PlannerConfig {
     fn default() -> Self {
@@ -176,6 +189,8 @@ impl Default for PlannerConfig {
             seed: 1,
             geometric_verification: false,
             occlusion_margin_px: OCCLUSION_MARGIN_PX,
+            joint_limit_margin_deg: PLANNER_JOINT_LIMIT_MARGIN_DEG,
+            min_clearance_m: PLANNER_MIN_CLEARANCE_M,
         }
     }
 }
@@ -1045,6 +1060,13 @@ fn validate_params(
         }
     }
     for (k, v, lo, hi) in [
+        ("planner.min_clearance_m", p.min_clearance_m, 0.0, 0.2),
+        (
+            "planner.joint_limit_margin_deg",
+            p.joint_limit_margin_deg,
+            0.0,
+            20.0,
+        ),
         ("control.min_clearance_m", c.min_clearance_m, 0.0, 0.2),
         (
             "control.joint_limit_margin_deg",

@@ -97,7 +97,10 @@ impl<'a> Checker<'a> {
         poly: &[Vec5],
         stats: &mut LocalStats,
     ) -> Result<f64, PathFailure> {
-        if poly.iter().any(|q| !self.lp.robot.within_limits(q)) {
+        if poly
+            .iter()
+            .any(|q| !self.lp.margins.within_limits(self.lp.robot, q))
+        {
             return Err(PathFailure::Local(LocalFailure::Limits));
         }
         self.lp.certify(poly, stats).map_err(PathFailure::Local)?;

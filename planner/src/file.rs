@@ -249,6 +249,8 @@ impl Roadmap {
             range: r.f64(),
             joint_weights: std::array::from_fn(|_| r.f64()),
             seed: r.u64(),
+            // not stored: the key, checked above, covers them
+            margins: params.margins,
         };
         if stored != *params {
             return Err(RoadmapFileError::Invalid(format!(

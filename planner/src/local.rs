@@ -95,11 +95,48 @@ impl std::ops::AddAssign for LocalStats {
     }
 }
 
+/// The planner's safety margins (`[planner] joint_limit_margin_deg`, `[planner]
+/// min_clearance_m`): every checked state keeps them, so the path leaves the execution guard's
+/// (smaller) margins room for the tracking error. Not in the thesis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Margins {
+    /// Distance every state keeps from each joint limit (rad).
+    pub joint_rad: f64,
+    /// Clearance every state (and every point between checked states) keeps (m).
+    pub clearance_m: f64,
+}
+
+impl Margins {
+    /// The margins of a scenario's `[planner]` section.
+    pub fn from_config(c: &model::scenario::PlannerConfig) -> Margins {
+        Margins {
+            joint_rad: c.joint_limit_margin_deg.to_radians(),
+            clearance_m: c.min_clearance_m,
+        }
+    }
+
+    /// True when `q` keeps the joint-limit margin.
+    pub fn within_limits(&self, robot: &Robot, q: &Vec5) -> bool {
+        (0..N_JOINTS).all(|i| {
+            q[i] >= robot.lower[i] + self.joint_rad && q[i] <= robot.upper[i] - self.joint_rad
+        })
+    }
+
+    /// The smallest distance (rad) of `q` to a joint limit.
+    pub fn limit_distance(robot: &Robot, q: &Vec5) -> f64 {
+        (0..N_JOINTS)
+            .map(|i| (q[i] - robot.lower[i]).min(robot.upper[i] - q[i]))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
 /// The local planner of one robot in one scene.
 #[derive(Debug, Clone)]
 pub struct LocalPlanner<'a> {
     pub robot: &'a Robot,
     pub scene: &'a Scene,
+    /// The margins every checked state keeps (none by default).
+    pub margins: Margins,
     ik: IkTracker,
 }
 
@@ -108,8 +145,15 @@ impl<'a> LocalPlanner<'a> {
         LocalPlanner {
             robot,
             scene,
+            margins: Margins::default(),
             ik: IkTracker::new(robot),
         }
+    }
+
+    /// The same planner keeping `margins`.
+    pub fn with_margins(mut self, margins: Margins) -> Self {
+        self.margins = margins;
+        self
     }
 
     /// The IK polyline from `qa` to `qb` (both inside the limits): the first vertex is `qa`, the
@@ -149,6 +193,9 @@ impl<'a> LocalPlanner<'a> {
             let Some(q1) = self.ik.solve(&pose, &q) else {
                 return Err(LocalFailure::Limits);
             };
+            if !self.margins.within_limits(self.robot, &q1) {
+                return Err(LocalFailure::Limits);
+            }
             if (q1 - q).amax() > MAX_JOINT_STEP {
                 if ds <= MIN_PATH_STEP {
                     return Err(LocalFailure::Jump);
@@ -185,12 +232,14 @@ impl<'a> LocalPlanner<'a> {
     }
 
     /// Certifies that the joint polyline `poly` is collision-free between and at its vertices
-    /// (module docs). `Ok` means no point of any checked body pair touches along the polyline.
+    /// (module docs). `Ok` means no point of any checked body pair comes closer than
+    /// `margins.clearance_m` along the polyline (the bound's test is `D < (c_a - m) + (c_b - m)`).
     pub fn certify(&self, poly: &[Vec5], stats: &mut LocalStats) -> Result<(), LocalFailure> {
         let n = poly.len();
         if n == 0 {
             return Ok(());
         }
+        let m = self.margins.clearance_m;
         let mut clear = vec![f64::NAN; n];
         let mut levers: Vec<Option<[f64; N_JOINTS]>> = vec![None; n];
         // prefix sums of |dq_i|
@@ -203,7 +252,7 @@ impl<'a> LocalPlanner<'a> {
         for k in [0, n - 1] {
             if clear[k].is_nan() {
                 clear[k] = self.clearance(&poly[k], stats);
-                if !(clear[k] > 0.0) {
+                if !(clear[k] > m) {
                     return Err(LocalFailure::Collision);
                 }
             }
@@ -215,17 +264,17 @@ impl<'a> LocalPlanner<'a> {
         while let Some((a, b)) = stack.pop() {
             let r = *levers[a].get_or_insert_with(|| lever_arms(self.robot, &poly[a]));
             let tv: [f64; N_JOINTS] = std::array::from_fn(|i| cum[b][i] - cum[a][i]);
-            if displacement_bound(&r, &tv) < clear[a] + clear[b] {
+            if displacement_bound(&r, &tv) < (clear[a] - m) + (clear[b] - m) {
                 continue;
             }
             if b - a >= 2 {
-                let m = (a + b) / 2;
-                clear[m] = self.clearance(&poly[m], stats);
-                if !(clear[m] > 0.0) {
+                let mid = (a + b) / 2;
+                clear[mid] = self.clearance(&poly[mid], stats);
+                if !(clear[mid] > m) {
                     return Err(LocalFailure::Collision);
                 }
-                stack.push((m, b));
-                stack.push((a, m));
+                stack.push((mid, b));
+                stack.push((a, mid));
             } else {
                 self.certify_chord(&poly[a], &poly[b], clear[a], clear[b], &r, stats)?;
             }
@@ -234,7 +283,7 @@ impl<'a> LocalPlanner<'a> {
     }
 
     /// Certifies the joint-space chord from `qa` (clearance `ca`, lever arms `ra`) to `qb`
-    /// (clearance `cb`) by bisection.
+    /// (clearance `cb`) by bisection: every point keeps the clearance margin.
     fn certify_chord(
         &self,
         qa: &Vec5,
@@ -244,24 +293,25 @@ impl<'a> LocalPlanner<'a> {
         ra: &[f64; N_JOINTS],
         stats: &mut LocalStats,
     ) -> Result<(), LocalFailure> {
+        let m = self.margins.clearance_m;
         let mut stack = vec![(*qa, *qb, ca, cb, *ra)];
         while let Some((a, b, ca, cb, ra)) = stack.pop() {
             let d = b - a;
             let tv: [f64; N_JOINTS] = std::array::from_fn(|i| d[i].abs());
-            if displacement_bound(&ra, &tv) < ca + cb {
+            if displacement_bound(&ra, &tv) < (ca - m) + (cb - m) {
                 continue;
             }
             if d.amax() < MIN_CHORD {
                 return Err(LocalFailure::Uncertified);
             }
-            let m = (a + b) * 0.5;
-            let cm = self.clearance(&m, stats);
-            if !(cm > 0.0) {
+            let mid = (a + b) * 0.5;
+            let cm = self.clearance(&mid, stats);
+            if !(cm > m) {
                 return Err(LocalFailure::Collision);
             }
-            let rm = lever_arms(self.robot, &m);
-            stack.push((m, b, cm, cb, rm));
-            stack.push((a, m, ca, cm, ra));
+            let rm = lever_arms(self.robot, &mid);
+            stack.push((mid, b, cm, cb, rm));
+            stack.push((a, mid, ca, cm, ra));
         }
         Ok(())
     }

@@ -97,6 +97,12 @@ pub struct PlanReport {
     pub duration_s: f64,
     /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).
     pub min_fov_margin_px: f64,
+    /// Smallest distance of a joint to its limit over the reference's samples (deg); at least
+    /// `[planner] joint_limit_margin_deg`.
+    pub min_joint_margin_deg: f64,
+    /// Smallest clearance over the reference's samples (m); at least `[planner]
+    /// min_clearance_m` (between samples too, by the certified check).
+    pub min_clearance_m: f64,
     /// Goal selection, connection and A* (Algorithm 3), in ms.
     pub query_ms: f64,
     /// Post-processing and the reference, in ms.

@@ -27,7 +27,7 @@
 //! curvature of the image motion over a few pixels.
 
 use crate::checker::{max_motion, Checker, PathFailure};
-use crate::local::{LocalPlanner, LocalStats};
+use crate::local::{LocalPlanner, LocalStats, Margins};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
@@ -53,12 +53,18 @@ fn fail(kind: FailureKind, message: impl Into<String>) -> PlanError {
 }
 
 /// Why a goal candidate is not valid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum GoalFault {
     #[error("the arm collides there ({0:?})")]
     Collides(Contact),
     #[error("{0}")]
     View(ViewFailure),
+    /// Closer to a joint limit than `[planner] joint_limit_margin_deg` (the distance, rad).
+    #[error("{:.2} deg from a joint limit, inside [planner] joint_limit_margin_deg", .0.to_degrees())]
+    LimitMargin(f64),
+    /// Closer to a body than `[planner] min_clearance_m` (the clearance, m).
+    #[error("clearance {:.1} mm, under [planner] min_clearance_m", .0 * 1e3)]
+    ClearanceMargin(f64),
 }
 
 /// One (homography candidate, IK branch) for the goal.
@@ -284,8 +290,13 @@ pub fn goal_candidates(
             let pose = robot.fk(&s.q);
             let (pred, res) = view.check(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
+            let margins = Margins::from_config(config);
             let status = if let Some(c) = scene.first_contact(robot, &s.q) {
                 Err(GoalFault::Collides(c))
+            } else if !margins.within_limits(robot, &s.q) {
+                Err(GoalFault::LimitMargin(Margins::limit_distance(robot, &s.q)))
+            } else if scene.clearance(robot, &s.q) <= margins.clearance_m {
+                Err(GoalFault::ClearanceMargin(scene.clearance(robot, &s.q)))
             } else {
                 res.map_err(GoalFault::View)
             };
@@ -343,7 +354,8 @@ fn tally<K: std::fmt::Display>(why: &HashMap<K, usize>) -> String {
 impl<'a> Planner<'a> {
     fn checker(&self, recon: &Reconstruction, b_t_i: &Isometry3<f64>) -> Checker<'a> {
         Checker {
-            lp: LocalPlanner::new(self.robot, self.scene),
+            lp: LocalPlanner::new(self.robot, self.scene)
+                .with_margins(Margins::from_config(self.config)),
             view: View::new(
                 recon,
                 b_t_i,
@@ -435,7 +447,30 @@ impl<'a> Planner<'a> {
         if let Some(c) = self.scene.first_contact(self.robot, &input.q_init) {
             return Err(with_time(fail(
                 FailureKind::StartInvalid,
-                format!("the arm collides at q_init ({c:?})"),
+                format!("the arm collides at q_init ({c})"),
+            )));
+        }
+        let margins = Margins::from_config(self.config);
+        if !margins.within_limits(self.robot, &input.q_init) {
+            return Err(with_time(fail(
+                FailureKind::StartInvalid,
+                format!(
+                    "q_init is {:.2} deg from a joint limit, inside [planner] \
+                     joint_limit_margin_deg = {}",
+                    Margins::limit_distance(self.robot, &input.q_init).to_degrees(),
+                    self.config.joint_limit_margin_deg
+                ),
+            )));
+        }
+        let c0 = self.scene.clearance(self.robot, &input.q_init);
+        if c0 <= margins.clearance_m {
+            return Err(with_time(fail(
+                FailureKind::StartInvalid,
+                format!(
+                    "the clearance at q_init is {:.1} mm, under [planner] min_clearance_m = {} m",
+                    c0 * 1e3,
+                    self.config.min_clearance_m
+                ),
             )));
         }
         let cands = goal_candidates(self.robot, self.scene, self.image_size, self.config, input)
@@ -670,7 +705,20 @@ impl<'a> Planner<'a> {
                 Ok(out) => out,
                 Err(e) => return Err(with_time(fail(FailureKind::NoPath, e.to_string()))),
             };
+            let min_joint_margin_deg = out
+                .path
+                .iter()
+                .map(|q| Margins::limit_distance(self.robot, q))
+                .fold(f64::INFINITY, f64::min)
+                .to_degrees();
+            let min_clearance_m = out
+                .path
+                .iter()
+                .map(|q| self.scene.clearance(self.robot, q))
+                .fold(f64::INFINITY, f64::min);
             let report = PlanReport {
+                min_joint_margin_deg,
+                min_clearance_m,
                 roadmap_nodes: self.roadmap.len(),
                 path_nodes: found.nodes.len(),
                 waypoints: out.waypoints,

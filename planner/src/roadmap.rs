@@ -10,7 +10,7 @@
 //! pairs and the edge checks are independent per item. The roadmap is therefore the same for a
 //! given seed whatever the number of threads (tested).
 
-use crate::local::{LocalPlanner, LocalStats};
+use crate::local::{LocalPlanner, LocalStats, Margins};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use model::scenario::PlannerConfig;
@@ -49,6 +49,8 @@ pub struct RoadmapParams {
     pub joint_weights: [f64; N_JOINTS],
     /// Seed of the sampler.
     pub seed: u64,
+    /// The margins every node and edge keeps ([`Margins`]).
+    pub margins: Margins,
 }
 
 impl RoadmapParams {
@@ -60,6 +62,7 @@ impl RoadmapParams {
             range: c.range,
             joint_weights: c.joint_weights,
             seed: c.seed,
+            margins: Margins::from_config(c),
         }
     }
 
@@ -86,6 +89,15 @@ impl RoadmapParams {
             .any(|w| !(w.is_finite() && *w > 0.0))
         {
             return Err(PlannerError::Build("joint weights must be positive".into()));
+        }
+        let m = self.margins;
+        if !(m.joint_rad.is_finite() && m.joint_rad >= 0.0)
+            || !(m.clearance_m.is_finite() && m.clearance_m >= 0.0)
+        {
+            return Err(PlannerError::Build(format!(
+                "the margins must be numbers >= 0, got {} rad and {} m",
+                m.joint_rad, m.clearance_m
+            )));
         }
         Ok(())
     }
@@ -176,6 +188,11 @@ impl RoadmapKey {
         f(params.range);
         for w in params.joint_weights {
             f(w);
+        }
+        // margins: hashed only when set, so a roadmap without them keeps its key
+        if params.margins != Margins::default() {
+            f(params.margins.joint_rad);
+            f(params.margins.clearance_m);
         }
         h.update(params.seed.to_le_bytes());
         RoadmapKey(h.finalize().into())
@@ -378,18 +395,34 @@ pub fn build(
     // 1. sampling (lines 1-8)
     let t0 = Instant::now();
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    // nodes keep the joint-limit margin (the range stays valid: the margin is checked below)
+    let margins = params.margins;
+    let lo = robot.lower.add_scalar(margins.joint_rad);
+    let hi = robot.upper.add_scalar(-margins.joint_rad);
+    if (0..N_JOINTS).any(|i| !(lo[i] < hi[i])) {
+        return Err(PlannerError::Build(format!(
+            "the joint-limit margin {:.2} deg leaves no range for some joint",
+            margins.joint_rad.to_degrees()
+        )));
+    }
     let mut nodes: Vec<Vec5> = Vec::with_capacity(n);
     let max_draws = 1000 * n as u64 + 100_000;
     while nodes.len() < n {
         let missing = n - nodes.len();
         let batch = (missing + missing / 4 + 256).min(1 << 16);
         let cand: Vec<Vec5> = (0..batch)
-            .map(|_| Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..=robot.upper[i])))
+            .map(|_| Vec5::from_fn(|i, _| rng.gen_range(lo[i]..=hi[i])))
             .collect();
         let free: Vec<bool> = cand
             .par_iter()
             .with_min_len(256)
-            .map(|q| !scene.collides(robot, q))
+            .map(|q| {
+                if margins.clearance_m > 0.0 {
+                    scene.clearance(robot, q) > margins.clearance_m
+                } else {
+                    !scene.collides(robot, q)
+                }
+            })
             .collect();
         for (q, ok) in cand.into_iter().zip(free) {
             if nodes.len() == n {
@@ -441,7 +474,7 @@ pub fn build(
 
     // 3. edges (lines 11-13): every candidate checked by the local planner
     let t2 = Instant::now();
-    let lp = LocalPlanner::new(robot, scene);
+    let lp = LocalPlanner::new(robot, scene).with_margins(params.margins);
     let done = AtomicU64::new(0);
     let total = pairs.len() as u64;
     let results: Vec<(bool, LocalStats)> = pairs

@@ -150,6 +150,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "samples": r.samples,
                         "duration_s": r.duration_s,
                         "min_fov_margin_px": r.min_fov_margin_px,
+                        "min_joint_margin_deg": r.min_joint_margin_deg,
+                        "min_clearance_m": r.min_clearance_m,
                         "query_ms": r.query_ms,
                         "post_ms": r.post_ms,
                         "goal_blend_px": r.goal_blend_px,
@@ -170,13 +172,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 println!(
                     "planned: {} path nodes -> {} waypoints ({}), {} samples over {:.2} s, min FOV \
-                     margin {:.1} px, goal blend {:.2} px, query {:.1} ms -> {}",
+                     margin {:.1} px, min joint margin {:.2} deg, min clearance {:.1} mm, goal \
+                     blend {:.2} px, query {:.1} ms -> {}",
                     r.path_nodes,
                     r.waypoints,
                     r.smoothing,
                     r.samples,
                     r.duration_s,
                     r.min_fov_margin_px,
+                    r.min_joint_margin_deg,
+                    r.min_clearance_m * 1e3,
                     r.goal_blend_px,
                     r.query_ms,
                     args.out.display()
