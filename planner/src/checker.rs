@@ -20,6 +20,9 @@ pub struct Checker<'a> {
     pub view: View,
     /// Largest feature motion between two checked states (px).
     pub step_px: f64,
+    /// Configurations whose image was measured (`q_init`, the goal): there the measured image
+    /// decides occlusion ([`View::check_measured`]).
+    pub measured: Vec<Vec5>,
 }
 
 /// Why a query-time local path failed.
@@ -44,7 +47,11 @@ impl<'a> Checker<'a> {
     fn state(&self, q: &Vec5, states: &mut u64) -> Result<(Vec<Point2<f64>>, f64), ViewFailure> {
         *states += 1;
         let pose = self.lp.robot.fk(q);
-        let (pred, res) = self.view.check(&pose);
+        let (pred, res) = if self.measured.contains(q) {
+            self.view.check_measured(&pose)
+        } else {
+            self.view.check(&pose)
+        };
         res?;
         Ok((pred.px, pred.min_margin))
     }

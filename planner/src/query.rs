@@ -288,7 +288,8 @@ pub fn goal_candidates(
                 residual_rad,
             };
             let pose = robot.fk(&s.q);
-            let (pred, res) = view.check(&pose);
+            // the desired image was measured: it decides occlusion at the goal
+            let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
             let margins = Margins::from_config(config);
             let status = if let Some(c) = scene.first_contact(robot, &s.q) {
@@ -366,6 +367,7 @@ impl<'a> Planner<'a> {
             )
             .with_occlusion_margin(self.config.occlusion_margin_px),
             step_px: (0.5 * self.config.fov_margin_px).max(1.0),
+            measured: vec![],
         }
     }
 
@@ -524,7 +526,8 @@ impl<'a> Planner<'a> {
         let mut first_error: Option<PlanError> = None;
         for goal in tries {
             stats.goals_tried += 1;
-            let checker = self.checker(&goal.recon, &b_t_i);
+            let mut checker = self.checker(&goal.recon, &b_t_i);
+            checker.measured = vec![input.q_init, goal.q];
             let mut states = 0u64;
             // the start state itself
             if let Err(f) = checker.view_check(&[input.q_init], &mut states) {

@@ -212,6 +212,19 @@ impl View {
         (pred, res)
     }
 
+    /// [`Self::check`] at a configuration whose image was measured (`q_init`, and the goal of the
+    /// desired image): the measured image shows every feature, so the measurement, not the
+    /// prediction of the obstacles' images under the estimated intrinsics, decides occlusion
+    /// there; the field-of-view and the in-front tests stay.
+    pub fn check_measured(&self, b_t_k: &Isometry3<f64>) -> (Predicted, Result<(), ViewFailure>) {
+        let (pred, res) = self.check(b_t_k);
+        let res = match res {
+            Err(ViewFailure::Occluded(_)) => Ok(()),
+            r => r,
+        };
+        (pred, res)
+    }
+
     /// [`Self::check`] for an already computed prediction at `b_t_k`.
     pub fn check_predicted(
         &self,

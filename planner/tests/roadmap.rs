@@ -341,6 +341,7 @@ fn astar_cost_equals_dijkstra_with_the_real_constraints() {
         lp: LocalPlanner::new(&sc.robot, &sc.scene),
         view: view.clone(),
         step_px: 5.0,
+        measured: vec![],
     };
     let valid: Vec<usize> = (0..map.len())
         .filter(|&i| view.check(&map.poses[i]).1.is_ok())

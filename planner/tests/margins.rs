@@ -1,0 +1,95 @@
+//! The planner's margins and the measured images at the ends of a query, on regression cases
+//! from `../shared/cases/` (copied into `tests/data/`; each file's first line says how it failed).
+
+use planner::checker::Checker;
+use planner::local::{LocalPlanner, Margins};
+use planner::query::goal_candidates;
+use planner::view::{View, ViewFailure};
+use planner::{inputs, RoadmapParams};
+use std::path::Path;
+
+fn case(name: &str) -> model::Scenario {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
+    model::Scenario::load(&p).expect("scenario")
+}
+
+/// `case-joint-limit-0`: the plan passed the shoulder within 1.6 deg of its limit and the run
+/// reached the stop. With the margins the reference keeps `[planner] joint_limit_margin_deg` and
+/// `min_clearance_m` at every sample, or the query fails with a reason.
+#[test]
+fn case_joint_limit_0_keeps_the_planner_margins_or_fails_with_a_reason() {
+    let sc = case("case-joint-limit-0.toml");
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+    match inputs::scenario_planner(&sc, &map).plan(&sc.name, &input) {
+        Ok(plan) => {
+            let r = &plan.report;
+            assert!(
+                r.min_joint_margin_deg >= sc.planner.joint_limit_margin_deg - 1e-9,
+                "{r:?}"
+            );
+            assert!(r.min_clearance_m > sc.planner.min_clearance_m, "{r:?}");
+            for s in &plan.reference.samples {
+                let q = model::Vec5::from(s.q_rad);
+                let d = Margins::limit_distance(&sc.robot, &q).to_degrees();
+                assert!(d >= sc.planner.joint_limit_margin_deg - 1e-9, "{d} deg");
+            }
+        }
+        Err(e) => assert!(!e.to_string().is_empty(), "a failure says why"),
+    }
+}
+
+/// `case-start-occluded-20`: at 20 % intrinsics error the box, projected with the estimate,
+/// overlaps the target at q_init although the measured initial image shows every corner. The
+/// measured image decides there.
+#[test]
+fn case_start_occluded_20_is_not_refused_for_a_predicted_occlusion_at_q_init() {
+    let sc = case("case-start-occluded-20.toml");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    let b_t_i = sc.robot.fk(&sc.q_init);
+    let view = View::new(
+        &goals[0].recon,
+        &b_t_i,
+        size,
+        sc.planner.fov_margin_px,
+        &sc.scene.obstacles,
+        sc.planner.geometric_verification,
+    );
+    // the prediction alone refuses q_init ...
+    assert!(matches!(
+        view.check(&b_t_i).1,
+        Err(ViewFailure::Occluded(0))
+    ));
+    // ... the measured image does not
+    assert!(view.check_measured(&b_t_i).1.is_ok());
+    let checker = Checker {
+        lp: LocalPlanner::new(&sc.robot, &sc.scene),
+        view,
+        step_px: 5.0,
+        measured: vec![sc.q_init],
+    };
+    let mut states = 0;
+    assert!(checker.view_check(&[sc.q_init], &mut states).is_ok());
+    // every goal candidate whose desired image shows every feature is free of a predicted
+    // occlusion
+    for g in &goals {
+        assert!(
+            !matches!(
+                g.status,
+                Err(planner::query::GoalFault::View(ViewFailure::Occluded(_)))
+            ),
+            "{:?}",
+            g.status
+        );
+    }
+}
