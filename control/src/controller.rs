@@ -475,6 +475,9 @@ pub struct ControllerConfig {
     pub obstacles: Vec<Obstacle>,
     /// Floor height (m), or `None`.
     pub floor_z: Option<f64>,
+    /// Run the execution guard (default). Only the update benchmark turns it off, to measure
+    /// its cost; no scenario key reaches it.
+    pub guard_enabled: bool,
 }
 
 impl ControllerConfig {
@@ -502,6 +505,7 @@ impl ControllerConfig {
             windup_rad: WINDUP_RAD,
             obstacles: sc.scene.obstacles.clone(),
             floor_z: sc.scene.floor_z,
+            guard_enabled: true,
         }
     }
 
@@ -954,6 +958,9 @@ impl Controller {
         st: &State,
         out: &mut Outputs,
     ) -> Result<(), Fault> {
+        if !self.cfg.guard_enabled {
+            return Ok(());
+        }
         let qdot_meas = inp
             .joints
             .map(|j| v5(&j.qdot))

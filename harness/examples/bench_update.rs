@@ -8,8 +8,17 @@ use model::Scenario;
 use std::time::Instant;
 
 fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
+    for guard in [true, false] {
+        let mut cfg = ControllerConfig::from_scenario(sc);
+        cfg.guard_enabled = guard;
+        let label = format!("{name}, guard {}", if guard { "on" } else { "off" });
+        bench_one(&label, cfg, sc, r);
+    }
+}
+
+fn bench_one(name: &str, cfg: ControllerConfig, sc: &Scenario, r: &model::Reference) {
     let ctrl = Controller::new(
-        ControllerConfig::from_scenario(sc),
+        cfg,
         sc.robot.clone(),
         daemon::reference::from_model(r).unwrap(),
     );
@@ -27,7 +36,7 @@ fn bench(name: &str, sc: &Scenario, r: &model::Reference) {
     t.sort_unstable();
     let q = |p: f64| t[((p * t.len() as f64) as usize).min(t.len() - 1)] as f64 / 1e3;
     println!(
-        "{name:40} p50 {:6.1} us  p99 {:6.1} us  max {:7.1} us  (final mode {:?})",
+        "{name:52} p50 {:6.1} us  p99 {:6.1} us  max {:7.1} us  (final mode {:?})",
         q(0.5),
         q(0.99),
         *t.last().unwrap() as f64 / 1e3,
@@ -49,6 +58,17 @@ fn main() {
         s.control.kinematics = kin;
         bench(&format!("tracking + terminal, {kin:?}"), &s, &r);
     }
+    // a scene with an obstacle for the guard to measure against
+    let mut s = sc.clone();
+    s.scene = model::Scene::new(
+        vec![model::scene::Obstacle::new(
+            nalgebra::Point3::new(0.30, 0.25, 0.10),
+            nalgebra::Vector3::new(0.05, 0.05, 0.10),
+            nalgebra::UnitQuaternion::identity(),
+        )],
+        s.scene.floor_z,
+    );
+    bench("tracking + terminal, Strong, one obstacle", &s, &r);
     let mut s = sc.clone();
     s.control.law = Law::Classical;
     s.control.interaction = Interaction::Mean;

@@ -16,6 +16,7 @@
 
 pub mod closed_loop;
 pub mod plant;
+pub mod random_scene;
 pub mod reference;
 mod sim_plant;
 

@@ -56,6 +56,96 @@ pub struct Args {
     /// `daemon`: no cycle runs), checking the outcome only, e.g. `--stall daemon:1.0:28`.
     #[arg(long, value_name = "KIND:AT_S:LEN_MS")]
     stall: Vec<StallSpec>,
+    /// Run the random-scene benchmark instead: N generated scenes per kind, each planned and run
+    /// once per row (error x noise [x plan with true intrinsics] [x classical]); one JSON line per
+    /// run on stdout, the table on stderr, failing scenes as TOML files in --out.
+    #[arg(long, value_name = "N", conflicts_with_all = ["scenarios", "stall"])]
+    random: Option<u64>,
+    /// Seed of the random scenes.
+    #[arg(long, default_value_t = 1, requires = "random")]
+    seed: u64,
+    /// Scene kinds, comma-separated: visibility, occlusion.
+    #[arg(long, value_delimiter = ',', default_value = "visibility,occlusion", value_parser = parse_kind, requires = "random")]
+    kind: Vec<harness::random_scene::SceneKind>,
+    /// Intrinsics errors of the rows (relative), comma-separated, each in [0, 0.9].
+    #[arg(long, value_delimiter = ',', default_value = "0,0.2,0.4", value_parser = parse_error, requires = "random")]
+    errors: Vec<f64>,
+    /// Pixel noise of the rows (px), comma-separated, each in [0, 10].
+    #[arg(long, value_delimiter = ',', default_value = "0", value_parser = parse_noise, requires = "random")]
+    noise: Vec<f64>,
+    /// Also run every row planned with the true intrinsics.
+    #[arg(long, requires = "random")]
+    plan_true_intrinsics: bool,
+    /// Also run classical IBVS (Eq. 2.24) on the same scenes.
+    #[arg(long, requires = "random")]
+    classical: bool,
+    /// The camera of the scenes: `random` (a new one per scene) or `thesis` (the Basler A102fc).
+    #[arg(long, default_value = "random", value_parser = parse_camera, requires = "random")]
+    camera: harness::random_scene::CameraModel,
+    /// Roadmap nodes of each scene (1 to 1 000 000).
+    #[arg(long, default_value_t = 50_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000), requires = "random")]
+    nodes: u64,
+    /// Run one slice of the scenes: those whose index is I modulo N.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard, requires = "random")]
+    shard: Option<(u64, u64)>,
+    /// Print the table of the JSON lines of earlier `--random` runs or shards.
+    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with_all = ["scenarios", "stall", "random"])]
+    merge: Vec<PathBuf>,
+}
+
+fn parse_kind(s: &str) -> Result<harness::random_scene::SceneKind, String> {
+    use harness::random_scene::SceneKind as K;
+    match s {
+        "visibility" => Ok(K::Visibility),
+        "occlusion" => Ok(K::Occlusion),
+        _ => Err(format!("`{s}`: expected visibility or occlusion")),
+    }
+}
+
+fn parse_camera(s: &str) -> Result<harness::random_scene::CameraModel, String> {
+    use harness::random_scene::CameraModel as C;
+    match s {
+        "random" => Ok(C::Random),
+        "thesis" => Ok(C::Thesis),
+        _ => Err(format!("`{s}`: expected random or thesis")),
+    }
+}
+
+fn parse_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number"))?;
+    if !(v.is_finite() && (lo..=hi).contains(&v)) {
+        return Err(format!("{v} is outside [{lo}, {hi}]"));
+    }
+    Ok(v)
+}
+
+fn parse_error(s: &str) -> Result<f64, String> {
+    parse_in(s, 0.0, 0.9)
+}
+
+fn parse_noise(s: &str) -> Result<f64, String> {
+    parse_in(s, 0.0, 10.0)
+}
+
+fn parse_shard(s: &str) -> Result<(u64, u64), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 0/4"))?;
+    let i: u64 = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: I is not a count"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: N is not a count"))?;
+    if n == 0 || n > 10_000 || i >= n {
+        return Err(format!("`{s}`: expected 0 <= I < N <= 10000"));
+    }
+    Ok((i, n))
 }
 
 /// What stalls in a `--stall` run.
@@ -540,6 +630,28 @@ pub fn table(rs: &[EvalResult]) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if !args.merge.is_empty() {
+        return crate::random::merge(&args.merge);
+    }
+    if let Some(n) = args.random {
+        if n > 100_000 {
+            anyhow::bail!("--random {n}: at most 100000 scenes");
+        }
+        return crate::random::run(&crate::random::RandomArgs {
+            n,
+            seed: args.seed,
+            kinds: args.kind.clone(),
+            errors: args.errors.clone(),
+            noise: args.noise.clone(),
+            plan_true: args.plan_true_intrinsics,
+            classical: args.classical,
+            camera: args.camera,
+            nodes: args.nodes as usize,
+            shard: args.shard.unwrap_or((0, 1)),
+            out: args.out.clone(),
+            cache: cache_dir(args.cache_dir.as_deref()),
+        });
+    }
     let list = scenario_list(&args.scenarios)?;
     if list.is_empty() {
         anyhow::bail!("no scenarios to evaluate");

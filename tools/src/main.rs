@@ -11,6 +11,7 @@ mod inspect;
 mod kin;
 mod plan;
 mod plot;
+mod random;
 mod roadmap;
 
 #[derive(Parser)]

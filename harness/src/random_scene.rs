@@ -1,0 +1,361 @@
+//! Random scenes as a new user would make them, for `vservo eval --random`: a rectangular target
+//! on the table, start and goal views far apart, an obstacle box across the straight path (the
+//! occlusion kind), a camera and D-H lengths unlike the shipped ones.
+//!
+//! A scene is generated from `(seed, index)` alone, as scenario TOML, so a failing scene replays
+//! from its file. The generator draws what a user would vary:
+//! - the camera: image width 640-1600 px, aspect 0.72-0.78, `fx` 0.8-1.3 times the width, `fy`
+//!   within 2 % of `fx`, the principal point within 3 % of the centre, a 6-12 mm lens (or, with
+//!   [`CameraModel::Thesis`], the thesis's Basler A102fc);
+//! - the arm: the A255's structure with the upper arm, forearm, shoulder height and flange
+//!   offset each scaled by 0.85-1.15;
+//! - the target: a 6-12 cm rectangle (the short side 0.6-1 times the long one) on the table
+//!   (`z = 0`), 0.28-0.45 m from the base, within 50 deg of the base's x axis, at any yaw;
+//! - the views: `q_init` and `q_goal` drawn inside the joint limits until the whole target is in
+//!   the image 40 px inside its border, 0.12-0.6 m in front of the camera, with the two camera
+//!   poses at least 70 deg and 15 cm apart;
+//! - the occlusion kind: a box (half sides 1.5-4 cm, any yaw) centred 35-65 % of the way from the
+//!   midpoint of the two camera centres to the target's centre.
+//!
+//! **Rejections.** A proposal is rejected only when it is geometrically invalid: the arm
+//! collides (or self-collides) at `q_init` or `q_goal`, a corner is outside the image or hidden
+//! at either end, or the box stands in the floor. Planning and run outcomes never reject a
+//! scene. [`Generated::proposals`] counts the proposals a scene took.
+
+use model::scenario::ScenarioError;
+use model::{Robot, Scenario, Vec5};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::fmt::Write;
+
+/// What kind of scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneKind {
+    /// No obstacle: the views alone make it hard.
+    Visibility,
+    /// A box across the straight path.
+    Occlusion,
+}
+
+/// Which camera the scenes use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraModel {
+    /// A new camera per scene (module docs).
+    Random,
+    /// The thesis's Basler A102fc with an 8 mm lens.
+    Thesis,
+}
+
+/// The settings of one generated scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneSpec {
+    pub kind: SceneKind,
+    pub camera: CameraModel,
+    /// Roadmap nodes of the scene's `[planner]`.
+    pub nodes: usize,
+}
+
+/// A generated scene.
+#[derive(Debug, Clone)]
+pub struct Generated {
+    /// The scenario TOML (without the row's estimate, noise and law: see [`with_row`]).
+    pub toml: String,
+    /// Proposals drawn until one was valid (1 = none rejected).
+    pub proposals: u32,
+}
+
+/// Why no scene could be made.
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    #[error("no valid scene in {0} proposals")]
+    Exhausted(u32),
+    #[error("the generated scenario does not load: {0}")]
+    Scenario(#[from] ScenarioError),
+}
+
+/// Proposals tried per scene before giving up.
+pub const MAX_PROPOSALS: u32 = 200;
+/// Joint samples tried per view.
+const MAX_VIEW_DRAWS: u32 = 200_000;
+
+/// Generates scene `index` of the benchmark with `seed` (module docs).
+pub fn generate(spec: &SceneSpec, seed: u64, index: u64) -> Result<Generated, GenerateError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    for proposals in 1..=MAX_PROPOSALS {
+        if let Some(toml) = propose(spec, seed, index, &mut rng) {
+            match row_scenario(&toml, 0.0, 0.0, false, false) {
+                Ok(sc) if valid(&sc) => return Ok(Generated { toml, proposals }),
+                Ok(_) => {}
+                // the loader's own geometric checks (a colliding start or goal) reject it
+                Err(e) if e.key.starts_with("task.") => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    Err(GenerateError::Exhausted(MAX_PROPOSALS))
+}
+
+/// The scene's TOML for one row of the table: intrinsics error, pixel noise, planning with the
+/// true intrinsics, and the law.
+pub fn with_row(
+    toml: &str,
+    intrinsics_error: f64,
+    noise_px: f64,
+    plan_with_true_intrinsics: bool,
+    classical: bool,
+) -> String {
+    let law = if classical { "classical" } else { "tracking" };
+    toml.replace("@NOISE@", &format!("{noise_px}"))
+        .replace("@ERROR@", &format!("{intrinsics_error}"))
+        .replace("@PLANTRUE@", &format!("{plan_with_true_intrinsics}"))
+        .replace("@LAW@", law)
+}
+
+struct Cam {
+    w: u32,
+    h: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    focal_m: f64,
+}
+
+impl Cam {
+    /// Pixel of a camera-frame point, or `None` behind or out of `[0.12, 0.6]` m.
+    fn project(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
+        (p.z > 0.12 && p.z < 0.6)
+            .then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+}
+
+fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Option<String> {
+    let cam = match spec.camera {
+        CameraModel::Thesis => Cam {
+            w: 1388,
+            h: 1038,
+            fx: 1240.0,
+            fy: 1240.0,
+            cx: 694.0,
+            cy: 519.0,
+            focal_m: 0.008,
+        },
+        CameraModel::Random => {
+            let w: u32 = rng.gen_range(640..=1600);
+            let h = (f64::from(w) * rng.gen_range(0.72..0.78)).round() as u32;
+            let fx = f64::from(w) * rng.gen_range(0.8..1.3);
+            Cam {
+                w,
+                h,
+                fx,
+                fy: fx * rng.gen_range(0.98..1.02),
+                cx: f64::from(w) * (0.5 + rng.gen_range(-0.03..0.03)),
+                cy: f64::from(h) * (0.5 + rng.gen_range(-0.03..0.03)),
+                focal_m: rng.gen_range(0.006..0.012),
+            }
+        }
+    };
+    let mut robot = Robot::crs_a255(cam.focal_m);
+    let s = |rng: &mut ChaCha8Rng| rng.gen_range(0.85..1.15);
+    robot.dh[0].d *= s(rng);
+    robot.dh[1].a *= s(rng);
+    robot.dh[2].a *= s(rng);
+    robot.dh[4].d *= s(rng);
+
+    // the target
+    let long = rng.gen_range(0.06..0.12);
+    let short = long * rng.gen_range(0.6..1.0);
+    let r = rng.gen_range(0.28..0.45);
+    let bearing = rng.gen_range(-50f64..50.0).to_radians();
+    let yaw = rng.gen_range(0.0..std::f64::consts::PI);
+    let centre = Vector3::new(r * bearing.cos(), r * bearing.sin(), 0.0);
+    let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+    let corners: Vec<Point3<f64>> = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)]
+        .iter()
+        .map(|(a, b)| {
+            Point3::from(centre + rot * Vector3::new(a * long / 2.0, b * short / 2.0, 0.0))
+        })
+        .collect();
+
+    // the views
+    let sees = |q: &Vec5| -> bool {
+        let c_t_b = robot.fk(q).inverse();
+        corners.iter().all(|p| {
+            cam.project(&(c_t_b * p)).is_some_and(|(u, v)| {
+                u >= 40.0
+                    && u <= f64::from(cam.w) - 40.0
+                    && v >= 40.0
+                    && v <= f64::from(cam.h) - 40.0
+            })
+        })
+    };
+    let draw = |rng: &mut ChaCha8Rng| -> Option<Vec5> {
+        (0..MAX_VIEW_DRAWS).find_map(|_| {
+            let q = Vec5::from_fn(|i, _| {
+                let m = 5f64.to_radians();
+                rng.gen_range(robot.lower[i] + m..robot.upper[i] - m)
+            });
+            sees(&q).then_some(q)
+        })
+    };
+    let q_init = draw(rng)?;
+    let t_init = robot.fk(&q_init);
+    let q_goal = (0..50).find_map(|_| {
+        let q = draw(rng)?;
+        let t = robot.fk(&q);
+        let far = (t.translation.vector - t_init.translation.vector).norm() >= 0.15
+            && t.rotation.angle_to(&t_init.rotation) >= 70f64.to_radians();
+        far.then_some(q)
+    })?;
+
+    // the box
+    let mut obstacle = String::new();
+    if spec.kind == SceneKind::Occlusion {
+        let t_goal = robot.fk(&q_goal);
+        let mid = (t_init.translation.vector + t_goal.translation.vector) * 0.5;
+        let lam = rng.gen_range(0.35..0.65);
+        let c = mid + (centre - mid) * lam;
+        let h: [f64; 3] = std::array::from_fn(|_| rng.gen_range(0.015..0.04));
+        let yaw_deg = rng.gen_range(0.0..180.0);
+        if c.z - h[2] < 0.01 {
+            return None;
+        }
+        writeln!(
+            obstacle,
+            "\n[[obstacles]]\ncenter_m = [{:.6}, {:.6}, {:.6}]\nhalf_extents_m = [{:.4}, {:.4}, {:.4}]\nrpy_deg = [0.0, 0.0, {yaw_deg:.3}]",
+            c.x, c.y, c.z, h[0], h[1], h[2]
+        )
+        .ok()?;
+    }
+
+    let deg = |q: &Vec5| {
+        q.iter()
+            .map(|v| format!("{:.6}", v.to_degrees()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let dh = robot
+        .dh
+        .iter()
+        .map(|r| {
+            format!(
+                "  {{ alpha_deg = {:.6}, a_m = {:.6}, d_m = {:.6}, offset_deg = 0.0, sign = 1 }}",
+                r.alpha.to_degrees(),
+                r.a,
+                r.d
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(",\n");
+    let limits = (0..5)
+        .map(|i| {
+            format!(
+                "[{:.1}, {:.1}]",
+                robot.lower[i].to_degrees(),
+                robot.upper[i].to_degrees()
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let corners_txt = corners
+        .iter()
+        .map(|p| format!("[{:.6}, {:.6}, 0.0]", p.x, p.y))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let kind = match spec.kind {
+        SceneKind::Visibility => "visibility",
+        SceneKind::Occlusion => "occlusion",
+    };
+    Some(format!(
+        r#"name = "random-{kind}-{seed}-{index}"
+description = "vservo eval --random: {kind} scene {index} of seed {seed}"
+
+[robot]
+dh = [
+{dh}
+]
+joint_limits_deg = [{limits}]
+
+[camera]
+width_px = {w}
+height_px = {h}
+fx_px = {fx:.3}
+fy_px = {fy:.3}
+cx_px = {cx:.3}
+cy_px = {cy:.3}
+focal_length_m = {focal:.5}
+noise_px = @NOISE@
+
+[estimate]
+intrinsics_error = @ERROR@
+plan_with_true_intrinsics = @PLANTRUE@
+
+[target]
+corners_m = [{corners_txt}]
+
+[task]
+q_init_deg = [{qi}]
+q_goal_deg = [{qg}]
+{obstacle}
+[planner]
+nodes = {nodes}
+
+[control]
+law = "@LAW@"
+max_duration_s = 40.0
+"#,
+        w = cam.w,
+        h = cam.h,
+        fx = cam.fx,
+        fy = cam.fy,
+        cx = cam.cx,
+        cy = cam.cy,
+        focal = cam.focal_m,
+        qi = deg(&q_init),
+        qg = deg(&q_goal),
+        nodes = spec.nodes,
+    ))
+}
+
+/// The geometric validity of a scene (module docs), on the loaded scenario.
+fn valid(sc: &Scenario) -> bool {
+    let (w, h) = (
+        f64::from(sc.camera.width_px),
+        f64::from(sc.camera.height_px),
+    );
+    [sc.q_init, sc.q_goal].iter().all(|q| {
+        if sc.scene.collides(&sc.robot, q) {
+            return false;
+        }
+        let eye = Point3::from(sc.robot.fk(q).translation.vector);
+        let seen = sc
+            .true_image(q)
+            .iter()
+            .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h));
+        seen && sc
+            .target_corners_m
+            .iter()
+            .all(|c| sc.scene.occluder(&eye, c).is_none())
+    })
+}
+
+/// [`with_row`] then load.
+pub fn row_scenario(
+    toml: &str,
+    intrinsics_error: f64,
+    noise_px: f64,
+    plan_with_true_intrinsics: bool,
+    classical: bool,
+) -> Result<Scenario, ScenarioError> {
+    let text = with_row(
+        toml,
+        intrinsics_error,
+        noise_px,
+        plan_with_true_intrinsics,
+        classical,
+    );
+    Scenario::from_toml_str(&text, "<random>")
+}

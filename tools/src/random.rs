@@ -1,0 +1,272 @@
+//! `vservo eval --random N --seed S`: the random-scene benchmark. Each scene of
+//! `harness::random_scene` is generated from the seed and its index, validated, planned, then
+//! run in lockstep closed loop (as `vservo eval` runs a scenario) once per row of the table:
+//! every intrinsics error, pixel noise, `plan_with_true_intrinsics` setting and law asked for,
+//! all on the same generated scenes (so each scene builds one roadmap, cached by its key).
+//!
+//! **Success** (the thesis's bounds, Sec. 4.2): the run converged, its tracking error stayed under
+//! 10 px, the final error (mean over the last 0.5 s) is under 1 px plus twice the pixel noise, no
+//! feature left the image or was occluded, and the arm never collided. `no_path` and every fault
+//! count as failures.
+//!
+//! **Output.** One JSON line per run on stdout ([`RunLine`]), then the table on stderr. Every
+//! failing scene is written to `--out DIR` as a TOML file that replays it with `vservo eval`
+//! (its first line says how it failed). `--shard I/N` runs the scenes whose index is `I` modulo
+//! `N`; `vservo eval --merge FILES...` reads the JSON lines of any number of runs or shards and
+//! prints the table of all of them: the same table as one unsharded run.
+
+use crate::eval::{eval_one, EvalResult};
+use anyhow::Context;
+use harness::random_scene::{generate, row_scenario, with_row, CameraModel, SceneKind, SceneSpec};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What `--random` runs.
+#[derive(Debug, Clone)]
+pub struct RandomArgs {
+    pub n: u64,
+    pub seed: u64,
+    pub kinds: Vec<SceneKind>,
+    pub errors: Vec<f64>,
+    pub noise: Vec<f64>,
+    pub plan_true: bool,
+    pub classical: bool,
+    pub camera: CameraModel,
+    pub nodes: usize,
+    /// `(i, n)`: the scenes whose index is `i` modulo `n`.
+    pub shard: (u64, u64),
+    pub out: Option<PathBuf>,
+    pub cache: PathBuf,
+}
+
+/// One run of the benchmark (one JSON line).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunLine {
+    pub kind: SceneKind,
+    pub seed: u64,
+    pub scene: u64,
+    /// The row of the table, e.g. `tracking, error 0.2, noise 0 px`.
+    pub row: String,
+    pub intrinsics_error: f64,
+    pub noise_px: f64,
+    pub plan_with_true_intrinsics: bool,
+    pub law: String,
+    /// Proposals the generator drew for this scene (1 = none rejected).
+    pub proposals: u32,
+    pub outcome: String,
+    pub success: bool,
+    /// Why it failed (empty on success): the planner's failure kind, the outcome, or the bound.
+    pub reason: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_tracking_error_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_error_mean_px: Option<f64>,
+    pub collisions: u64,
+    pub wall_s: f64,
+}
+
+fn row_label(law: &str, e: f64, noise: f64, plan_true: bool) -> String {
+    format!(
+        "{law}, error {e}, noise {noise} px{}",
+        if plan_true {
+            ", planned with true intrinsics"
+        } else {
+            ""
+        }
+    )
+}
+
+/// Success and the reason of a failure (module docs).
+fn judge(r: &EvalResult, noise_px: f64) -> (bool, String) {
+    if let Some(f) = r.plan.as_ref().and_then(|p| p.failure.clone()) {
+        // the planner's failure kind: `no_path`, `goal_unreachable`, `start_not_connectable`, ...
+        let kind = f.split(':').next().unwrap_or("no_path").trim().to_string();
+        return (false, kind);
+    }
+    let Some(s) = &r.summary else {
+        return (false, r.outcome.clone());
+    };
+    if s.collisions > 0 {
+        return (false, "collision".into());
+    }
+    if r.outcome != "converged" {
+        return (false, r.outcome.clone());
+    }
+    if s.max_tracking_error_px.is_some_and(|e| e >= 10.0) {
+        return (false, "tracking error >= 10 px".into());
+    }
+    if s.final_error_mean_px
+        .is_none_or(|e| e > 1.0 + 2.0 * noise_px)
+    {
+        return (false, "final error over 1 px + 2 sigma".into());
+    }
+    if s.min_fov_margin_px.is_some_and(|m| m < 0.0) || s.lost_feature_cycles > 0 {
+        return (false, "a feature left the image".into());
+    }
+    if s.occluded_feature_cycles > 0 {
+        return (false, "occluded".into());
+    }
+    (true, String::new())
+}
+
+/// Runs the benchmark (module docs); prints the JSON lines and the table.
+pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
+    if a.shard.1 == 0 || a.shard.0 >= a.shard.1 {
+        anyhow::bail!(
+            "--shard I/N needs 0 <= I < N, got {}/{}",
+            a.shard.0,
+            a.shard.1
+        );
+    }
+    if let Some(d) = &a.out {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+    let mut lines = Vec::new();
+    let mut rows: Vec<(String, f64, f64, bool)> = Vec::new();
+    for &e in &a.errors {
+        for &s in &a.noise {
+            rows.push(("tracking".into(), e, s, false));
+            if a.plan_true {
+                rows.push(("tracking".into(), e, s, true));
+            }
+            if a.classical {
+                rows.push(("classical".into(), e, s, false));
+            }
+        }
+    }
+    for &kind in &a.kinds {
+        let spec = SceneSpec {
+            kind,
+            camera: a.camera,
+            nodes: a.nodes,
+        };
+        for i in (0..a.n).filter(|i| i % a.shard.1 == a.shard.0) {
+            let g = generate(&spec, a.seed, i).with_context(|| format!("scene {i}"))?;
+            for (law, e, noise, plan_true) in &rows {
+                let classical = law == "classical";
+                let sc = row_scenario(&g.toml, *e, *noise, *plan_true, classical)
+                    .map_err(|err| anyhow::anyhow!("scene {i}: {err}"))?;
+                let r = eval_one(&sc, 0.5, None, &a.cache, None, false)?;
+                let (success, reason) = judge(&r, *noise);
+                let s = r.summary.as_ref();
+                let line = RunLine {
+                    kind,
+                    seed: a.seed,
+                    scene: i,
+                    row: row_label(law, *e, *noise, *plan_true),
+                    intrinsics_error: *e,
+                    noise_px: *noise,
+                    plan_with_true_intrinsics: *plan_true,
+                    law: law.clone(),
+                    proposals: g.proposals,
+                    outcome: r.outcome.clone(),
+                    success,
+                    reason: reason.clone(),
+                    max_tracking_error_px: s.and_then(|s| s.max_tracking_error_px),
+                    final_error_mean_px: s.and_then(|s| s.final_error_mean_px),
+                    collisions: s.map_or(0, |s| s.collisions),
+                    wall_s: r.wall_s,
+                };
+                println!("{}", serde_json::to_string(&line)?);
+                if let (false, Some(dir)) = (success, &a.out) {
+                    let text = with_row(&g.toml, *e, *noise, *plan_true, classical);
+                    let name = format!("{}-{:.0}.toml", sc.name, e * 100.0);
+                    let head = format!("# {}: {reason} (outcome {}).\n", line.row, r.outcome);
+                    let expect = "\n[expect]\noutcome = \"converged\"\n";
+                    std::fs::write(dir.join(name), head + &text + expect)?;
+                }
+                lines.push(line);
+            }
+        }
+    }
+    eprint!("{}", table(&lines));
+    Ok(())
+}
+
+/// `--merge FILES...`: the table of the JSON lines in `files`.
+pub fn merge(files: &[PathBuf]) -> anyhow::Result<()> {
+    let mut lines = Vec::new();
+    for f in files {
+        lines.extend(read_lines(f)?);
+    }
+    print!("{}", table(&lines));
+    Ok(())
+}
+
+fn read_lines(f: &Path) -> anyhow::Result<Vec<RunLine>> {
+    let text =
+        std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with('{'))
+        .map(|(k, l)| {
+            serde_json::from_str(l)
+                .with_context(|| format!("{}:{}: not a run line", f.display(), k + 1))
+        })
+        .collect()
+}
+
+fn pct(v: &mut [f64], p: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = ((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    Some(v[k])
+}
+
+/// The table: one row per (kind, row), with success rate, tracking-error percentiles over the
+/// successes, and failures by reason. Rows sorted by kind and label, so shards merge to the
+/// same table.
+pub fn table(lines: &[RunLine]) -> String {
+    let mut groups: BTreeMap<(String, String), Vec<&RunLine>> = BTreeMap::new();
+    for l in lines {
+        let kind = model::text::name(&l.kind);
+        groups.entry((kind, l.row.clone())).or_default().push(l);
+    }
+    let mut out = String::from(
+        "| kind | row | scenes | success | tracking p50 / p95 (px) | collisions | failures |\n|---|---|---|---|---|---|---|\n",
+    );
+    for ((kind, row), v) in &groups {
+        let ok = v.iter().filter(|l| l.success).count();
+        let mut track: Vec<f64> = v
+            .iter()
+            .filter(|l| l.success)
+            .filter_map(|l| l.max_tracking_error_px)
+            .collect();
+        let p50 = pct(&mut track, 0.5);
+        let p95 = pct(&mut track, 0.95);
+        let mut why: BTreeMap<&str, usize> = BTreeMap::new();
+        for l in v.iter().filter(|l| !l.success) {
+            *why.entry(l.reason.as_str()).or_default() += 1;
+        }
+        let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
+        out += &format!(
+            "| {kind} | {row} | {} | {ok}/{} ({:.0} %) | {} / {} | {} | {} |\n",
+            v.len(),
+            v.len(),
+            100.0 * ok as f64 / v.len() as f64,
+            f(p50),
+            f(p95),
+            v.iter().map(|l| l.collisions).sum::<u64>(),
+            why.iter()
+                .map(|(k, n)| format!("{n} {k}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let mut scenes: BTreeMap<(String, u64), u32> = BTreeMap::new();
+    for l in lines {
+        scenes.insert((model::text::name(&l.kind), l.scene), l.proposals);
+    }
+    let proposals: u32 = scenes.values().sum();
+    if proposals > 0 {
+        out += &format!(
+            "generator: {} scenes from {proposals} proposals ({:.1} % rejected as geometrically invalid)\n",
+            scenes.len(),
+            100.0 * (proposals as f64 - scenes.len() as f64) / proposals as f64
+        );
+    }
+    out
+}
