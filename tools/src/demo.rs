@@ -18,7 +18,10 @@
 //! finishes its log) and still writes what exists. A child that fails is reported with its exit
 //! status and the last lines of its log, and the other one is stopped: nothing is left running.
 
-use crate::eval::{cache_dir, prepare_reference};
+use crate::shared::figures::plot;
+use crate::shared::flags::CacheFlags;
+use crate::shared::reference::prepare_reference;
+use crate::shared::table::table;
 use anyhow::Context;
 use ipc_schema::{ControlClient, ControllerState, Ipc, Prefix};
 use model::Scenario;
@@ -41,10 +44,8 @@ pub struct Args {
     /// The run folder (default: runs/<scenario>-<UTC time>).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Roadmap cache folder [env: VSERVO_CACHE_DIR; default: $XDG_CACHE_HOME/vservo or
-    /// ~/.cache/vservo].
-    #[arg(long, value_name = "DIR")]
-    cache_dir: Option<PathBuf>,
+    #[command(flatten)]
+    cache: CacheFlags,
     /// Skip the figures.
     #[arg(long)]
     no_plots: bool,
@@ -262,7 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     say(&format!("vservo demo: {} -> {}", sc.name, dir.display()));
 
     // 1. the reference
-    let cache = cache_dir(args.cache_dir.as_deref());
+    let cache = args.cache.dir();
     let (reference, info) = prepare_reference(&sc, &cache)?;
     let Some(reference) = reference else {
         anyhow::bail!("no plan: {}", info.failure.unwrap_or_default());
@@ -464,7 +465,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&summary)?,
     )?;
     if !args.no_plots {
-        match crate::plot::plot(&mcap, &dir.join("plots")) {
+        match plot(&mcap, &dir.join("plots")) {
             Ok(_) => {}
             Err(e) => eprintln!("vservo demo: warning: the figures failed: {e:#}"),
         }
@@ -472,7 +473,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print!("{}", crate::inspect::table(&summary));
+        print!("{}", table(&summary));
         println!("run folder: {}", dir.display());
     }
     let _ = (d_status, p_status);

@@ -2,7 +2,7 @@
 //! it against its `[expect]` table.
 //!
 //! A run is: the reference (the planner's, with the roadmap built once and cached by its key —
-//! see [`cached_roadmap`] — or a regulation-only reference for classical IBVS), then the
+//! see [`crate::shared::roadmap::cached_roadmap`] — or a regulation-only reference for classical IBVS), then the
 //! in-process closed loop of `harness` (the daemon's per-cycle step, `runlog::Run::step`, against
 //! sim-plant's `Plant` through the wire messages the processes exchange), one 1 ms tick per
 //! cycle, until the run converged or held a lasting fault for `settle_s`, as
@@ -19,12 +19,14 @@
 //! cycle for as long (a descheduled daemon; `harness::DaemonStall`). Only the outcome is
 //! checked then; the figures are reported.
 
+use crate::shared::figures::plot;
+use crate::shared::flags::CacheFlags;
+use crate::shared::reference::{prepare_reference, PlanInfo};
 use anyhow::Context;
 use control::{Controller, ControllerConfig};
 use harness::{closed_loop, DaemonStall, LoopOptions, Observer, PlantModel, SimPlant, Stall};
-use model::scenario::{Law, Outcome};
+use model::scenario::Outcome;
 use model::{Reference, Scenario};
-use planner::{inputs, Roadmap, RoadmapKey, RoadmapParams};
 use runlog::summary::{summarise, RunContext, Summary};
 use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use runlog::{CycleRecord, EventRecord, Step};
@@ -48,10 +50,8 @@ pub struct Args {
     /// How long a run stays converged (or in a fault) before it ends (s).
     #[arg(long, value_name = "S", default_value_t = 0.5)]
     settle_s: f64,
-    /// Roadmap cache folder [env: VSERVO_CACHE_DIR; default: $XDG_CACHE_HOME/vservo or
-    /// ~/.cache/vservo].
-    #[arg(long, value_name = "DIR")]
-    cache_dir: Option<PathBuf>,
+    #[command(flatten)]
+    cache: CacheFlags,
     /// Run each scenario once per stall KIND:AT_S:LEN_MS (KIND `plant`: its messages stop;
     /// `daemon`: no cycle runs), checking the outcome only, e.g. `--stall daemon:1.0:28`.
     #[arg(long, value_name = "KIND:AT_S:LEN_MS")]
@@ -114,119 +114,6 @@ impl std::fmt::Display for StallSpec {
             StallKind::Daemon => "daemon",
         };
         write!(f, "{k} stall {} ms at {} s", self.len_ms, self.at_s)
-    }
-}
-
-/// The roadmap cache folder: `$VSERVO_CACHE_DIR`, else `$XDG_CACHE_HOME/vservo`, else
-/// `~/.cache/vservo`, else `./.vservo-cache`; roadmaps live in its `roadmaps/`.
-pub fn cache_dir(explicit: Option<&Path>) -> PathBuf {
-    if let Some(p) = explicit {
-        return p.to_path_buf();
-    }
-    if let Some(p) = std::env::var_os("VSERVO_CACHE_DIR") {
-        return PathBuf::from(p);
-    }
-    if let Some(p) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(p).join("vservo");
-    }
-    if let Some(p) = std::env::var_os("HOME") {
-        return PathBuf::from(p).join(".cache").join("vservo");
-    }
-    PathBuf::from(".vservo-cache")
-}
-
-/// The roadmap of `sc`: loaded from `<cache>/roadmaps/<key>.prm` when it is there and valid,
-/// else built (with a progress bar on a terminal) and saved there. Returns the map and whether it
-/// came from the cache.
-pub fn cached_roadmap(sc: &Scenario, cache: &Path) -> anyhow::Result<(Roadmap, bool, PathBuf)> {
-    let params = RoadmapParams::from_config(&sc.planner);
-    let key = RoadmapKey::compute(&sc.robot, &sc.scene, &params).hex();
-    let dir = cache.join("roadmaps");
-    let path = dir.join(format!("{key}.prm"));
-    if path.is_file() {
-        match Roadmap::load(&path, &sc.robot, &sc.scene, &params) {
-            Ok(m) => return Ok((m, true, path)),
-            Err(e) => eprintln!(
-                "vservo: the cached roadmap {} is unusable ({e}); rebuilding",
-                path.display()
-            ),
-        }
-    }
-    if std::io::stderr().is_terminal() {
-        eprintln!(
-            "building the roadmap of {} ({} nodes, k = {}); cached as {}",
-            sc.name,
-            sc.planner.nodes,
-            sc.planner.neighbors_build,
-            path.display()
-        );
-    }
-    let map = crate::roadmap::build_for(sc, None)?;
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    if let Err(e) = map.save(&path) {
-        eprintln!("vservo: warning: cannot cache the roadmap: {e}");
-    }
-    Ok((map, false, path))
-}
-
-/// How the reference of a run was made.
-#[derive(Debug, Clone, Serialize)]
-pub struct PlanInfo {
-    /// `planned` or `regulation_only`.
-    pub kind: String,
-    pub roadmap_reused: Option<bool>,
-    pub roadmap_file: Option<String>,
-    pub plan_s: f64,
-    /// The planner's reason when it found no path.
-    pub failure: Option<String>,
-}
-
-/// The reference of `sc`: regulation-only for the classical law, else planned on the cached
-/// roadmap. `Ok((None, info))` when the planner finds no path (`info.failure` says why).
-pub fn prepare_reference(
-    sc: &Scenario,
-    cache: &Path,
-) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
-    let t0 = Instant::now();
-    let input = inputs::scenario_query(sc).map_err(anyhow::Error::msg)?;
-    let image_size = (sc.camera.width_px, sc.camera.height_px);
-    if sc.control.law == Law::Classical {
-        let r = planner::query::regulation_only_reference(
-            &sc.robot,
-            &sc.scene,
-            image_size,
-            &sc.planner,
-            &sc.name,
-            &input,
-        );
-        let info = |failure| PlanInfo {
-            kind: "regulation_only".into(),
-            roadmap_reused: None,
-            roadmap_file: None,
-            plan_s: t0.elapsed().as_secs_f64(),
-            failure,
-        };
-        return Ok(match r {
-            Ok(r) => (Some(inputs::controller_reference(sc, r)), info(None)),
-            Err(e) => (None, info(Some(e.to_string()))),
-        });
-    }
-    let (map, reused, file) = cached_roadmap(sc, cache)?;
-    let planner = inputs::scenario_planner(sc, &map);
-    let res = planner.plan(&sc.name, &input);
-    let mut info = PlanInfo {
-        kind: "planned".into(),
-        roadmap_reused: Some(reused),
-        roadmap_file: Some(file.display().to_string()),
-        plan_s: t0.elapsed().as_secs_f64(),
-        failure: None,
-    };
-    match res {
-        Ok(p) => Ok((Some(inputs::controller_reference(sc, p.reference)), info)),
-        Err(e) => {
-            info.failure = Some(e.to_string());
-            Ok((None, info))
-        }
     }
 }
 
@@ -441,7 +328,7 @@ pub fn eval_one(
             if let Some(f) = stats.files.first() {
                 let _ = std::fs::rename(f, d.join("run.mcap"));
             }
-            if let Err(e) = crate::plot::plot(&d.join("run.mcap"), &d.join("plots")) {
+            if let Err(e) = plot(&d.join("run.mcap"), &d.join("plots")) {
                 eprintln!("vservo eval: warning: plots of {}: {e:#}", sc.name);
             }
         }
@@ -535,7 +422,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if list.is_empty() {
         anyhow::bail!("no scenarios to evaluate");
     }
-    let cache = cache_dir(args.cache_dir.as_deref());
+    let cache = args.cache.dir();
     let show = std::io::stderr().is_terminal() && !args.json;
     let mut results = Vec::new();
     let stalls: Vec<Option<&StallSpec>> = if args.stall.is_empty() {

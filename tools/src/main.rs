@@ -1,4 +1,5 @@
-//! `vservo`: the command-line front end of vservo. One module per subcommand; the maths lives in
+//! `vservo`: the command-line front end of vservo. One module per subcommand, which imports only
+//! from [`shared`] (the steps several take), never from another subcommand; the maths lives in
 //! `model` and `planner`, the controller in `control`, the log in `runlog`, the
 //! in-process loop in `harness`, the processes in `daemon` and `sim-plant`.
 
@@ -12,6 +13,7 @@ mod kin;
 mod plan;
 mod plot;
 mod roadmap;
+mod shared;
 
 #[derive(Parser)]
 #[command(

@@ -1,8 +1,10 @@
 //! `vservo plan`: plan a reference (s*(t), Psi(t)) for a scenario with the PRM planner, or write a
 //! regulation-only reference for classical IBVS.
 
+use crate::shared::flags::ScenarioFlags;
+use crate::shared::reference::regulation_only;
+use crate::shared::roadmap::build_for;
 use anyhow::Context;
-use model::Scenario;
 use planner::{inputs, Roadmap, RoadmapParams};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -10,30 +12,17 @@ use std::time::Instant;
 /// Arguments of `vservo plan`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Scenario file or built-in name.
-    #[arg(long)]
-    scenario: String,
+    #[command(flatten)]
+    flags: ScenarioFlags,
     /// Roadmap file built for this scenario (`vservo roadmap build`); without it one is built.
     #[arg(long)]
     roadmap: Option<PathBuf>,
     /// Where to write the reference (JSON).
     #[arg(long)]
     out: PathBuf,
-    /// Print a JSON summary on stdout.
-    #[arg(long)]
-    json: bool,
     /// Write a reference holding only the desired image (classical IBVS).
     #[arg(long)]
     regulation_only: bool,
-    /// Number of roadmap nodes N (default: the scenario's `[planner] nodes`).
-    #[arg(long)]
-    nodes: Option<usize>,
-    /// Neighbours k per roadmap node (default: `[planner] neighbors_build`).
-    #[arg(long)]
-    neighbors: Option<usize>,
-    /// Sampler seed (default: `[planner] seed`).
-    #[arg(long)]
-    seed: Option<u64>,
     /// Also hand the reference to the running vservo-daemon's control service (ack or error)
     #[arg(long)]
     publish: bool,
@@ -86,24 +75,14 @@ fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut sc = Scenario::resolve(&args.scenario)?;
-    crate::roadmap::apply_overrides(&mut sc, args.nodes, args.neighbors, args.seed)?;
+    let sc = args.flags.resolve()?;
     let input = inputs::scenario_query(&sc).map_err(anyhow::Error::msg)?;
-    let image_size = (sc.camera.width_px, sc.camera.height_px);
 
     if args.regulation_only {
-        let r = planner::query::regulation_only_reference(
-            &sc.robot,
-            &sc.scene,
-            image_size,
-            &sc.planner,
-            &sc.name,
-            &input,
-        )?;
-        let r = inputs::controller_reference(&sc, r);
+        let r = regulation_only(&sc, &input)?;
         write_reference(&args.out, &r)?;
         maybe_publish(&args, &r)?;
-        if args.json {
+        if args.flags.json {
             println!(
                 "{}",
                 serde_json::json!({
@@ -126,7 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &RoadmapParams::from_config(&sc.planner),
         )
         .with_context(|| format!("roadmap {}", p.display()))?,
-        None => crate::roadmap::build_for(&sc, None)?,
+        None => build_for(&sc, None)?,
     };
     let roadmap_s = t0.elapsed().as_secs_f64();
     let planner = inputs::scenario_planner(&sc, &map);
@@ -136,7 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             write_reference(&args.out, &plan.reference)?;
             maybe_publish(&args, &plan.reference)?;
             let r = &plan.report;
-            if args.json {
+            if args.flags.json {
                 println!(
                     "{}",
                     serde_json::json!({
@@ -185,7 +164,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
         Err(e) => {
-            if args.json {
+            if args.flags.json {
                 println!(
                     "{}",
                     serde_json::json!({

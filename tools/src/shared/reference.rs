@@ -1,0 +1,77 @@
+//! The reference of a scenario for the subcommands: planned on the cached roadmap, or
+//! regulation-only (classical IBVS), made the controller's (`inputs::controller_reference`).
+
+use super::roadmap::cached_roadmap;
+use model::scenario::Law;
+use model::{Reference, Scenario};
+use planner::{inputs, PlanError, QueryInput};
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// The regulation-only reference of `sc` for the query `input` (the desired image and its depth
+/// ratios), made the controller's.
+pub fn regulation_only(sc: &Scenario, input: &QueryInput) -> Result<Reference, PlanError> {
+    let r = planner::query::regulation_only_reference(
+        &sc.robot,
+        &sc.scene,
+        (sc.camera.width_px, sc.camera.height_px),
+        &sc.planner,
+        &sc.name,
+        input,
+    )?;
+    Ok(inputs::controller_reference(sc, r))
+}
+
+/// How the reference of a run was made.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanInfo {
+    /// `planned` or `regulation_only`.
+    pub kind: String,
+    pub roadmap_reused: Option<bool>,
+    pub roadmap_file: Option<String>,
+    pub plan_s: f64,
+    /// The planner's reason when it found no path.
+    pub failure: Option<String>,
+}
+
+/// The reference of `sc`: regulation-only for the classical law, else planned on the cached
+/// roadmap. `Ok((None, info))` when the planner finds no path (`info.failure` says why).
+pub fn prepare_reference(
+    sc: &Scenario,
+    cache: &Path,
+) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
+    let t0 = Instant::now();
+    let input = inputs::scenario_query(sc).map_err(anyhow::Error::msg)?;
+    if sc.control.law == Law::Classical {
+        let r = regulation_only(sc, &input);
+        let info = |failure| PlanInfo {
+            kind: "regulation_only".into(),
+            roadmap_reused: None,
+            roadmap_file: None,
+            plan_s: t0.elapsed().as_secs_f64(),
+            failure,
+        };
+        return Ok(match r {
+            Ok(r) => (Some(r), info(None)),
+            Err(e) => (None, info(Some(e.to_string()))),
+        });
+    }
+    let (map, reused, file) = cached_roadmap(sc, cache)?;
+    let planner = inputs::scenario_planner(sc, &map);
+    let res = planner.plan(&sc.name, &input);
+    let mut info = PlanInfo {
+        kind: "planned".into(),
+        roadmap_reused: Some(reused),
+        roadmap_file: Some(file.display().to_string()),
+        plan_s: t0.elapsed().as_secs_f64(),
+        failure: None,
+    };
+    match res {
+        Ok(p) => Ok((Some(inputs::controller_reference(sc, p.reference)), info)),
+        Err(e) => {
+            info.failure = Some(e.to_string());
+            Ok((None, info))
+        }
+    }
+}
