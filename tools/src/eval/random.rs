@@ -15,7 +15,7 @@
 //! `N`; `vservo eval --merge FILES...` reads the JSON lines of any number of runs or shards and
 //! prints the table of all of them: the same table as one unsharded run.
 
-use crate::eval::{eval_one, EvalResult};
+use super::{eval_one, EvalResult};
 use anyhow::Context;
 use harness::random_scene::{generate, row_scenario, with_row, CameraModel, SceneKind, SceneSpec};
 use serde::{Deserialize, Serialize};
