@@ -561,6 +561,7 @@ mod tests {
             q: Some([0.1, 0.2, 0.3, 0.4, 0.5]),
             q_cmd: [0.0; 5],
             qdot_cmd: [0.0; 5],
+            clearance_m: None,
             cmd: CmdMode::Hold,
             limited: 3,
             plant_state: 5,

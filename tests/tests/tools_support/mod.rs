@@ -112,6 +112,7 @@ pub fn plain_record(sc: &Scenario, c: u64) -> CycleRecord {
         q: Some([mid[0], mid[1], mid[2], mid[3], mid[4]]),
         q_cmd: [mid[0], mid[1], mid[2], mid[3], mid[4]],
         qdot_cmd: [0.0; 5],
+        clearance_m: None,
         cmd: CmdMode::Track,
         limited: 0,
         plant_state: 2,

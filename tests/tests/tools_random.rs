@@ -1,0 +1,103 @@
+//! `vservo eval --random`: the random-scene benchmark is reproducible for a seed, its failing
+//! scenes replay from their TOML files, and four shards merge to the unsharded table. A small
+//! case (4 scenes of each kind at 5000 roadmap nodes, one row) with one shared roadmap cache.
+
+mod tools_support;
+
+use serde_json::Value;
+use std::collections::BTreeMap;
+use tools_support::*;
+
+fn lines(stdout: &str) -> Vec<Value> {
+    stdout
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect()
+}
+
+/// A run line without its wall time, keyed by (kind, scene, row).
+fn keyed(v: &[Value]) -> BTreeMap<String, Value> {
+    v.iter()
+        .map(|l| {
+            let mut l = l.clone();
+            l.as_object_mut().unwrap().remove("wall_s");
+            (format!("{} {} {}", l["kind"], l["scene"], l["row"]), l)
+        })
+        .collect()
+}
+
+#[test]
+fn the_random_benchmark_is_reproducible_replays_its_failures_and_merges_its_shards() {
+    let cache = root().join("target/test-cache/random");
+    let cache = cache.to_str().unwrap();
+    let dir = tmpdir("random");
+    let fail_dir = dir.join("failing");
+    let common = [
+        "eval",
+        "--random",
+        "4",
+        "--seed",
+        "5",
+        "--nodes",
+        "5000",
+        "--errors",
+        "0.2",
+        "--cache-dir",
+        cache,
+    ];
+    let mut args = common.to_vec();
+    let fd = fail_dir.to_str().unwrap();
+    args.extend(["--out", fd]);
+    let all = vservo_ok(&args);
+    let whole = lines(&all);
+    assert_eq!(whole.len(), 8, "4 scenes of each kind, one row");
+    let whole_file = dir.join("all.jsonl");
+    std::fs::write(&whole_file, &all).unwrap();
+
+    // four shards: the same runs, with the same results, and the same merged table
+    let mut shard_files = Vec::new();
+    let mut sharded = Vec::new();
+    for i in 0..4 {
+        let s = format!("{i}/4");
+        let mut a = common.to_vec();
+        a.extend(["--shard", &s]);
+        let out = vservo_ok(&a);
+        sharded.extend(lines(&out));
+        let f = dir.join(format!("shard{i}.jsonl"));
+        std::fs::write(&f, out).unwrap();
+        shard_files.push(f);
+    }
+    assert_eq!(
+        keyed(&whole),
+        keyed(&sharded),
+        "the same seed gives the same runs"
+    );
+    let whole_table = vservo_ok(&["eval", "--merge", whole_file.to_str().unwrap()]);
+    let mut m = vec!["eval", "--merge"];
+    m.extend(shard_files.iter().map(|f| f.to_str().unwrap()));
+    assert_eq!(vservo_ok(&m), whole_table);
+    assert!(whole_table.contains("| visibility |") && whole_table.contains("| occlusion |"));
+
+    // every failing run wrote its scene; one of them replays to the same outcome
+    let failing: Vec<&Value> = whole.iter().filter(|l| l["success"] == false).collect();
+    let files: Vec<_> = std::fs::read_dir(&fail_dir)
+        .map(|r| r.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    assert_eq!(files.len(), failing.len());
+    if let Some(l) = failing.first() {
+        let name = format!(
+            "random-{}-5-{}-20.toml",
+            l["kind"].as_str().unwrap(),
+            l["scene"]
+        );
+        let f = fail_dir.join(name);
+        let o = vservo(&["eval", f.to_str().unwrap(), "--json", "--cache-dir", cache]);
+        assert!(
+            !o.status.success(),
+            "a failing scene fails its [expect] again"
+        );
+        let v: Value = serde_json::from_slice(&o.stdout).expect("eval --json");
+        assert_eq!(v["results"][0]["outcome"], l["outcome"]);
+    }
+}
