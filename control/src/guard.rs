@@ -251,7 +251,7 @@ mod tests {
 
     #[test]
     fn the_braking_distance_is_part_of_the_prediction() {
-        let (robot, g) = guard(vec![]);
+        let (_robot, g) = guard(vec![]);
         let q = Vec5::new(0.0, 0.8, -1.2, -0.6, 0.0);
         let mut m = at_rest(q);
         m.qdot_cmd[0] = 2.0;

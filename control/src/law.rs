@@ -377,8 +377,8 @@ impl ErrorAverage {
                 let b = if self.frames == 2 { 1.0 } else { 0.25 * a };
                 self.var += b * (v - self.var);
             }
-            for k in 0..n2 {
-                self.e[k] += a * (e[k] - self.e[k]);
+            for (avg, x) in self.e.iter_mut().zip(&e[..n2]) {
+                *avg += a * (x - *avg);
             }
             self.prev[1] = self.prev[0];
             self.prev[0][..n2].copy_from_slice(&e[..n2]);

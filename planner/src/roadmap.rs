@@ -91,9 +91,8 @@ impl RoadmapParams {
             return Err(PlannerError::Build("joint weights must be positive".into()));
         }
         let m = self.margins;
-        if !(m.joint_rad.is_finite() && m.joint_rad >= 0.0)
-            || !(m.clearance_m.is_finite() && m.clearance_m >= 0.0)
-        {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(m.joint_rad) && ok(m.clearance_m)) {
             return Err(PlannerError::Build(format!(
                 "the margins must be numbers >= 0, got {} rad and {} m",
                 m.joint_rad, m.clearance_m
