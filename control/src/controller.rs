@@ -588,7 +588,7 @@ impl Controller {
     /// Distance (px) of a pixel inside the image border (negative outside).
     pub fn border_margin(&self, p: &Point2<f64>) -> f64 {
         let [w, h] = self.cfg.image_size_px;
-        p.x.min(w - p.x).min(p.y).min(h - p.y)
+        model::camera::border_margin(p, w, h)
     }
 
     /// A new run starting from the measured joints `q_meas`.

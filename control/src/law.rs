@@ -298,16 +298,7 @@ pub fn estimate_depths(
         .iter()
         .map(|p| Point2::new(p[0], p[1]))
         .collect();
-    let g = homography::estimate(&star, current_px).ok()?;
-    let h = homography::euclidean(&g, k);
-    let cands = homography::decompose(&h);
-    let hom = |p: &Point2<f64>| {
-        let m = k.normalize(p);
-        Vector3::new(m.x, m.y, 1.0)
-    };
-    let m_star: Vec<Vector3<f64>> = star.iter().map(hom).collect();
-    let m_cur: Vec<Vector3<f64>> = current_px.iter().map(hom).collect();
-    let vis = homography::visible_candidates(&cands, &m_star, &m_cur);
+    let (vis, _) = homography::visible_decompositions(k, &star, current_px).ok()?;
     let best = homography::closest_normal(&vis, normal_desired)?;
     let rec = homography::Reconstruction::new(&best, d_star_m, k, current_px).ok()?;
     let z: Vec<f64> = rec.points_initial().iter().map(|p| p.z).collect();

@@ -127,18 +127,6 @@ impl Default for ReferenceSegment {
     }
 }
 
-/// Value of `[A, B, C, D]` at `tau` (Horner).
-#[inline]
-pub fn cubic(c: &[f64; 4], tau: f64) -> f64 {
-    ((c[0] * tau + c[1]) * tau + c[2]) * tau + c[3]
-}
-
-/// First derivative of `[A, B, C, D]` at `tau`.
-#[inline]
-pub fn cubic_dot(c: &[f64; 4], tau: f64) -> f64 {
-    (3.0 * c[0] * tau + 2.0 * c[1]) * tau + c[2]
-}
-
 /// Why a reference was refused.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReferenceError {
@@ -321,67 +309,6 @@ impl OwnedReference {
             });
         }
         Ok(())
-    }
-
-    /// The segment holding `t` (clamped to the reference) and `tau = t - t0` (clamped to the
-    /// segment). `None` for a reference without segments.
-    pub fn locate(&self, t: f64) -> Option<(&ReferenceSegment, f64)> {
-        let last = self.segments.last()?;
-        if t >= last.t1_s {
-            return Some((last, last.t1_s - last.t0_s));
-        }
-        // first segment whose end lies beyond t
-        let i = self.segments.partition_point(|s| s.t1_s <= t);
-        let s = &self.segments[i.min(self.segments.len() - 1)];
-        Some((s, (t - s.t0_s).clamp(0.0, s.t1_s - s.t0_s)))
-    }
-
-    /// s*(t) (px) into `out[..2 n]`; past the end (or without segments) the desired image.
-    pub fn s_at(&self, t: f64, out: &mut [f64]) {
-        let m = 2 * self.n_features();
-        match self.locate(t) {
-            Some((seg, tau)) => {
-                for (o, c) in out[..m].iter_mut().zip(&seg.s) {
-                    *o = cubic(c, tau);
-                }
-            }
-            None => out[..m].copy_from_slice(&self.header.s_desired_px[..m]),
-        }
-    }
-
-    /// ds*/dt (px/s) into `out[..2 n]`; zero past the end.
-    pub fn s_dot_at(&self, t: f64, out: &mut [f64]) {
-        let m = 2 * self.n_features();
-        match self.locate(t) {
-            Some((seg, tau)) if t < self.duration_s() => {
-                for (o, c) in out[..m].iter_mut().zip(&seg.s) {
-                    *o = cubic_dot(c, tau);
-                }
-            }
-            _ => out[..m].iter_mut().for_each(|o| *o = 0.0),
-        }
-    }
-
-    /// Psi(t) (depth ratios) into `out[..n]`; past the end (or without segments) `rho_desired`.
-    pub fn rho_at(&self, t: f64, out: &mut [f64]) {
-        let n = self.n_features();
-        match self.locate(t) {
-            Some((seg, tau)) => {
-                for (o, c) in out[..n].iter_mut().zip(&seg.rho) {
-                    *o = cubic(c, tau);
-                }
-            }
-            None => out[..n].copy_from_slice(&self.header.rho_desired[..n]),
-        }
-    }
-
-    /// q*(t) (rad), when the reference carries it.
-    pub fn q_at(&self, t: f64) -> Option<[f64; N_JOINTS]> {
-        if self.header.flags & reference_flags::HAS_Q == 0 {
-            return None;
-        }
-        let (seg, tau) = self.locate(t)?;
-        Some(std::array::from_fn(|i| cubic(&seg.q[i], tau)))
     }
 }
 

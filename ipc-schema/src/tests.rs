@@ -114,18 +114,11 @@ fn sample_reference(n_seg: usize) -> OwnedReference {
 }
 
 #[test]
-fn reference_validation_and_evaluation() {
+fn reference_validation_catches_tampering_timing_and_counts() {
     let r = sample_reference(100);
     assert_eq!(r.header.n_segments, 100);
     assert!((r.duration_s() - 1.0).abs() < 1e-12);
     assert_eq!(r.header.scenario_name(), "unit-test");
-    let mut s = [0.0; MAX_S_CHANNELS];
-    r.s_at(0.555, &mut s);
-    assert!((s[3] - (5.55 + 3.0)).abs() < 1e-9, "{}", s[3]);
-    r.s_dot_at(0.555, &mut s);
-    assert!((s[0] - 10.0).abs() < 1e-9);
-    r.s_dot_at(2.0, &mut s);
-    assert_eq!(s[0], 0.0);
     // a copy from the wire validates, including the id
     let w = OwnedReference::from_wire(&r.header, &r.segments).unwrap();
     assert_eq!(w, r);
@@ -157,8 +150,8 @@ fn reference_validation_and_evaluation() {
         ..r.header
     };
     let reg = OwnedReference::new(h, vec![]).unwrap();
-    reg.s_at(3.0, &mut s);
-    assert_eq!(s[2], 102.0);
+    assert!(reg.is_regulation_only());
+    assert_eq!(reg.header.s_desired_px[2], 102.0);
     let h = ReferenceHeader { flags: 0, ..h };
     assert_eq!(OwnedReference::new(h, vec![]), Err(ReferenceError::Empty));
 }

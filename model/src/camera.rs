@@ -56,6 +56,20 @@ impl Intrinsics {
     pub fn denormalize(&self, m: &Point2<f64>) -> Point2<f64> {
         Point2::new(self.fx * m.x + self.cx, self.fy * m.y + self.cy)
     }
+
+    /// Back-projection ray direction of a pixel, `m = C^-1 p` in homogeneous form (unnormalised,
+    /// z = 1; Eq. 2.6, 2.20).
+    pub fn ray(&self, p: &Point2<f64>) -> Vector3<f64> {
+        let m = self.normalize(p);
+        Vector3::new(m.x, m.y, 1.0)
+    }
+}
+
+/// Distance (px) of a pixel inside the border of a `width_px x height_px` image: positive
+/// inside, negative outside. The image spans `[0, width] x [0, height]`. The one definition of
+/// the field-of-view margin (camera, controller, planner, run summary).
+pub fn border_margin(p: &Point2<f64>, width_px: f64, height_px: f64) -> f64 {
+    p.x.min(width_px - p.x).min(p.y).min(height_px - p.y)
 }
 
 /// A camera: intrinsics and image size.
@@ -80,9 +94,7 @@ impl Camera {
     /// Distance (px) of a pixel inside the image border: positive inside, negative outside.
     /// The image spans `[0, width] x [0, height]`.
     pub fn border_margin(&self, p: &Point2<f64>) -> f64 {
-        let w = f64::from(self.width_px);
-        let h = f64::from(self.height_px);
-        p.x.min(w - p.x).min(p.y).min(h - p.y)
+        border_margin(p, f64::from(self.width_px), f64::from(self.height_px))
     }
 
     /// True when the pixel is inside the image by at least `margin_px`.
@@ -92,8 +104,7 @@ impl Camera {
 
     /// Back-projection ray direction (unnormalised, z = 1) of a pixel.
     pub fn ray(&self, p: &Point2<f64>) -> Vector3<f64> {
-        let m = self.intrinsics.normalize(p);
-        Vector3::new(m.x, m.y, 1.0)
+        self.intrinsics.ray(p)
     }
 }
 

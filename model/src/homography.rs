@@ -373,6 +373,28 @@ pub fn visible_candidates(
         .collect()
 }
 
+/// The decompositions of the homography between two images of the plane, kept when they put
+/// every point in front of both cameras (Sec. 3.2): `G = estimate(s*, s)` (Eq. 3.1), the
+/// Euclidean `H = C^-1 G C` (Eq. 2.15) with the (estimated) intrinsics `k`, [`decompose`], and
+/// [`visible_candidates`] on the rays `C^-1 p`. The planner (initial image) and the controller
+/// (current image) both start here. Returns the visible candidates and how many decompositions
+/// there were.
+///
+/// # Errors
+/// [`ModelError::Homography`] from [`estimate`].
+pub fn visible_decompositions(
+    k: &Intrinsics,
+    desired_px: &[Point2<f64>],
+    current_px: &[Point2<f64>],
+) -> Result<(Vec<Candidate>, usize), ModelError> {
+    let g = estimate(desired_px, current_px)?;
+    let h = euclidean(&g, k);
+    let cands = decompose(&h);
+    let m_star: Vec<Vector3<f64>> = desired_px.iter().map(|p| k.ray(p)).collect();
+    let m_cur: Vec<Vector3<f64>> = current_px.iter().map(|p| k.ray(p)).collect();
+    Ok((visible_candidates(&cands, &m_star, &m_cur), cands.len()))
+}
+
 /// The candidate whose normal `n*` is closest in angle to `hint` (an expected normal in the
 /// desired frame `F_*`, any length). A pure-rotation candidate is returned with `n` replaced by
 /// the unit hint: its normal is not observable, and with `t/d = 0` any `n` gives the same `H`.
@@ -480,8 +502,7 @@ impl Reconstruction {
         }
         let mut points_i = Vec::with_capacity(p_i.len());
         for (j, p) in p_i.iter().enumerate() {
-            let m = k.normalize(p);
-            let m = Vector3::new(m.x, m.y, 1.0);
+            let m = k.ray(p);
             let den = n_i.dot(&m);
             if !above(den, 0.0) {
                 return Err(err(format!(

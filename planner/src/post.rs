@@ -46,6 +46,7 @@
 use crate::checker::{Checker, PathFailure};
 use crate::local::LocalStats;
 use crate::plan::QueryInput;
+use model::camera::border_margin;
 use model::reference::{ReferenceError, Sample, REFERENCE_VERSION};
 use model::scenario::{PlannerConfig, Smoothing};
 use model::spline::{CubicSpline, EndCondition};
@@ -591,10 +592,7 @@ impl PostProcessor<'_, '_> {
         let (w_img, h_img) = checker.view.image_size();
         let margin = |v: &[f64]| {
             (0..n)
-                .map(|j| {
-                    let (x, y) = (v[2 * j], v[2 * j + 1]);
-                    x.min(w_img - x).min(y).min(h_img - y)
-                })
+                .map(|j| border_margin(&Point2::new(v[2 * j], v[2 * j + 1]), w_img, h_img))
                 .fold(f64::INFINITY, f64::min)
         };
         let mut min_margin = values

@@ -36,7 +36,7 @@ use crate::view::{View, ViewFailure};
 use model::homography::{self, Reconstruction};
 use model::scenario::PlannerConfig;
 use model::scene::Contact;
-use model::{se3, Intrinsics, Reference, Robot, Scene, Vec5};
+use model::{se3, Reference, Robot, Scene, Vec5};
 use nalgebra::{Isometry3, Point2, Vector3};
 use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
@@ -133,15 +133,6 @@ pub fn validate_input(robot: &Robot, input: &QueryInput) -> Result<(), PlanError
     Ok(())
 }
 
-fn homogeneous(k: &Intrinsics, p: &[Point2<f64>]) -> Vec<Vector3<f64>> {
-    p.iter()
-        .map(|p| {
-            let m = k.normalize(p);
-            Vector3::new(m.x, m.y, 1.0)
-        })
-        .collect()
-}
-
 /// Levenberg-Marquardt on the joint angles: the configuration near `q0` (an IK branch of the
 /// decomposed desired pose) whose predicted image (Eq. 3.6) is closest, in the least-squares
 /// sense, to the measured desired image. When the decomposed pose is reachable this is `q0`
@@ -230,21 +221,15 @@ pub fn goal_candidates(
     input: &QueryInput,
 ) -> Result<Vec<GoalCandidate>, PlanError> {
     let k = &input.intrinsics;
-    let g = homography::estimate(&input.s_desired, &input.s_init)
-        .map_err(|e| fail(FailureKind::InvalidInput, e.to_string()))?;
-    let h = homography::euclidean(&g, k);
-    let cands = homography::decompose(&h);
-    let vis = homography::visible_candidates(
-        &cands,
-        &homogeneous(k, &input.s_desired),
-        &homogeneous(k, &input.s_init),
-    );
+    let (vis, n_decompositions) =
+        homography::visible_decompositions(k, &input.s_desired, &input.s_init)
+            .map_err(|e| fail(FailureKind::InvalidInput, e.to_string()))?;
     if vis.is_empty() {
         return Err(fail(
             FailureKind::GoalUnreachable,
             format!(
-                "none of the {} homography decompositions puts the target in front of both cameras",
-                cands.len()
+                "none of the {n_decompositions} homography decompositions puts the target in front \
+                 of both cameras"
             ),
         ));
     }

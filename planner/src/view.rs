@@ -177,7 +177,7 @@ impl View {
     }
 
     fn border_margin(&self, p: &Point2<f64>) -> f64 {
-        p.x.min(self.width - p.x).min(p.y).min(self.height - p.y)
+        model::camera::border_margin(p, self.width, self.height)
     }
 
     /// The predicted image at the camera pose `b_t_k` (module docs).

@@ -289,7 +289,11 @@ impl Summariser {
             match c {
                 b'v' | b'o' | b'c' => {
                     if let Some([u, v]) = r.s_px.p.get(j).copied().flatten() {
-                        let m = u.min(ctx.width_px - u).min(v).min(ctx.height_px - v);
+                        let m = model::camera::border_margin(
+                            &nalgebra::Point2::new(u, v),
+                            ctx.width_px,
+                            ctx.height_px,
+                        );
                         s.min_fov_margin_px = fmin(s.min_fov_margin_px, m);
                     }
                     lost |= c == b'o';
