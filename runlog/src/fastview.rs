@@ -178,6 +178,35 @@ impl<'a> P<'a> {
         }
     }
 
+    /// A point object: `{"u": .., "v": ..}` (keys in any order, others skipped) or `{}`;
+    /// `None` for anything else (serde decides).
+    fn point(&mut self) -> Option<Option<[f64; 2]>> {
+        self.eat(b'{')?;
+        if self.peek()? == b'}' {
+            self.i += 1;
+            return Some(None);
+        }
+        let (mut u, mut v) = (None, None);
+        loop {
+            let key = self.key()?;
+            self.eat(b':')?;
+            match key {
+                b"u" => u = Some(self.f64()?),
+                b"v" => v = Some(self.f64()?),
+                _ => self.skip()?,
+            }
+            match self.peek()? {
+                b',' => self.i += 1,
+                b'}' => {
+                    self.i += 1;
+                    break;
+                }
+                _ => return None,
+            }
+        }
+        Some(Some([u?, v?]))
+    }
+
     /// A `Timing` object with exactly its four fields, in any order; else `None` (serde).
     fn timing(&mut self) -> Option<Timing> {
         self.eat(b'{')?;
@@ -277,7 +306,12 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
                     p.i += 1;
                 } else {
                     loop {
-                        let x = if p.null() { None } else { Some(p.arr::<2>()?) };
+                        let x = match p.peek()? {
+                            b'{' => p.point()?,
+                            b'[' => Some(p.arr::<2>()?),
+                            _ if p.null() => None,
+                            _ => return None,
+                        };
                         if pts.n < MAX_N {
                             pts.p[pts.n] = x;
                             pts.n += 1;
@@ -311,13 +345,14 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
         cycle: cycle?,
         t_s: t_s?,
         mode: mode?,
-        fault: fault.unwrap_or(None), // omitted when absent (record version 2)
+        // omitted when absent: fault and timing from record version 2, err_max_px and q from 3
+        fault: fault.unwrap_or(None),
         law: law?,
         fs: fs?,
         s_px: s_px?,
-        err_max_px: err?,
+        err_max_px: err.unwrap_or(None),
         twist_unrealised: tu?,
-        q: q?,
+        q: q.unwrap_or(None),
         plant_flags: flags?,
         timing: timing.unwrap_or(None),
     })

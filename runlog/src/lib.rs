@@ -17,5 +17,5 @@ pub mod summary;
 pub mod view;
 pub mod writer;
 
-pub use record::{CycleRecord, EventKind, EventRecord, PoseInFrame, Timing};
+pub use record::{CycleRecord, EventKind, EventRecord, PoseInFrame, SceneUpdate, Timing};
 pub use session::{EndReason, Run, Step};

@@ -38,7 +38,7 @@ pub struct Step {
     /// The events of this cycle, in order (at most two).
     pub events: Vec<EventRecord>,
     /// The camera pose from the measured joints, every [`POSE_EVERY`] cycles: `(t_ns, pose)`
-    /// on the run clock.
+    /// on the run clock (the log writer and the live view stamp the pose with the log time).
     pub pose: Option<(u64, PoseInFrame)>,
     /// The run is over ([`Run::settle_cycles`] converged, or in a lasting fault).
     pub ended: Option<EndReason>,
@@ -112,7 +112,7 @@ impl Run {
         } else {
             self.ending_for = 0;
         }
-        let record = CycleRecord::new(self.cycle, inp, &out, timing());
+        let record = CycleRecord::new(self.cycle, inp, &out, &self.ctrl.robot, timing());
         let pose = self
             .cycle
             .is_multiple_of(POSE_EVERY)

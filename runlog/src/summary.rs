@@ -519,11 +519,13 @@ mod tests {
             ],
             s_star_px: vec![[0.0, 1.0]; 5],
             s_star_dot_px_s: vec![[2.0, 3.0]; 5],
+            e_px: vec![Some([1.5, 1.25]), None, None, Some([7.0, 7.125]), None],
             err_max_px: Some(0.123_45),
             err_norm_px: None,
             twist: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
             twist_unrealised: [0.1, 0.0, -0.2, 0.0, 0.0, 1e-6],
             q: Some([0.1, 0.2, 0.3, 0.4, 0.5]),
+            q_rel: Some([0.0, 0.1, -0.2, 0.3, 1.0]),
             q_cmd: [0.0; 5],
             qdot_cmd: [0.0; 5],
             cmd: CmdMode::Hold,
@@ -578,10 +580,20 @@ mod tests {
         r.fs = String::new();
         check(&r);
         r.s_px = vec![None; 20];
+        r.e_px = vec![None; 20];
         r.fs = "v".repeat(20);
         r.t_s = 1e-300;
         r.twist_unrealised = [-1.5e-7, 3.0, 0.0, -0.0, 1e300, 2.5];
         check(&r);
+        // a version 2 line (points [u, v], absent values null) parses as serde parses it
+        let v2 = r#"{"cycle":7,"tick":8,"t_s":0.007,"t_ref_s":0.006,"dt_s":0.001,"mode":"fault","fault":null,"law":"none","frame":2,"age_s":0.001,"fs":"vm","s_px":[[1.5,2.25],null],"s_star_px":[[0.0,1.0],[2.0,3.0]],"s_star_dot_px_s":[[0.0,0.0],[1.0,-1.0]],"err_max_px":null,"err_norm_px":null,"twist":[0.0,0.0,0.0,0.0,0.0,0.0],"twist_unrealised":[0.0,0.0,0.0,0.0,0.0,0.5],"q":null,"q_cmd":[0.1,0.2,0.3,0.4,0.5],"qdot_cmd":[0.0,0.0,0.0,0.0,0.0],"cmd":"hold","limited":0,"plant_state":3,"plant_flags":0,"timing":null}"#;
+        let serde: CycleView = serde_json::from_str(v2).unwrap();
+        assert_eq!(crate::fastview::parse(v2.as_bytes()), Some(serde));
+        assert_eq!(serde.s_px.p[..2], [Some([1.5, 2.25]), None]);
+        assert_eq!(
+            (serde.q, serde.err_max_px, serde.timing),
+            (None, None, None)
+        );
         // unknown shapes: None, never a wrong value
         assert_eq!(crate::fastview::parse(b"{}"), None);
         assert_eq!(crate::fastview::parse(b"{\"cycle\":\"x\"}"), None);
@@ -592,6 +604,10 @@ mod tests {
         let j = serde_json::to_string(&record())
             .unwrap()
             .replace("\"q\":[", "\"q\":[[");
+        assert_eq!(crate::fastview::parse(j.as_bytes()), None);
+        let j = serde_json::to_string(&record())
+            .unwrap()
+            .replace("{\"u\":1.5,\"v\":2.25}", "{\"u\":1.5}");
         assert_eq!(crate::fastview::parse(j.as_bytes()), None);
     }
 

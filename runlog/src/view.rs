@@ -1,7 +1,7 @@
 //! [`CycleView`]: the fields of a cycle record that the summary reads, without allocating.
 //! Parsed from the JSON by serde or, faster, by [`crate::fastview::parse`].
 
-use crate::record::{CycleRecord, Timing};
+use crate::record::{CycleRecord, JsonPoint, Timing};
 use control::{Fault, LawUsed, Mode};
 use serde::de::{Deserializer, SeqAccess, Visitor};
 use serde::Deserialize;
@@ -57,13 +57,13 @@ impl<'de> Deserialize<'de> for Points {
         impl<'de> Visitor<'de> for V {
             type Value = Points;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("an array of [u, v] or null")
+                f.write_str("an array of points ({u, v}, {}, [u, v] or null)")
             }
             fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Points, A::Error> {
                 let mut p = Points::default();
-                while let Some(x) = a.next_element::<Option<[f64; 2]>>()? {
+                while let Some(x) = a.next_element::<JsonPoint>()? {
                     if p.n < MAX_N {
-                        p.p[p.n] = x;
+                        p.p[p.n] = x.0;
                         p.n += 1;
                     }
                 }
@@ -80,6 +80,7 @@ impl<'de> Deserialize<'de> for Points {
 /// the projection of the full record, so a change in the record breaks the test, not the tool.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 pub struct CycleView {
+    // absent values are omitted keys (record version 3) or null (version 2): both read as None
     pub cycle: u64,
     pub t_s: f64,
     pub mode: Mode,

@@ -5,9 +5,11 @@
 //! One run writes `<dir>/<run_id>_000.mcap`; when a file passes the size cap (checked at every
 //! flush, so a file may exceed it by what one flush interval writes) the writer finishes it and
 //! goes on in `<run_id>_001.mcap`, and so on. Every file is self-contained: profile `vservo`,
-//! the three channels of [`crate::record`], the attachments `scenario.toml` (the scenario text)
+//! the four channels of [`crate::record`] (the scene written once, at the file's start), the
+//! attachments `scenario.toml` (the scenario text)
 //! and `reference.json` (the reference file), and a metadata record `vservo` (run id, part,
-//! scenario, image size, joint limits, speed limits, intrinsics, gains, clock, record version).
+//! scenario, image size, joint limits, speed limits, intrinsics, gains, clock, record version,
+//! `start_unix_ns`: the run's start in UNIX time, the time base of every `log_time`).
 //!
 //! ## Durability
 //! Messages go into zstd chunks. Every `flush_interval` (default 0.5 s, at most 1 s) the current
@@ -22,8 +24,8 @@
 //! lockstep the loop blocks until there is room, so nothing is dropped.
 
 use crate::record::{
-    CycleRecord, EventKind, EventRecord, PoseInFrame, CYCLE_SCHEMA, EVENT_SCHEMA,
-    POSE_IN_FRAME_SCHEMA, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE,
+    log_time_ns, CycleRecord, EventKind, EventRecord, PoseInFrame, SceneUpdate, CHANNELS,
+    TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE, TOPIC_SCENE,
 };
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 use mcap::records::MessageHeader;
@@ -77,8 +79,12 @@ pub struct RunInfo {
     pub reference_json: Arc<str>,
     /// The `vservo` metadata record (the writer adds `run_id` and `part`).
     pub metadata: BTreeMap<String, String>,
-    /// UNIX time of the run start (ns): message `log_time` = this + run time.
+    /// UNIX time of the run start (ns): message `log_time` = this + run time
+    /// ([`crate::record::log_time_ns`]).
     pub start_unix_ns: u64,
+    /// The scene (obstacles, target), written at the start of every file on
+    /// [`crate::record::TOPIC_SCENE`]; its timestamps are set to `start_unix_ns` there.
+    pub scene: Option<SceneUpdate>,
 }
 
 impl RunInfo {
@@ -128,12 +134,14 @@ impl RunInfo {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
+        let start_unix_ns = unix_ns();
         RunInfo {
             run_id: run_id.to_string(),
             scenario_toml: sc.text.clone(),
             reference_json,
             metadata,
-            start_unix_ns: unix_ns(),
+            start_unix_ns,
+            scene: Some(SceneUpdate::of_scenario(sc, start_unix_ns)),
         }
     }
 }
@@ -250,7 +258,8 @@ impl LogWriter {
         self.send(Msg::Cycle(Box::new(rec)))
     }
 
-    /// Hands a camera pose (at run time `t_ns`) to the writer.
+    /// Hands a camera pose (at run time `t_ns`) to the writer, which stamps it with its log time
+    /// (UNIX, [`crate::record::log_time_ns`]).
     pub fn pose(&self, t_ns: u64, pose: PoseInFrame) -> bool {
         self.send(Msg::Pose(t_ns, Box::new(pose)))
     }
@@ -313,28 +322,20 @@ impl McapFile {
             .create(f)
             .map_err(io)?;
         let none = BTreeMap::new();
-        let s_cycle = w
-            .add_schema("vservo.Cycle", "jsonschema", CYCLE_SCHEMA.as_bytes())
-            .map_err(io)?;
-        let s_pose = w
-            .add_schema(
-                "foxglove.PoseInFrame",
-                "jsonschema",
-                POSE_IN_FRAME_SCHEMA.as_bytes(),
-            )
-            .map_err(io)?;
-        let s_event = w
-            .add_schema("vservo.Event", "jsonschema", EVENT_SCHEMA.as_bytes())
-            .map_err(io)?;
-        let cycle_ch = w
-            .add_channel(s_cycle, TOPIC_CYCLE, "json", &none)
-            .map_err(io)?;
-        let pose_ch = w
-            .add_channel(s_pose, TOPIC_POSE, "json", &none)
-            .map_err(io)?;
-        let event_ch = w
-            .add_channel(s_event, TOPIC_EVENT, "json", &none)
-            .map_err(io)?;
+        let mut ids = [0u16; CHANNELS.len()];
+        for (id, (topic, name, schema)) in ids.iter_mut().zip(CHANNELS) {
+            let sch = w
+                .add_schema(name, "jsonschema", schema.as_bytes())
+                .map_err(io)?;
+            *id = w.add_channel(sch, topic, "json", &none).map_err(io)?;
+        }
+        let ch = |topic: &str| {
+            CHANNELS
+                .iter()
+                .position(|c| c.0 == topic)
+                .map_or(0, |i| ids[i])
+        };
+        let (cycle_ch, pose_ch, event_ch) = (ch(TOPIC_CYCLE), ch(TOPIC_POSE), ch(TOPIC_EVENT));
         let t = run.start_unix_ns;
         for (name, media, text) in [
             (
@@ -360,11 +361,29 @@ impl McapFile {
             "record_version".into(),
             crate::record::RECORD_VERSION.to_string(),
         );
+        md.insert("start_unix_ns".into(), run.start_unix_ns.to_string());
         w.write_metadata(&mcap::records::Metadata {
             name: "vservo".into(),
             metadata: md,
         })
         .map_err(io)?;
+        if let Some(scene) = &run.scene {
+            let mut scene = scene.clone();
+            for e in &mut scene.entities {
+                e.timestamp = crate::record::FoxgloveTime::from_ns(t);
+            }
+            let data = serde_json::to_vec(&scene).map_err(std::io::Error::other)?;
+            w.write_to_known_channel(
+                &MessageHeader {
+                    channel_id: ch(TOPIC_SCENE),
+                    sequence: part,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &data,
+            )
+            .map_err(io)?;
+        }
         w.flush().map_err(io)?;
         Ok(McapFile {
             path,
@@ -437,7 +456,7 @@ fn writer_thread(
             match m {
                 Msg::Cycle(r) => {
                     serde_json::to_writer(&mut buf, &*r).map_err(std::io::Error::other)?;
-                    let t = t0 + (r.t_s * 1e9).round() as u64;
+                    let t = log_time_ns(t0, r.t_s);
                     file.write(file.cycle_ch, r.cycle, t, &buf)?;
                     stats.cycles += 1;
                     stats.cycle_json_bytes += buf.len() as u64;
@@ -445,12 +464,14 @@ fn writer_thread(
                     last_t_s = r.t_s;
                 }
                 Msg::Pose(t_ns, p) => {
-                    serde_json::to_writer(&mut buf, &*p).map_err(std::io::Error::other)?;
-                    file.write(file.pose_ch, t_ns / 1_000_000, t0 + t_ns, &buf)?;
+                    let t = t0.saturating_add(t_ns);
+                    let p = p.stamped(t);
+                    serde_json::to_writer(&mut buf, &p).map_err(std::io::Error::other)?;
+                    file.write(file.pose_ch, t_ns / 1_000_000, t, &buf)?;
                 }
                 Msg::Event(e) => {
                     serde_json::to_writer(&mut buf, &*e).map_err(std::io::Error::other)?;
-                    let t = t0 + (e.t_s * 1e9).round() as u64;
+                    let t = log_time_ns(t0, e.t_s);
                     file.write(file.event_ch, e.cycle, t, &buf)?;
                 }
                 Msg::Finish => finish = true,
@@ -469,12 +490,7 @@ fn writer_thread(
             };
             buf.clear();
             serde_json::to_writer(&mut buf, &ev).map_err(std::io::Error::other)?;
-            file.write(
-                file.event_ch,
-                last_cycle,
-                t0 + (last_t_s * 1e9).round() as u64,
-                &buf,
-            )?;
+            file.write(file.event_ch, last_cycle, log_time_ns(t0, last_t_s), &buf)?;
             dropped_logged = d;
         }
         if finish {

@@ -46,6 +46,7 @@ fn run_info(sc: &Scenario, r: &model::Reference) -> RunInfo {
         reference_json: r.to_json().into(),
         metadata: md,
         start_unix_ns: 1_700_000_000_000_000_000,
+        scene: Some(runlog::SceneUpdate::of_scenario(sc, 0)),
     }
 }
 
@@ -242,4 +243,84 @@ fn realtime_never_blocks_and_counts_drops() {
         .events
         .iter()
         .any(|e| e.event == runlog::EventKind::LogDropped));
+}
+
+/// A version 2 log (written by the version 2 writer before the record became Foxglove-ready:
+/// points `[u, v]`, absent values `null`, no `e_px` or `q_rel`; 250 cycles of a closed-loop run
+/// with a lost feature, missing joints, a fault and realtime timing) still reads and summarises.
+#[test]
+fn a_version_2_log_still_reads_and_summarises() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/record-v2.mcap");
+    let log = read_log(&path, Topics::ALL).unwrap();
+    assert!(log.complete);
+    assert_eq!(log.metadata["record_version"], "2");
+    assert_eq!(log.cycles.len(), 250);
+    let r = &log.cycles[205];
+    assert_eq!(r.s_px[1], None);
+    assert!(r.s_px[0].is_some() && r.q.is_none() && r.err_max_px.is_none());
+    assert_eq!(r.fault, Some(control::controller::Fault::LostFeatures));
+    assert!(log
+        .cycles
+        .iter()
+        .all(|r| r.e_px.is_empty() && r.q_rel.is_none()));
+    assert!(log.cycles[0].err_max_px.is_some() && log.cycles[0].timing.is_some());
+    assert_eq!(log.poses.len(), 25);
+    assert_eq!(log.events.len(), 3);
+    // the summary's fast parse and serde agree on the version 2 records
+    let s = runlog::summary::summarise_path(&path).unwrap();
+    let ctx = runlog::summary::RunContext::from_log(&log).unwrap();
+    assert_eq!(s.summary, runlog::summary::summarise(&ctx, &log.cycles));
+    assert_eq!(s.summary.cycles, 250);
+    assert_eq!(s.summary.fault_cycles, 10);
+    assert_eq!(s.summary.lost_feature_cycles, 10);
+    assert!(s.summary.period_jitter_us.is_some());
+}
+
+#[test]
+fn a_version_3_file_carries_the_scene_and_poses_in_unix_time() {
+    let (sc, r, recs) = records(100);
+    let dir = tmpdir("v3");
+    let info = run_info(&sc, &r);
+    let t0 = info.start_unix_ns;
+    let w = LogWriter::start(
+        &LogConfig {
+            dir: dir.clone(),
+            ..LogConfig::default()
+        },
+        info,
+        true,
+    )
+    .unwrap();
+    let q = model::Vec5::from(recs[50].q.unwrap());
+    // the pose is handed over on the run clock, written in the log's time base
+    w.pose(
+        50_000_000,
+        PoseInFrame::from_isometry(50_000_000, &sc.robot.fk(&q)),
+    );
+    let stats = w.finish().unwrap();
+    let log = read_log(&stats.files[0], Topics::ALL).unwrap();
+    assert_eq!(log.metadata["record_version"], "3");
+    let (t, p) = &log.poses[0];
+    assert_eq!(*t, t0 + 50_000_000);
+    assert_eq!(
+        u64::from(p.timestamp.sec) * 1_000_000_000 + u64::from(p.timestamp.nsec),
+        *t
+    );
+    let buf = std::fs::read(&stats.files[0]).unwrap();
+    let scene: Vec<_> = mcap::MessageStream::new(&buf)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == runlog::record::TOPIC_SCENE)
+        .collect();
+    assert_eq!(scene.len(), 1);
+    assert_eq!(scene[0].log_time, t0);
+    let s: runlog::SceneUpdate = serde_json::from_slice(&scene[0].data).unwrap();
+    assert_eq!(s.entities.len(), sc.scene.obstacles.len() + 1);
+    assert_eq!(s.entities.last().unwrap().lines[0].points.len(), 4);
+    assert_eq!(
+        u64::from(s.entities[0].timestamp.sec) * 1_000_000_000
+            + u64::from(s.entities[0].timestamp.nsec),
+        t0
+    );
 }

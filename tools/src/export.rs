@@ -2,8 +2,9 @@
 //!
 //! Writes into DIR:
 //! - `cycles.csv`: one row per cycle record, every field of `runlog::CycleRecord`
-//!   flattened (`u0, v0, ...` for the features, `q1..q5` for joints, ...); an empty cell is a
-//!   `null` in the log (a value that was not finite, or absent).
+//!   flattened (`u0, v0, ...` for the features, `e_u0, e_v0, ...` for the error, `q1..q5` for
+//!   joints, ...); an empty cell is a value absent from the log (not finite, not measured, or
+//!   not stored by the log's record version: `e_*` and `q_rel*` are new in version 3).
 //! - `poses.csv`: the camera poses (`foxglove.PoseInFrame`, base frame).
 //! - `events.csv`: the events.
 //! - `metadata.json`, and the attachments as files (`scenario.toml`, `reference.json`).
@@ -52,7 +53,12 @@ pub fn cycles_header(n: usize) -> String {
     .into_iter()
     .map(String::from)
     .collect::<Vec<_>>();
-    for (pre, a, b) in [("", "u", "v"), ("star_", "u", "v"), ("star_dot_", "u", "v")] {
+    for (pre, a, b) in [
+        ("", "u", "v"),
+        ("star_", "u", "v"),
+        ("star_dot_", "u", "v"),
+        ("e_", "u", "v"),
+    ] {
         for j in 0..n {
             h.push(format!("{pre}{a}{j}"));
             h.push(format!("{pre}{b}{j}"));
@@ -64,7 +70,7 @@ pub fn cycles_header(n: usize) -> String {
             h.push(format!("{pre}{c}"));
         }
     }
-    for pre in ["q", "q_cmd", "qdot_cmd"] {
+    for pre in ["q", "q_rel", "q_cmd", "qdot_cmd"] {
         for i in 1..=5 {
             h.push(format!("{pre}{i}"));
         }
@@ -119,6 +125,13 @@ pub fn cycles_row(r: &CycleRecord, n: usize, s: &mut String) {
             opt(s, p.map(|p| p[1]));
         }
     }
+    for j in 0..n {
+        let p = r.e_px.get(j).copied().flatten();
+        s.push(',');
+        opt(s, p.map(|p| p[0]));
+        s.push(',');
+        opt(s, p.map(|p| p[1]));
+    }
     for v in [r.err_max_px, r.err_norm_px] {
         s.push(',');
         opt(s, v);
@@ -126,9 +139,11 @@ pub fn cycles_row(r: &CycleRecord, n: usize, s: &mut String) {
     for x in r.twist.iter().chain(&r.twist_unrealised) {
         let _ = write!(s, ",{x}");
     }
-    for i in 0..5 {
-        s.push(',');
-        opt(s, r.q.map(|q| q[i]));
+    for q in [r.q, r.q_rel] {
+        for i in 0..5 {
+            s.push(',');
+            opt(s, q.map(|q| q[i]));
+        }
     }
     for x in r.q_cmd.iter().chain(&r.qdot_cmd) {
         let _ = write!(s, ",{x}");

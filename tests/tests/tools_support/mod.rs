@@ -75,6 +75,7 @@ pub fn run_info(sc: &Scenario, reference_json: &str, clock: &str) -> RunInfo {
         reference_json: reference_json.into(),
         metadata: md,
         start_unix_ns: 1_700_000_000_000_000_000,
+        scene: None,
     }
 }
 
@@ -105,11 +106,13 @@ pub fn plain_record(sc: &Scenario, c: u64) -> CycleRecord {
         s_px: s.iter().map(|p| Some(*p)).collect(),
         s_star_px: s.clone(),
         s_star_dot_px_s: vec![[0.0, 0.0]; 4],
+        e_px: vec![None; 4],
         err_max_px: Some(1.0),
         err_norm_px: Some(2.0),
         twist: [0.0; 6],
         twist_unrealised: [0.0; 6],
         q: Some([mid[0], mid[1], mid[2], mid[3], mid[4]]),
+        q_rel: Some([0.0; 5]),
         q_cmd: [mid[0], mid[1], mid[2], mid[3], mid[4]],
         qdot_cmd: [0.0; 5],
         cmd: CmdMode::Track,
