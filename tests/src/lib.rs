@@ -3,6 +3,8 @@
 //! A separate tests crate gets no `CARGO_BIN_EXE_*` for other packages' binaries, so `.ci/run`
 //! builds them first (`cargo build --workspace --bins`) and the tests find them here.
 
+pub mod foxglove_schema;
+
 use std::path::PathBuf;
 
 /// A built binary of the workspace: `$VSERVO_<NAME>_BIN` if set (e.g. `VSERVO_PLANT_BIN` for
