@@ -165,3 +165,76 @@ fn every_schema_and_message_of_a_fresh_lockstep_log_is_foxglove_ready() {
         .iter()
         .any(|e| e.event == runlog::EventKind::Fault));
 }
+
+/// The property schema a message path (`.a[0].b`, after the topic) leads to, if every step
+/// exists in `schema`.
+fn resolve<'a>(schema: &'a Value, path: &str) -> Option<&'a Value> {
+    let mut s = schema;
+    for part in path.split('.').skip(1) {
+        let (name, idx) = match part.find('[') {
+            Some(i) => (&part[..i], Some(&part[i..])),
+            None => (part, None),
+        };
+        s = s.get("properties")?.get(name)?;
+        if let Some(idx) = idx {
+            if !(idx.starts_with('[')
+                && idx.ends_with(']')
+                && idx[1..idx.len() - 1].parse::<usize>().is_ok())
+            {
+                return None;
+            }
+            if s.get("type")? != "array" {
+                return None;
+            }
+            s = s.get("items")?;
+        }
+    }
+    Some(s)
+}
+
+/// Every message path of the shipped Foxglove layout names a plottable field of the log's schemas.
+#[test]
+fn the_shipped_layout_plots_fields_the_log_has() {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/foxglove-layout.json"),
+    )
+    .unwrap();
+    let layout: Value = serde_json::from_str(&text).unwrap();
+    let schemas: BTreeMap<&str, Value> = runlog::record::CHANNELS
+        .iter()
+        .map(|(topic, _, s)| (*topic, serde_json::from_str(s).unwrap()))
+        .collect();
+    let mut n = 0;
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        let paths = panel["paths"].as_array().cloned().unwrap_or_default();
+        for p in paths {
+            let v = p["value"].as_str().unwrap();
+            if v.parse::<f64>().is_ok() {
+                continue; // a reference line
+            }
+            let topic = v.split('.').next().unwrap();
+            let schema = schemas
+                .get(topic)
+                .unwrap_or_else(|| panic!("{id}: unknown topic in {v}"));
+            let field =
+                resolve(schema, v).unwrap_or_else(|| panic!("{id}: {v} is not in the schema"));
+            let t = field["type"].as_str().unwrap();
+            let want: &[&str] = if id.starts_with("Plot!") {
+                &["number", "integer"]
+            } else {
+                &["string", "number", "integer"]
+            };
+            assert!(want.contains(&t), "{id}: {v} is a {t}");
+            n += 1;
+        }
+        if let Some(topics) = panel["topics"].as_object() {
+            for t in topics.keys() {
+                assert!(schemas.contains_key(t.as_str()), "{id}: unknown topic {t}");
+            }
+        }
+        if let Some(t) = panel["topicPath"].as_str() {
+            assert!(schemas.contains_key(t), "{id}: unknown topic {t}");
+        }
+    }
+    assert!(n >= 20, "{n} paths");
+}
