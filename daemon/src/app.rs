@@ -12,8 +12,9 @@ use ipc_schema::clock::monotonic_ns;
 use ipc_schema::conn::{Pub, Sub, Svc};
 use ipc_schema::{
     plant_flags, service, CameraFeatures, ControlError, ControlKind, ControlRequest,
-    ControlResponse, ControlServer, ControllerState, ControllerStatus, Header, Ipc, JointCommand,
-    JointState, OwnedReference, PlantStatus, Prefix, ReferenceSegment,
+    ControlResponse, ControlServer, ControllerState, ControllerStatus, CycleMessage, EventMessage,
+    Header, Ipc, JointCommand, JointState, OwnedReference, PlantStatus, Prefix, ReferenceSegment,
+    RunMessage,
 };
 use model::Scenario;
 use runlog::writer::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
@@ -160,6 +161,10 @@ struct Ports {
     status: Sub<PlantStatus>,
     cmd: Pub<JointCommand>,
     ctl_status: Pub<ControllerStatus>,
+    /// The run's signals (`daemon/cycle`, `daemon/event`, `daemon/run`).
+    cycle_out: Pub<CycleMessage>,
+    event_out: Pub<EventMessage>,
+    run_out: Pub<RunMessage>,
     tick_out: Notifier<Svc>,
     tick_in: Listener<Svc>,
     server: Option<ControlServer>,
@@ -172,10 +177,22 @@ struct Run {
     id: String,
     /// The outputs of the latest cycle (the status reports its error).
     last: Option<control::Outputs>,
+    /// The run's number since the daemon started (1 = first) and its start in UNIX time (the
+    /// log's time base).
+    number: u64,
+    start_unix_ns: u64,
+    /// Events published on `daemon/event`.
+    events: u64,
 }
 
 impl Run {
-    fn log_event(&self, e: EventRecord) {
+    /// Logs an event and publishes it on `daemon/event` (never blocks).
+    fn log_event(&mut self, out: &Pub<EventMessage>, tick: u64, e: EventRecord) {
+        let m = runlog::live::event_message(&e, self.events, tick, self.number, self.start_unix_ns);
+        self.events += 1;
+        if let Err(err) = out.send_copy(m) {
+            tracing::warn!("publish event: {err:?}");
+        }
         if let Some(log) = &self.log {
             log.event(e);
         }
@@ -226,6 +243,8 @@ struct App {
     exit: Option<i32>,
     stats: ExitStats,
     run_start_mono: u64,
+    /// When `daemon/run`'s publisher next updates its connections (CLOCK_MONOTONIC ns).
+    next_connect_ns: u64,
 }
 
 fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
@@ -270,6 +289,9 @@ fn run(args: Args) -> anyhow::Result<i32> {
         status: ipc.subscriber()?,
         cmd: ipc.publisher()?,
         ctl_status: ipc.publisher()?,
+        cycle_out: ipc.publisher()?,
+        event_out: ipc.publisher()?,
+        run_out: ipc.publisher()?,
         tick_out: ipc.notifier(service::DAEMON_TICK)?,
         tick_in: ipc.listener(service::PLANT_TICK)?,
         server: Some(ipc.control_server()?),
@@ -316,6 +338,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
             ..ExitStats::default()
         },
         run_start_mono: 0,
+        next_connect_ns: 0,
     };
     tracing::info!(
         "vservo-daemon on prefix {} ({}), scenario {}",
@@ -612,6 +635,9 @@ impl App {
                 }
             },
         );
+        let info = self.run_info(&id, &reference);
+        let start_unix_ns = info.start_unix_ns;
+        let run_msg = runlog::live::run_message(sc, self.runs, &id, reference.id, start_unix_ns);
         let log = if self.args.no_log {
             None
         } else {
@@ -622,7 +648,6 @@ impl App {
                 capacity: self.args.log_capacity,
                 zstd_level: 3,
             };
-            let info = self.run_info(&id, &reference);
             match LogWriter::start(&cfg, info, self.args.clock == Clock::Lockstep) {
                 Ok(w) => Some(w),
                 Err(e) => {
@@ -635,13 +660,19 @@ impl App {
         };
         tracing::info!("run {id} started on reference {:#018x}", reference.id);
         self.run_start_mono = monotonic_ns();
-        let run = Run {
+        if let Err(e) = self.ports.run_out.send_copy(run_msg) {
+            tracing::warn!("publish run: {e:?}");
+        }
+        let mut run = Run {
             run,
             log,
             id: id.clone(),
             last: None,
+            number: self.runs,
+            start_unix_ns,
+            events: 0,
         };
-        run.log_event(start);
+        run.log_event(&self.ports.event_out, js.header.tick, start);
         self.run = Some(run);
         Ok(id)
     }
@@ -673,7 +704,9 @@ impl App {
         };
         let t = run.run.st.t_run_s;
         let outcome = run.run.outcome();
-        run.log_event(run.run.end_event(why));
+        let end = run.run.end_event(why);
+        let tick = self.latch.joints.map_or(0, |j| j.header.tick);
+        run.log_event(&self.ports.event_out, tick, end);
         tracing::info!(
             "run {} ended ({}): {outcome} after {t:.3} s",
             run.id,
@@ -748,6 +781,15 @@ impl App {
     /// The housekeeping of every loop turn: control requests, SIGHUP, autostart, sd_notify.
     fn housekeeping(&mut self, hup: &AtomicBool) {
         self.serve_control();
+        let now = monotonic_ns();
+        if now >= self.next_connect_ns {
+            // a viewer that subscribed since gets the run message from the history
+            use iceoryx2::port::update_connections::UpdateConnections;
+            if let Err(e) = self.ports.run_out.update_connections() {
+                tracing::warn!("daemon/run: {e:?}");
+            }
+            self.next_connect_ns = now + 100_000_000;
+        }
         if hup.swap(false, Ordering::Relaxed) {
             self.reload();
         }
@@ -798,10 +840,21 @@ impl App {
         let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &step.out.command);
         run.last = Some(step.out);
         let cycle = step.record.cycle;
-        if let Some(log) = &run.log {
-            for e in step.events {
-                log.event(e);
+        for e in step.events {
+            run.log_event(&self.ports.event_out, tick, e);
+        }
+        // the cycle on daemon/cycle (safe overflow: never blocks, a missing subscriber only
+        // costs the copy into shared memory)
+        let pose = step.pose.as_ref().map(|(_, p)| p);
+        match runlog::live::cycle_message(&step.record, pose, run.number, run.start_unix_ns) {
+            Ok(c) => {
+                if let Err(e) = self.ports.cycle_out.send_copy(c) {
+                    tracing::warn!("publish cycle: {e:?}");
+                }
             }
+            Err(e) => tracing::warn!("publish cycle: {e}"),
+        }
+        if let Some(log) = &run.log {
             log.cycle(step.record);
             if let Some((t_ns, p)) = step.pose {
                 log.pose(t_ns, p);

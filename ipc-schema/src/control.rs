@@ -88,7 +88,7 @@ u32_enum2! {
 /// User header of a daemon control request.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/ControlRequest/v1")]
+#[type_name("vservo/ControlRequest/v2")]
 pub struct ControlRequest {
     /// [`SCHEMA_VERSION`] of the client.
     pub schema_version: u32,
@@ -119,7 +119,7 @@ impl ControlRequest {
 /// Response of the daemon's control service.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/ControlResponse/v1")]
+#[type_name("vservo/ControlResponse/v2")]
 pub struct ControlResponse {
     /// [`SCHEMA_VERSION`] of the server.
     pub schema_version: u32,
@@ -211,7 +211,7 @@ u32_enum2! {
 /// One scheduled fault.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/FaultInjection/v1")]
+#[type_name("vservo/FaultInjection/v2")]
 pub struct FaultInjection {
     /// Raw [`FaultKind`].
     pub kind: u32,
@@ -251,7 +251,7 @@ u32_enum2! {
 /// Request to the plant's control service.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/PlantControlRequest/v1")]
+#[type_name("vservo/PlantControlRequest/v2")]
 pub struct PlantControlRequest {
     /// [`SCHEMA_VERSION`] of the client.
     pub schema_version: u32,
@@ -282,7 +282,7 @@ impl PlantControlRequest {
 /// Response of the plant's control service.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/PlantControlResponse/v1")]
+#[type_name("vservo/PlantControlResponse/v2")]
 pub struct PlantControlResponse {
     /// [`SCHEMA_VERSION`] of the server.
     pub schema_version: u32,

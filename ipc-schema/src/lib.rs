@@ -18,6 +18,9 @@
 //! | `daemon/status` | pub-sub | [`ControllerStatus`] | daemon |
 //! | `daemon/tick` | event | - | daemon, after each command |
 //! | `daemon/control` | req-resp | `[ReferenceSegment]` + [`ControlRequest`] header -> [`ControlResponse`] | tools -> daemon |
+//! | `daemon/cycle` | pub-sub | [`CycleMessage`] | daemon, every cycle of a run |
+//! | `daemon/event` | pub-sub | [`EventMessage`] | daemon, on each event of a run |
+//! | `daemon/run` | pub-sub | [`RunMessage`] | daemon, when a run starts |
 //!
 //! The prefix comes from `--prefix` or the environment variable [`PREFIX_ENV`]
 //! (`VSERVO_PREFIX`), default [`DEFAULT_PREFIX`]; parallel runs with different prefixes never
@@ -38,6 +41,7 @@
 pub mod clock;
 pub mod conn;
 pub mod control;
+pub mod live;
 pub mod msg;
 pub mod notify;
 pub mod reference;
@@ -50,6 +54,7 @@ pub use control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, ControlResult, FaultInjection,
     FaultKind, PlantControlKind, PlantControlRequest, PlantControlResponse,
 };
+pub use live::{CycleMessage, EventMessage, ObstacleBox, RunMessage, MAX_OBSTACLES};
 pub use msg::{
     injected, plant_flags, CameraFeatures, ClockMode, CommandMode, ControllerState,
     ControllerStatus, FaultCode, Feature, FeatureState, Header, JointCommand, JointState,
@@ -61,7 +66,8 @@ pub use reference::{
 };
 
 /// Version of the message layouts. Bump it (and every `type_name` suffix) on any change.
-pub const SCHEMA_VERSION: u32 = 1;
+/// 2: the run's signals (`daemon/cycle`, `daemon/event`, `daemon/run`).
+pub const SCHEMA_VERSION: u32 = 2;
 /// Joints of the arm.
 pub const N_JOINTS: usize = 5;
 /// Largest number of image features a message carries.
@@ -87,6 +93,9 @@ pub mod service {
     pub const CONTROLLER_STATUS: &str = "daemon/status";
     pub const DAEMON_TICK: &str = "daemon/tick";
     pub const DAEMON_CONTROL: &str = "daemon/control";
+    pub const CYCLE: &str = "daemon/cycle";
+    pub const EVENT: &str = "daemon/event";
+    pub const RUN: &str = "daemon/run";
 }
 
 /// A validated service-name prefix.

@@ -202,7 +202,7 @@ pub mod injected {
 ///   control: it is not reproducible).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("vservo/Header/v1")]
+#[type_name("vservo/Header/v2")]
 pub struct Header {
     /// [`SCHEMA_VERSION`] of the sender.
     pub schema_version: u32,
@@ -242,7 +242,7 @@ impl Header {
 /// already has the [`PlantStatus`] and (unless dropped) the [`CameraFeatures`] of tick k.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/JointState/v1")]
+#[type_name("vservo/JointState/v2")]
 pub struct JointState {
     pub header: Header,
     /// Measured joint positions (rad), quantised by the encoders.
@@ -258,7 +258,7 @@ pub struct JointState {
 /// One image feature (a target corner).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/Feature/v1")]
+#[type_name("vservo/Feature/v2")]
 pub struct Feature {
     /// Pixel column (px, right).
     pub u: f64,
@@ -287,7 +287,7 @@ impl Feature {
 /// same `capture_ns`). Not published while features are dropped by fault injection.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/CameraFeatures/v1")]
+#[type_name("vservo/CameraFeatures/v2")]
 pub struct CameraFeatures {
     pub header: Header,
     /// Camera frame counter (0 = the first frame).
@@ -312,7 +312,7 @@ impl CameraFeatures {
 /// Joint command: service `<prefix>/daemon/command`, published by the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/JointCommand/v1")]
+#[type_name("vservo/JointCommand/v2")]
 pub struct JointCommand {
     /// `seq`: the daemon's command counter. `tick`: the plant tick this command answers.
     pub header: Header,
@@ -336,7 +336,7 @@ impl JointCommand {
 /// Plant counters (monotonic since the plant started).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("vservo/PlantCounters/v1")]
+#[type_name("vservo/PlantCounters/v2")]
 pub struct PlantCounters {
     /// Ticks simulated.
     pub ticks: u64,
@@ -370,7 +370,7 @@ pub struct PlantCounters {
 /// joint state).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/PlantStatus/v1")]
+#[type_name("vservo/PlantStatus/v2")]
 pub struct PlantStatus {
     pub header: Header,
     /// Raw [`PlantState`].
@@ -415,7 +415,7 @@ impl PlantStatus {
 /// at a lower rate, the daemon's choice) and returned in every [`crate::ControlResponse`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("vservo/ControllerStatus/v1")]
+#[type_name("vservo/ControllerStatus/v2")]
 pub struct ControllerStatus {
     pub header: Header,
     /// Raw [`ControllerState`].

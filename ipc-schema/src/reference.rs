@@ -40,7 +40,7 @@ pub mod reference_flags {
 /// Header of a reference (the user header of a LoadReference request).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/ReferenceHeader/v1")]
+#[type_name("vservo/ReferenceHeader/v2")]
 pub struct ReferenceHeader {
     /// Content hash ([`OwnedReference::content_id`]); set by [`OwnedReference::new`].
     pub reference_id: u64,
@@ -101,7 +101,7 @@ impl ReferenceHeader {
 /// One cubic segment of every channel (see the module docs for the layout).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/ReferenceSegment/v1")]
+#[type_name("vservo/ReferenceSegment/v2")]
 pub struct ReferenceSegment {
     /// Start time (s).
     pub t0_s: f64,

@@ -248,7 +248,7 @@ fn schema_mismatch_is_a_clear_error() {
     // same version, different layout (an old build of JointState under the same name)
     #[repr(C)]
     #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-    #[type_name("vservo/JointState/v1")]
+    #[type_name("vservo/JointState/v2")]
     struct OldJointState {
         q: [f64; 5],
     }
