@@ -336,6 +336,7 @@ mod tests {
             q_rel: Some([0.0, 0.1, -0.2, 0.3, 1.0]),
             q_cmd: [0.5; 5],
             qdot_cmd: [-0.25; 5],
+            clearance_m: Some(0.042),
             cmd: CmdMode::Hold,
             limited: 3,
             plant_state: 5,
