@@ -247,7 +247,7 @@ mod tests {
         let f = MAX_FEATURES;
         assert_eq!(
             size_of::<CycleMessage>(),
-            40 + 24 + 32 + 32 + f + 4 * 16 * f + 16 + 96 + 4 * 40 + 8 + 24 + 8 + 56
+            40 + 24 + 32 + 32 + f + 4 * 16 * f + 16 + 96 + 4 * 40 + 8 + 8 + 24 + 8 + 56
         );
         assert_eq!(
             size_of::<EventMessage>(),
