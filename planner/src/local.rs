@@ -122,12 +122,35 @@ impl Margins {
         })
     }
 
+    /// Checks one configuration against both margins (one clearance query).
+    pub fn check_state(&self, robot: &Robot, scene: &Scene, q: &Vec5) -> Result<(), MarginFault> {
+        if !self.within_limits(robot, q) {
+            return Err(MarginFault::JointLimit(Margins::limit_distance(robot, q)));
+        }
+        let c = scene.clearance(robot, q);
+        if c <= self.clearance_m {
+            return Err(MarginFault::Clearance(c));
+        }
+        Ok(())
+    }
+
     /// The smallest distance (rad) of `q` to a joint limit.
     pub fn limit_distance(robot: &Robot, q: &Vec5) -> f64 {
         (0..N_JOINTS)
             .map(|i| (q[i] - robot.lower[i]).min(robot.upper[i] - q[i]))
             .fold(f64::INFINITY, f64::min)
     }
+}
+
+/// Why a configuration breaks the [`Margins`].
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum MarginFault {
+    /// Closer to a joint limit than `[planner] joint_limit_margin_deg` (the distance, rad).
+    #[error("{:.2} deg from a joint limit, inside [planner] joint_limit_margin_deg", .0.to_degrees())]
+    JointLimit(f64),
+    /// Closer to a body than `[planner] min_clearance_m` (the clearance, m).
+    #[error("clearance {:.1} mm, under [planner] min_clearance_m", .0 * 1e3)]
+    Clearance(f64),
 }
 
 /// The local planner of one robot in one scene.

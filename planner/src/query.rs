@@ -27,7 +27,7 @@
 //! curvature of the image motion over a few pixels.
 
 use crate::checker::{max_motion, Checker, PathFailure};
-use crate::local::{LocalPlanner, LocalStats, Margins};
+use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
@@ -59,12 +59,9 @@ pub enum GoalFault {
     Collides(Contact),
     #[error("{0}")]
     View(ViewFailure),
-    /// Closer to a joint limit than `[planner] joint_limit_margin_deg` (the distance, rad).
-    #[error("{:.2} deg from a joint limit, inside [planner] joint_limit_margin_deg", .0.to_degrees())]
-    LimitMargin(f64),
-    /// Closer to a body than `[planner] min_clearance_m` (the clearance, m).
-    #[error("clearance {:.1} mm, under [planner] min_clearance_m", .0 * 1e3)]
-    ClearanceMargin(f64),
+    /// Inside the planner's margins.
+    #[error("{0}")]
+    Margin(MarginFault),
 }
 
 /// One (homography candidate, IK branch) for the goal.
@@ -240,6 +237,7 @@ pub fn goal_candidates(
         ));
     }
     let b_t_i = robot.fk(&input.q_init);
+    let margins = Margins::from_config(config);
     let mut out = Vec::new();
     for (hi, cand) in vis.iter().enumerate() {
         let mut cand = *cand;
@@ -276,13 +274,10 @@ pub fn goal_candidates(
             // the desired image was measured: it decides occlusion at the goal
             let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
-            let margins = Margins::from_config(config);
             let status = if let Some(c) = scene.first_contact(robot, &s.q) {
                 Err(GoalFault::Collides(c))
-            } else if !margins.within_limits(robot, &s.q) {
-                Err(GoalFault::LimitMargin(Margins::limit_distance(robot, &s.q)))
-            } else if scene.clearance(robot, &s.q) <= margins.clearance_m {
-                Err(GoalFault::ClearanceMargin(scene.clearance(robot, &s.q)))
+            } else if let Err(f) = margins.check_state(robot, scene, &s.q) {
+                Err(GoalFault::Margin(f))
             } else {
                 res.map_err(GoalFault::View)
             };
@@ -438,26 +433,10 @@ impl<'a> Planner<'a> {
             )));
         }
         let margins = Margins::from_config(self.config);
-        if !margins.within_limits(self.robot, &input.q_init) {
+        if let Err(f) = margins.check_state(self.robot, self.scene, &input.q_init) {
             return Err(with_time(fail(
                 FailureKind::StartInvalid,
-                format!(
-                    "q_init is {:.2} deg from a joint limit, inside [planner] \
-                     joint_limit_margin_deg = {}",
-                    Margins::limit_distance(self.robot, &input.q_init).to_degrees(),
-                    self.config.joint_limit_margin_deg
-                ),
-            )));
-        }
-        let c0 = self.scene.clearance(self.robot, &input.q_init);
-        if c0 <= margins.clearance_m {
-            return Err(with_time(fail(
-                FailureKind::StartInvalid,
-                format!(
-                    "the clearance at q_init is {:.1} mm, under [planner] min_clearance_m = {} m",
-                    c0 * 1e3,
-                    self.config.min_clearance_m
-                ),
+                format!("at q_init: {f}"),
             )));
         }
         let cands = goal_candidates(self.robot, self.scene, self.image_size, self.config, input)
