@@ -230,7 +230,7 @@ mod tests {
             ),
             (
                 json!({"type": "object", "properties": {"f": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}}}),
-                "arrays of arrays",
+                "an array of arrays",
             ),
             (
                 json!({"type": "object", "properties": {"f": {"type": "array", "items": [{"type": "number"}]}}}),
