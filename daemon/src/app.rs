@@ -6,15 +6,13 @@ use crate::wire::{self, Latch};
 use anyhow::Context;
 use clap::Parser;
 use control::{Controller, ControllerConfig, Mode, RunReference};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use ipc_schema::clock::monotonic_ns;
-use ipc_schema::conn::{Pub, Sub, Svc};
+use ipc_schema::conn::Pub;
+use ipc_schema::lockstep::{Commander, TickData};
 use ipc_schema::{
-    plant_flags, service, CameraFeatures, ControlError, ControlKind, ControlRequest,
-    ControlResponse, ControlServer, ControllerState, ControllerStatus, CycleMessage, EventMessage,
-    Header, Ipc, JointCommand, JointState, OwnedReference, PlantStatus, Prefix, ReferenceSegment,
-    RunMessage,
+    ControlError, ControlKind, ControlRequest, ControlResponse, ControlServer, ControllerState,
+    ControllerStatus, CycleMessage, DaemonControl, EventMessage, Header, Ipc, JointCommand,
+    OwnedReference, Prefix, ReferenceSegment, RunMessage,
 };
 use model::Scenario;
 use runlog::writer::{unix_ns, LogConfig, LogStats, LogWriter, RunInfo};
@@ -149,25 +147,15 @@ fn rt_setup(args: &Args) -> rt::RtReport {
 }
 
 /// The complete data of one plant tick (lockstep).
-struct Tick {
-    js: JointState,
-    features: Option<CameraFeatures>,
-    status: PlantStatus,
-}
-
 struct Ports {
-    js: Sub<JointState>,
-    feat: Sub<CameraFeatures>,
-    status: Sub<PlantStatus>,
-    cmd: Pub<JointCommand>,
+    /// The plant's inputs and the command (the lockstep protocol lives in [`Commander`]).
+    plant: Commander,
     ctl_status: Pub<ControllerStatus>,
     /// The run's signals (`daemon/cycle`, `daemon/event`, `daemon/run`).
     cycle_out: Pub<CycleMessage>,
     event_out: Pub<EventMessage>,
     run_out: Pub<RunMessage>,
-    tick_out: Notifier<Svc>,
-    tick_in: Listener<Svc>,
-    server: Option<ControlServer>,
+    server: Option<ControlServer<DaemonControl>>,
 }
 
 /// The active run: the per-cycle step's state, and where its log goes.
@@ -230,12 +218,10 @@ struct App {
     idle: ControllerState,
     runs: u64,
     cycles: u64,
-    cmd_seq: u64,
     status_seq: u64,
     epoch_ns: u64,
-    last_answered: Option<u64>,
-    last_features: Option<CameraFeatures>,
-    last_status: Option<PlantStatus>,
+    /// The last receive error of the plant's inputs was logged at (monotonic ns).
+    input_error_logged_ns: Option<u64>,
     deadline_misses: u64,
     max_late_ns: u64,
     last_compute_ns: u64,
@@ -284,17 +270,12 @@ fn run(args: Args) -> anyhow::Result<i32> {
     Ipc::init_logging();
     let ipc = Ipc::builder(&prefix, "vservo-daemon").create()?;
     let ports = Ports {
-        js: ipc.subscriber()?,
-        feat: ipc.subscriber()?,
-        status: ipc.subscriber()?,
-        cmd: ipc.publisher()?,
+        plant: Commander::new(&ipc)?,
         ctl_status: ipc.publisher()?,
         cycle_out: ipc.publisher()?,
         event_out: ipc.publisher()?,
         run_out: ipc.publisher()?,
-        tick_out: ipc.notifier(service::DAEMON_TICK)?,
-        tick_in: ipc.listener(service::PLANT_TICK)?,
-        server: Some(ipc.control_server()?),
+        server: Some(ipc.server::<DaemonControl>()?),
     };
     let reference = match &args.reference {
         Some(p) => {
@@ -322,12 +303,9 @@ fn run(args: Args) -> anyhow::Result<i32> {
         idle,
         runs: 0,
         cycles: 0,
-        cmd_seq: 0,
         status_seq: 0,
         epoch_ns: 0,
-        last_answered: None,
-        last_features: None,
-        last_status: None,
+        input_error_logged_ns: None,
         deadline_misses: 0,
         max_late_ns: 0,
         last_compute_ns: 0,
@@ -426,89 +404,65 @@ impl App {
     }
 
     fn publish_cmd(&mut self, m: JointCommand) {
-        self.cmd_seq += 1;
-        let mut m = m;
-        m.header.sent_ns = monotonic_ns();
-        if let Err(e) = self.ports.cmd.send_copy(m) {
-            tracing::warn!("publish command: {e:?}");
-        }
-        if self.args.clock == Clock::Lockstep {
-            let _ = self.ports.tick_out.notify();
+        let lockstep = self.args.clock == Clock::Lockstep;
+        if let Err(e) = self.ports.plant.send(m, lockstep) {
+            tracing::warn!("publish command: {e}");
         }
     }
 
     fn publish_hold(&mut self) {
         let tick = self.latch.joints.map_or(0, |j| j.header.tick);
-        let m = wire::hold_to_wire(self.cmd_seq, tick, monotonic_ns());
+        let m = wire::hold_to_wire(self.ports.plant.next_seq(), tick, monotonic_ns());
         self.publish_cmd(m);
+    }
+
+    /// Logs a receive error of the plant's inputs, at most once a second (the loop goes on: a
+    /// missing input is caught by the latch's staleness checks).
+    fn input_error(&mut self, e: ipc_schema::IpcError) {
+        let now = monotonic_ns();
+        if self
+            .input_error_logged_ns
+            .is_none_or(|t| now.saturating_sub(t) >= 1_000_000_000)
+        {
+            tracing::warn!("plant inputs: {e}");
+            self.input_error_logged_ns = Some(now);
+        }
     }
 
     /// Realtime: drains every subscriber, keeping the latest of each.
     fn drain(&mut self, now_ns: u64) {
-        let mut js = None;
-        let mut feat = None;
-        let mut status = None;
-        while let Ok(Some(s)) = self.ports.js.receive() {
-            js = Some(*s);
-        }
-        while let Ok(Some(s)) = self.ports.feat.receive() {
-            feat = Some(*s);
-        }
-        while let Ok(Some(s)) = self.ports.status.receive() {
-            status = Some(*s);
-        }
-        self.latch
-            .update(now_ns, js.as_ref(), feat.as_ref(), status.as_ref());
+        let l = match self.ports.plant.latest() {
+            Ok(l) => l,
+            Err(e) => {
+                self.input_error(e);
+                return;
+            }
+        };
+        self.latch.update(
+            now_ns,
+            l.state.as_ref(),
+            l.features.as_ref(),
+            l.status.as_ref(),
+        );
     }
 
     /// Lockstep: the next complete tick not answered yet, or `None` after `timeout`.
-    fn wait_tick(&mut self, timeout: Duration) -> Option<Tick> {
-        let start = monotonic_ns();
-        loop {
-            let _ = self.ports.tick_in.try_wait(|_| {});
-            while let Ok(Some(s)) = self.ports.js.receive() {
-                let js = *s;
-                drop(s);
-                let tick = js.header.tick;
-                let restart = tick == 0 && self.last_answered.is_some_and(|t| t > 0);
-                if !(restart || self.last_answered.is_none_or(|t| tick > t)) {
-                    continue; // a repeat of a tick already answered
+    fn wait_tick(&mut self, timeout: Duration) -> Option<TickData> {
+        let answered = self.ports.plant.last_answered();
+        let restarts = self.ports.plant.skipped().restarts;
+        match self.ports.plant.wait_tick(timeout) {
+            Ok(t) => {
+                if self.ports.plant.skipped().restarts > restarts {
+                    tracing::warn!("the plant restarted (tick 0 after tick {answered:?})");
                 }
-                while let Ok(Some(f)) = self.ports.feat.receive() {
-                    self.last_features = Some(*f);
-                }
-                while let Ok(Some(f)) = self.ports.status.receive() {
-                    self.last_status = Some(*f);
-                }
-                let features = self.last_features.filter(|f| f.header.tick == tick);
-                let status = self.last_status.filter(|f| f.header.tick == tick);
-                let no_features = js.flags & plant_flags::NO_FEATURES != 0;
-                let Some(status) = status else { continue };
-                if features.is_none() && !no_features {
-                    continue; // joined mid-tick: wait for the repeat
-                }
-                if restart {
-                    tracing::warn!(
-                        "the plant restarted (tick 0 after tick {:?})",
-                        self.last_answered
-                    );
-                    self.last_answered = None;
-                }
-                return Some(Tick {
-                    js,
-                    features,
-                    status,
-                });
+                t
             }
-            let elapsed = monotonic_ns() - start;
-            let left = (timeout.as_nanos() as u64).saturating_sub(elapsed);
-            if left == 0 {
-                return None;
+            Err(e) => {
+                self.input_error(e);
+                // never spin on a persistent error: wait out the timeout
+                std::thread::sleep(timeout);
+                None
             }
-            let _ = self
-                .ports
-                .tick_in
-                .timed_wait(|_| {}, Duration::from_nanos(left.min(5_000_000)));
         }
     }
 
@@ -837,7 +791,7 @@ impl App {
                 miss: w.miss,
             })
         });
-        let m = wire::command_to_wire(self.cmd_seq, tick, now_ns, &step.out.command);
+        let m = wire::command_to_wire(self.ports.plant.next_seq(), tick, now_ns, &step.out.command);
         run.last = Some(step.out);
         let cycle = step.record.cycle;
         for e in step.events {
@@ -927,17 +881,17 @@ impl App {
             let Some(t) = self.wait_tick(Duration::from_millis(5)) else {
                 continue;
             };
-            let now_ns = t.js.header.time_ns;
-            let tick = t.js.header.tick;
+            let now_ns = t.state.header.time_ns;
+            let tick = t.state.header.tick;
             self.latch
-                .update(now_ns, Some(&t.js), t.features.as_ref(), Some(&t.status));
+                .update(now_ns, Some(&t.state), t.features.as_ref(), Some(&t.status));
             if self.run.is_none() {
                 // autostart needs the joint state: try now, on this very tick
                 self.housekeeping(hup);
             }
             if self.run.is_some() {
+                // the command answers the tick (the commander marks it answered)
                 self.cycle(now_ns, tick, None);
-                self.last_answered = Some(tick);
             } else {
                 // idle: leave the tick unanswered (plant time stands still)
                 let now = monotonic_ns();

@@ -11,20 +11,13 @@
 //!   the service and the others' requirements are met.
 //! - Node names are `<role>@<prefix>`, so [`cleanup_stale`] can find the dead nodes of one prefix.
 
-use crate::control::{
-    ControlError, ControlKind, ControlRequest, ControlResponse, FaultInjection, PlantControlKind,
-    PlantControlRequest, PlantControlResponse,
-};
-use crate::msg::{ControllerStatus, PlantStatus};
-use crate::reference::{OwnedReference, ReferenceSegment};
-use crate::{service, Prefix, Topic, SCHEMA_ATTRIBUTE, SCHEMA_VERSION};
+use crate::request_response::{ControlClient, ControlServer, ControlService, Factory};
+use crate::{Prefix, Topic, SCHEMA_ATTRIBUTE, SCHEMA_VERSION};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
-use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
@@ -36,14 +29,6 @@ pub type Svc = ipc::Service;
 pub type Pub<T> = Publisher<Svc, T, ()>;
 /// A subscriber of a [`Topic`].
 pub type Sub<T> = Subscriber<Svc, T, ()>;
-/// The daemon's control server port.
-pub type DaemonServerPort = Server<Svc, [ReferenceSegment], ControlRequest, ControlResponse, ()>;
-/// The daemon's control client port.
-pub type DaemonClientPort = Client<Svc, [ReferenceSegment], ControlRequest, ControlResponse, ()>;
-/// The plant's control server port.
-pub type PlantServerPort = Server<Svc, PlantControlRequest, (), PlantControlResponse, ()>;
-/// The plant's control client port.
-pub type PlantClientPort = Client<Svc, PlantControlRequest, (), PlantControlResponse, ()>;
 
 /// Quality of service shared by every process.
 pub mod qos {
@@ -99,7 +84,7 @@ pub enum IpcError {
     Timeout(String, Duration),
 }
 
-fn ice(what: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
+pub(crate) fn ice(what: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
     IpcError::Iceoryx {
         what,
         service: service.to_string(),
@@ -394,8 +379,8 @@ impl Ipc {
         Ok((s, f))
     }
 
-    /// A notifier on the event `<prefix>/<suffix>` ([`service::PLANT_TICK`] or
-    /// [`service::DAEMON_TICK`]).
+    /// A notifier on the event `<prefix>/<suffix>` ([`crate::service::PLANT_TICK`] or
+    /// [`crate::service::DAEMON_TICK`]).
     pub fn notifier(&self, suffix: &str) -> Result<Notifier<Svc>, IpcError> {
         let (s, f) = self.event(suffix)?;
         f.notifier_builder()
@@ -411,345 +396,39 @@ impl Ipc {
             .map_err(|e| ice("create a listener on", &s, e))
     }
 
-    #[allow(clippy::type_complexity)]
-    fn daemon_control(
-        &self,
-    ) -> Result<
-        (
-            String,
-            iceoryx2::service::port_factory::request_response::PortFactory<
-                Svc,
-                [ReferenceSegment],
-                ControlRequest,
-                ControlResponse,
-                (),
-            >,
-        ),
-        IpcError,
-    > {
-        let (s, name) = self.service_name(service::DAEMON_CONTROL)?;
-        let f = self
-            .node
-            .service_builder(&name)
-            .request_response::<[ReferenceSegment], ControlResponse>()
-            .request_user_header::<ControlRequest>()
-            .max_clients(qos::MAX_CLIENTS)
-            .max_servers(qos::MAX_SERVERS)
-            .max_nodes(qos::MAX_NODES)
-            .open_or_create_with_attributes(&self.verifier(&s)?)
-            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
-        Ok((s, f))
-    }
-
-    /// The daemon's control server.
-    pub fn control_server(&self) -> Result<ControlServer, IpcError> {
-        let (s, f) = self.daemon_control()?;
+    /// The server of a request-response service, e.g. `ipc.server::<DaemonControl>()`.
+    pub fn server<S: ControlService>(&self) -> Result<ControlServer<S>, IpcError> {
+        let (service, f) = self.request_response::<S>()?;
         let port = f
             .server_builder()
             .create()
-            .map_err(|e| ice("create a server on", &s, e))?;
-        Ok(ControlServer { port, service: s })
+            .map_err(|e| ice("create a server on", &service, e))?;
+        Ok(ControlServer { port, service })
     }
 
-    /// A client of the daemon's control service.
-    pub fn control_client(&self) -> Result<ControlClient, IpcError> {
-        let (s, f) = self.daemon_control()?;
-        let port = f
-            .client_builder()
-            .initial_max_slice_len(qos::INITIAL_SEGMENTS)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(|e| ice("create a client on", &s, e))?;
+    /// A client of a request-response service, e.g. `ipc.client::<PlantControl>()`.
+    pub fn client<S: ControlService>(&self) -> Result<ControlClient<S>, IpcError> {
+        let (service, f) = self.request_response::<S>()?;
+        let port = S::client_port(&f).map_err(|e| ice("create a client on", &service, e))?;
         Ok(ControlClient {
             port,
-            service: s,
+            service,
             next_id: 1,
         })
     }
 
-    #[allow(clippy::type_complexity)]
-    fn plant_control(
-        &self,
-    ) -> Result<
-        (
-            String,
-            iceoryx2::service::port_factory::request_response::PortFactory<
-                Svc,
-                PlantControlRequest,
-                (),
-                PlantControlResponse,
-                (),
-            >,
-        ),
-        IpcError,
-    > {
-        let (s, name) = self.service_name(service::PLANT_CONTROL)?;
-        let f = self
+    fn request_response<S: ControlService>(&self) -> Result<(String, Factory<S>), IpcError> {
+        let (s, name) = self.service_name(S::SERVICE)?;
+        let b = self
             .node
             .service_builder(&name)
-            .request_response::<PlantControlRequest, PlantControlResponse>()
+            .request_response::<S::Request, S::Response>()
+            .request_user_header::<S::Header>()
             .max_clients(qos::MAX_CLIENTS)
             .max_servers(qos::MAX_SERVERS)
-            .max_nodes(qos::MAX_NODES)
-            .open_or_create_with_attributes(&self.verifier(&s)?)
+            .max_nodes(qos::MAX_NODES);
+        let f = S::open(b, &self.verifier(&s)?)
             .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
         Ok((s, f))
-    }
-
-    /// The plant's control server.
-    pub fn plant_control_server(&self) -> Result<PlantControlServer, IpcError> {
-        let (s, f) = self.plant_control()?;
-        let port = f
-            .server_builder()
-            .create()
-            .map_err(|e| ice("create a server on", &s, e))?;
-        Ok(PlantControlServer { port, service: s })
-    }
-
-    /// A client of the plant's control service.
-    pub fn plant_control_client(&self) -> Result<PlantControlClient, IpcError> {
-        let (s, f) = self.plant_control()?;
-        let port = f
-            .client_builder()
-            .create()
-            .map_err(|e| ice("create a client on", &s, e))?;
-        Ok(PlantControlClient {
-            port,
-            service: s,
-            next_id: 1,
-        })
-    }
-}
-
-/// Polls a pending response until it arrives or `timeout` passes.
-macro_rules! await_response {
-    ($pending:expr, $service:expr, $timeout:expr) => {{
-        let pending = $pending;
-        if pending.number_of_server_connections() == 0 {
-            return Err(IpcError::NoServer($service.clone()));
-        }
-        let start = std::time::Instant::now();
-        loop {
-            match pending.receive() {
-                Ok(Some(r)) => break *r.payload(),
-                Ok(None) => {}
-                Err(e) => return Err(ice("receive a response on", &$service, e)),
-            }
-            if start.elapsed() > $timeout {
-                return Err(IpcError::Timeout($service.clone(), $timeout));
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    }};
-}
-
-/// A client of the daemon's control service (tools, `vservo plan --publish`).
-#[derive(Debug)]
-pub struct ControlClient {
-    port: DaemonClientPort,
-    service: String,
-    next_id: u64,
-}
-
-impl ControlClient {
-    /// Sends a request (with the reference for LoadReference) and waits for its answer.
-    pub fn request(
-        &mut self,
-        kind: ControlKind,
-        reference: Option<&OwnedReference>,
-        timeout: Duration,
-    ) -> Result<ControlResponse, IpcError> {
-        let id = self.next_id;
-        self.next_id += 1;
-        let segments: &[ReferenceSegment] = reference.map_or(&[], |r| &r.segments);
-        // a zero-length slice is not always loanable: send one ignored segment instead
-        let len = segments.len().max(1);
-        let mut req = self
-            .port
-            .loan_slice_uninit(len)
-            .map_err(|e| ice("loan a request on", &self.service, e))?;
-        let mut header = ControlRequest::new(kind, id);
-        if let Some(r) = reference {
-            header.reference = r.header;
-        }
-        *req.user_header_mut() = header;
-        let req = if segments.is_empty() {
-            req.write_from_fn(|_| ReferenceSegment::default())
-        } else {
-            req.write_from_slice(segments)
-        };
-        let pending = req
-            .send()
-            .map_err(|e| ice("send a request on", &self.service, e))?;
-        let resp: ControlResponse = await_response!(pending, self.service, timeout);
-        Ok(resp)
-    }
-
-    /// Loads a reference (only between runs).
-    pub fn load_reference(
-        &mut self,
-        r: &OwnedReference,
-        timeout: Duration,
-    ) -> Result<ControlResponse, IpcError> {
-        self.request(ControlKind::LoadReference, Some(r), timeout)
-    }
-
-    /// Starts a run.
-    pub fn start(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
-        self.request(ControlKind::Start, None, timeout)
-    }
-
-    /// Stops the run.
-    pub fn stop(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
-        self.request(ControlKind::Stop, None, timeout)
-    }
-
-    /// Asks for the status.
-    pub fn status(&mut self, timeout: Duration) -> Result<ControlResponse, IpcError> {
-        self.request(ControlKind::Status, None, timeout)
-    }
-}
-
-/// The daemon's side of the control service.
-#[derive(Debug)]
-pub struct ControlServer {
-    port: DaemonServerPort,
-    service: String,
-}
-
-impl ControlServer {
-    /// Answers every pending request with `handler` (never blocks). Requests of another schema
-    /// version are answered with [`ControlError::SchemaMismatch`] without calling the handler.
-    /// For LoadReference the handler gets the slice in shared memory: copy it
-    /// ([`OwnedReference::from_wire`]) before returning. For other kinds the slice is
-    /// meaningless. Returns the number of requests answered.
-    pub fn poll<F>(&self, status: ControllerStatus, mut handler: F) -> Result<usize, IpcError>
-    where
-        F: FnMut(&ControlRequest, &[ReferenceSegment]) -> ControlResponse,
-    {
-        let mut n = 0;
-        while let Some(active) = self
-            .port
-            .receive()
-            .map_err(|e| ice("receive a request on", &self.service, e))?
-        {
-            let req = *active.user_header();
-            let resp = if req.schema_version != SCHEMA_VERSION {
-                ControlResponse::error(
-                    req.request_id,
-                    ControlError::SchemaMismatch,
-                    status,
-                    &format!(
-                        "client speaks schema v{}, daemon v{SCHEMA_VERSION}",
-                        req.schema_version
-                    ),
-                )
-            } else {
-                let segs: &[ReferenceSegment] = if req.kind() == ControlKind::LoadReference {
-                    let p = active.payload();
-                    &p[..(req.reference.n_segments as usize).min(p.len())]
-                } else {
-                    &[]
-                };
-                let mut r = handler(&req, segs);
-                r.request_id = req.request_id;
-                r
-            };
-            active
-                .send_copy(resp)
-                .map_err(|e| ice("send a response on", &self.service, e))?;
-            n += 1;
-        }
-        Ok(n)
-    }
-}
-
-/// A client of the plant's control service (tests, tools).
-#[derive(Debug)]
-pub struct PlantControlClient {
-    port: PlantClientPort,
-    service: String,
-    next_id: u64,
-}
-
-impl PlantControlClient {
-    /// Sends a request and waits for its answer.
-    pub fn request(
-        &mut self,
-        kind: PlantControlKind,
-        fault: Option<FaultInjection>,
-        timeout: Duration,
-    ) -> Result<PlantControlResponse, IpcError> {
-        let id = self.next_id;
-        self.next_id += 1;
-        let mut req = PlantControlRequest::new(kind, id);
-        if let Some(f) = fault {
-            req.fault = f;
-        }
-        let pending = self
-            .port
-            .send_copy(req)
-            .map_err(|e| ice("send a request on", &self.service, e))?;
-        let resp: PlantControlResponse = await_response!(pending, self.service, timeout);
-        Ok(resp)
-    }
-
-    /// Schedules a fault.
-    pub fn inject(
-        &mut self,
-        fault: FaultInjection,
-        timeout: Duration,
-    ) -> Result<PlantControlResponse, IpcError> {
-        self.request(PlantControlKind::InjectFault, Some(fault), timeout)
-    }
-
-    /// Asks for the status.
-    pub fn status(&mut self, timeout: Duration) -> Result<PlantControlResponse, IpcError> {
-        self.request(PlantControlKind::Status, None, timeout)
-    }
-}
-
-/// The plant's side of its control service.
-#[derive(Debug)]
-pub struct PlantControlServer {
-    port: PlantServerPort,
-    service: String,
-}
-
-impl PlantControlServer {
-    /// Answers every pending request with `handler` (never blocks); schema mismatches are
-    /// answered without calling it. Returns the number answered.
-    pub fn poll<F>(&self, status: PlantStatus, mut handler: F) -> Result<usize, IpcError>
-    where
-        F: FnMut(&PlantControlRequest) -> PlantControlResponse,
-    {
-        let mut n = 0;
-        while let Some(active) = self
-            .port
-            .receive()
-            .map_err(|e| ice("receive a request on", &self.service, e))?
-        {
-            let req = *active.payload();
-            let resp = if req.schema_version != SCHEMA_VERSION {
-                PlantControlResponse::new(
-                    req.request_id,
-                    ControlError::SchemaMismatch,
-                    status,
-                    &format!(
-                        "client speaks schema v{}, plant v{SCHEMA_VERSION}",
-                        req.schema_version
-                    ),
-                )
-            } else {
-                let mut r = handler(&req);
-                r.request_id = req.request_id;
-                r
-            };
-            active
-                .send_copy(resp)
-                .map_err(|e| ice("send a response on", &self.service, e))?;
-            n += 1;
-        }
-        Ok(n)
     }
 }

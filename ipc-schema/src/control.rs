@@ -11,33 +11,7 @@ use crate::reference::ReferenceHeader;
 use crate::SCHEMA_VERSION;
 use iceoryx2::prelude::ZeroCopySend;
 
-macro_rules! u32_enum2 {
-    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr),+ $(,)? }) => {
-        $(#[$m])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        #[repr(u32)]
-        pub enum $name {
-            $($(#[$vm])* $var = $val,)+
-            /// A value this build does not know.
-            Unknown = u32::MAX,
-        }
-        impl $name {
-            /// The typed value of a raw field.
-            pub fn from_u32(v: u32) -> Self {
-                match v {
-                    $($val => $name::$var,)+
-                    _ => $name::Unknown,
-                }
-            }
-            /// The raw value.
-            pub fn as_u32(self) -> u32 {
-                self as u32
-            }
-        }
-    };
-}
-
-u32_enum2! {
+u32_enum! {
     /// What a [`ControlRequest`] asks the daemon.
     ControlKind {
         /// Answer with the status only.
@@ -53,7 +27,7 @@ u32_enum2! {
     }
 }
 
-u32_enum2! {
+u32_enum! {
     /// Outcome of a request.
     ControlResult {
         /// Done.
@@ -63,7 +37,7 @@ u32_enum2! {
     }
 }
 
-u32_enum2! {
+u32_enum! {
     /// Why a request was refused.
     ControlError {
         /// No error.
@@ -194,7 +168,7 @@ impl ControlResponse {
     }
 }
 
-u32_enum2! {
+u32_enum! {
     /// A fault the plant can inject.
     FaultKind {
         /// The camera stops producing frames: the last frame repeats with its old capture time.
@@ -236,7 +210,7 @@ impl FaultInjection {
     }
 }
 
-u32_enum2! {
+u32_enum! {
     /// What a [`PlantControlRequest`] asks the plant.
     PlantControlKind {
         /// Answer with the status only.

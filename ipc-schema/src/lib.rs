@@ -38,18 +38,56 @@
 //! `Header::time_ns` is CLOCK_MONOTONIC in realtime (comparable across processes) and
 //! `tick * 1 ms` in lockstep. [`clock`] reads and sleeps on that clock.
 
+/// A wire enum: `#[repr(u32)]`, `from_u32` that maps every value it does not know to the
+/// `unknown` variant (default name `Unknown`, = `u32::MAX`), `as_u32` and `name`. One macro for
+/// every enum of the crate.
+macro_rules! u32_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr),+ $(,)? }) => {
+        u32_enum! { $(#[$m])* $name { $($(#[$vm])* $var = $val),+ } unknown Unknown }
+    };
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr),+ $(,)? } unknown $unk:ident) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u32)]
+        pub enum $name {
+            $($(#[$vm])* $var = $val,)+
+            /// A value this build does not know (never sent by it).
+            $unk = u32::MAX,
+        }
+        impl $name {
+            /// The typed value of a raw field; unknown values map to the `Unknown`/`Invalid` variant.
+            pub fn from_u32(v: u32) -> Self {
+                match v {
+                    $($val => $name::$var,)+
+                    _ => $name::$unk,
+                }
+            }
+            /// The raw value sent on the wire.
+            pub fn as_u32(self) -> u32 {
+                self as u32
+            }
+            /// A short lower-case name for logs.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($name::$var => stringify!($var),)+
+                    $name::$unk => stringify!($unk),
+                }
+            }
+        }
+    };
+}
+
 pub mod clock;
 pub mod conn;
 pub mod control;
 pub mod live;
+pub mod lockstep;
 pub mod msg;
 pub mod notify;
 pub mod reference;
+pub mod request_response;
 
-pub use conn::{
-    cleanup_all_stale, cleanup_stale, CleanupReport, ControlClient, ControlServer, Ipc, IpcBuilder,
-    IpcError, PlantControlClient, PlantControlServer,
-};
+pub use conn::{cleanup_all_stale, cleanup_stale, CleanupReport, Ipc, IpcBuilder, IpcError};
 pub use control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, ControlResult, FaultInjection,
     FaultKind, PlantControlKind, PlantControlRequest, PlantControlResponse,
@@ -63,6 +101,9 @@ pub use msg::{
 pub use reference::{
     reference_flags, OwnedReference, ReferenceError, ReferenceHeader, ReferenceSegment,
     MAX_S_CHANNELS,
+};
+pub use request_response::{
+    ControlClient, ControlServer, ControlService, DaemonControl, PlantControl,
 };
 
 /// Version of the message layouts. Bump it (and every `type_name` suffix) on any change.

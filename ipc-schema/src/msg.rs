@@ -9,39 +9,6 @@
 use crate::{MAX_FEATURES, N_JOINTS, SCHEMA_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
 
-macro_rules! u32_enum {
-    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $val:expr),+ $(,)? } unknown $unk:ident) => {
-        $(#[$m])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        #[repr(u32)]
-        pub enum $name {
-            $($(#[$vm])* $var = $val,)+
-            /// A value this build does not know (never sent by it).
-            $unk = u32::MAX,
-        }
-        impl $name {
-            /// The typed value of a raw field; unknown values map to the `Unknown`/`Invalid` variant.
-            pub fn from_u32(v: u32) -> Self {
-                match v {
-                    $($val => $name::$var,)+
-                    _ => $name::$unk,
-                }
-            }
-            /// The raw value sent on the wire.
-            pub fn as_u32(self) -> u32 {
-                self as u32
-            }
-            /// A short lower-case name for logs.
-            pub fn name(self) -> &'static str {
-                match self {
-                    $($name::$var => stringify!($var),)+
-                    $name::$unk => stringify!($unk),
-                }
-            }
-        }
-    };
-}
-
 u32_enum! {
     /// State of one image feature in [`CameraFeatures`].
     FeatureState {

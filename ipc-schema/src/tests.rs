@@ -268,7 +268,7 @@ fn control_service_round_trip_with_a_large_reference() {
     Ipc::init_logging();
     let p = Prefix::unique("ipc-control");
     let daemon = Ipc::builder(&p, "daemon").create().unwrap();
-    let server = daemon.control_server().unwrap();
+    let server = daemon.server::<crate::DaemonControl>().unwrap();
     // more segments than preallocated: the client's slice must grow
     let r = sample_reference(3 * conn::qos::INITIAL_SEGMENTS + 5);
     let (tx, rx) = std::sync::mpsc::channel::<Option<OwnedReference>>();
@@ -278,7 +278,7 @@ fn control_service_round_trip_with_a_large_reference() {
     let p2 = p.clone();
     let client_thread = std::thread::spawn(move || {
         let tool = Ipc::builder(&p2, "tool").create().unwrap();
-        let mut client = tool.control_client().unwrap();
+        let mut client = tool.client::<crate::DaemonControl>().unwrap();
         let ack = client
             .load_reference(&r, Duration::from_secs(5))
             .expect("load");
@@ -332,7 +332,99 @@ fn control_client_without_server_errors() {
     Ipc::init_logging();
     let p = Prefix::unique("ipc-noserver");
     let tool = Ipc::builder(&p, "tool").create().unwrap();
-    let mut client = tool.control_client().unwrap();
+    let mut client = tool.client::<crate::DaemonControl>().unwrap();
     let e = client.status(Duration::from_millis(100)).unwrap_err();
     assert!(matches!(e, IpcError::NoServer(_)), "{e}");
+}
+
+/// A plant stand-in: publishes tick `k` as the plant does (status, features, joint state, event).
+struct FakePlant {
+    status: conn::Pub<PlantStatus>,
+    feat: conn::Pub<CameraFeatures>,
+    js: conn::Pub<JointState>,
+    tick: iceoryx2::port::notifier::Notifier<conn::Svc>,
+}
+
+impl FakePlant {
+    fn new(ipc: &Ipc) -> FakePlant {
+        FakePlant {
+            status: ipc.publisher().unwrap(),
+            feat: ipc.publisher().unwrap(),
+            js: ipc.publisher().unwrap(),
+            tick: ipc.notifier(service::PLANT_TICK).unwrap(),
+        }
+    }
+    /// Publishes tick `k`; `features: false` leaves them out as a subscriber that joined
+    /// mid-tick would see it.
+    fn publish(&self, k: u64, features: bool) {
+        let h = Header::new(k, k, k * TICK_NS);
+        self.status
+            .send_copy(PlantStatus {
+                header: h,
+                ..PlantStatus::default()
+            })
+            .unwrap();
+        if features {
+            self.feat
+                .send_copy(CameraFeatures {
+                    header: h,
+                    ..CameraFeatures::default()
+                })
+                .unwrap();
+        }
+        self.js
+            .send_copy(JointState {
+                header: h,
+                ..JointState::default()
+            })
+            .unwrap();
+        self.tick.notify().unwrap();
+    }
+}
+
+#[test]
+fn the_commander_skips_answered_and_incomplete_ticks_and_sees_a_restart() {
+    use crate::lockstep::Commander;
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-commander");
+    let plant_node = Ipc::builder(&p, "plant").create().unwrap();
+    let plant = FakePlant::new(&plant_node);
+    let mut c = Commander::connect(&p, "commander").unwrap();
+    let wait = Duration::from_millis(200);
+    let answer = |c: &mut Commander, k: u64| {
+        let m = JointCommand {
+            header: Header::new(0, k, k * TICK_NS),
+            ..JointCommand::default()
+        };
+        c.send(m, true).unwrap();
+    };
+    // an incomplete tick is not returned; its repeat is
+    plant.publish(0, false);
+    assert_eq!(c.wait_tick(Duration::from_millis(20)).unwrap(), None);
+    assert_eq!(c.skipped().incomplete, 1);
+    plant.publish(0, true);
+    let t = c.wait_tick(wait).unwrap().expect("tick 0");
+    assert_eq!(t.state.header.tick, 0);
+    assert!(t.features.is_some());
+    // a tick returned but not answered comes back with its repeat (an idle daemon)
+    plant.publish(0, true);
+    assert_eq!(c.wait_tick(wait).unwrap().unwrap().state.header.tick, 0);
+    answer(&mut c, 0);
+    assert_eq!(c.last_answered(), Some(0));
+    // the repeat of an answered tick is skipped and counted
+    plant.publish(0, true);
+    plant.publish(1, true);
+    assert_eq!(c.wait_tick(wait).unwrap().unwrap().state.header.tick, 1);
+    assert_eq!(c.skipped().duplicates, 1);
+    answer(&mut c, 1);
+    plant.publish(2, true);
+    assert_eq!(c.wait_tick(wait).unwrap().unwrap().state.header.tick, 2);
+    answer(&mut c, 2);
+    // tick 0 after tick 2: the plant restarted
+    plant.publish(0, true);
+    assert_eq!(c.wait_tick(wait).unwrap().unwrap().state.header.tick, 0);
+    assert_eq!(c.skipped().restarts, 1);
+    assert_eq!(c.last_answered(), None);
+    // the commander numbers its commands
+    assert_eq!(c.next_seq(), 3);
 }

@@ -6,9 +6,10 @@
 //! `VSERVO_BENCH_RT_SAMPLES` changes the count).
 
 use ipc_schema::clock::monotonic_ns;
+use ipc_schema::lockstep::Commander;
 use ipc_schema::{service, Ipc, JointState, Prefix};
 use model::{Scenario, Vec5};
-use sim_plant::lockstep_client::LockstepClient;
+use sim_plant::wire::answer;
 use sim_plant::{Command, Plant, PlantParams};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
@@ -99,7 +100,7 @@ fn bench_lockstep(spin_us: u64) {
     let p = Prefix::unique("bench-lockstep");
     let spin = spin_us.to_string();
     let _plant = spawn(&p, &["--clock", "lockstep", "--lockstep-spin-us", &spin]);
-    let mut c = LockstepClient::connect(&p, "bench").unwrap();
+    let mut c = Commander::connect(&p, "bench").unwrap();
     c.set_spin(Duration::from_micros(spin_us));
     let n = 100_000u64;
     let mut lat = Vec::with_capacity(n as usize);
@@ -115,7 +116,7 @@ fn bench_lockstep(spin_us: u64) {
             lat.push(t.received_ns.saturating_sub(t.state.header.sent_ns));
         }
         if k < n {
-            c.send(k, Some(&wiggle(&sc.q_init, k + 1))).unwrap();
+            answer(&mut c, k, Some(&wiggle(&sc.q_init, k + 1))).unwrap();
         }
     }
     let secs = start.elapsed().as_secs_f64();

@@ -8,8 +8,8 @@
 //!   [`Outputs`]. The daemon's in-process closed-loop tests use this same type.
 //! - [`run`]: the process around it (realtime and lockstep clocks, IPC, signals, fault
 //!   injection service). `vservo-plant` is a thin `main` over it.
-//! - [`lockstep_client::LockstepClient`]: the daemon's side of the lockstep protocol, for tests,
-//!   benchmarks and as the reference the daemon follows.
+//! - [`wire::answer`]: a [`Command`] answers a lockstep tick on
+//!   [`ipc_schema::lockstep::Commander`], the daemon's side of the protocol (tests, benchmarks).
 //!
 //! ## The model
 //! - **Servos**: per joint `qdd = wn^2 (q_ref - q) + 2 zeta wn (qdot_ref - qdot)` with
@@ -46,7 +46,6 @@
 //! - **Fault injection** ([`FaultSpec`], flags or the plant control service): freeze the camera,
 //!   drop features for N ticks, NaN features for N ticks, an unplanned box at time T.
 
-pub mod lockstep_client;
 pub mod params;
 pub mod plant;
 pub mod run;

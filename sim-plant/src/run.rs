@@ -11,9 +11,9 @@ use ipc_schema::clock::{monotonic_ns, sleep_until_ns};
 use ipc_schema::conn::{Pub, Sub, Svc};
 use ipc_schema::notify::{NotifyState, SdNotify};
 use ipc_schema::{
-    service, CameraFeatures, CleanupReport, ClockMode, ControlError, Ipc, JointCommand, JointState,
-    PlantControlKind, PlantControlResponse, PlantControlServer, PlantCounters, PlantStatus, Prefix,
-    TICK_NS,
+    service, CameraFeatures, CleanupReport, ClockMode, ControlError, ControlServer, Ipc,
+    JointCommand, JointState, PlantControl, PlantControlKind, PlantControlResponse, PlantCounters,
+    PlantStatus, Prefix, TICK_NS,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -52,7 +52,7 @@ struct Ports {
     cmd: Sub<JointCommand>,
     tick_out: Notifier<Svc>,
     tick_in: Listener<Svc>,
-    control: PlantControlServer,
+    control: ControlServer<PlantControl>,
 }
 
 /// The last messages sent, for lockstep repeats.
@@ -184,7 +184,7 @@ impl Process {
         let mut changed = false;
         self.ports
             .control
-            .poll(status, |req| match req.kind() {
+            .poll(status, |(), req| match req.kind() {
                 PlantControlKind::Status => {
                     PlantControlResponse::new(0, ControlError::None, status, "status")
                 }
@@ -255,7 +255,7 @@ pub fn run(cfg: RunConfig, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         cmd: ipc.subscriber()?,
         tick_out: ipc.notifier(service::PLANT_TICK)?,
         tick_in: ipc.listener(service::DAEMON_TICK)?,
-        control: ipc.plant_control_server()?,
+        control: ipc.server::<PlantControl>()?,
     };
     tracing::info!(
         "vservo-plant: scenario {}, prefix {}, clock {}, seed {}, camera {} Hz latency {} frame(s), \

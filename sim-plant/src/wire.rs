@@ -34,6 +34,17 @@ pub fn command_from_wire(c: &JointCommand) -> WireCommand {
     }
 }
 
+/// Answers lockstep tick `tick` with `c` (`None` = a Tick command): the plant's [`Command`] on
+/// the one commander of [`ipc_schema::lockstep`] (tests and benchmarks).
+pub fn answer(
+    commander: &mut ipc_schema::lockstep::Commander,
+    tick: u64,
+    c: Option<&Command>,
+) -> Result<(), ipc_schema::IpcError> {
+    let m = command_to_wire(commander.next_seq(), tick, tick * ipc_schema::TICK_NS, c);
+    commander.send(m, true)
+}
+
 /// Encodes a command (for commanders and tests).
 pub fn command_to_wire(seq: u64, tick: u64, time_ns: u64, c: Option<&Command>) -> JointCommand {
     let mut m = JointCommand {

@@ -203,7 +203,7 @@ fn the_control_service_loads_starts_refuses_and_stops() {
         .cleanup_stale(false)
         .create()
         .unwrap();
-    let mut client = ipc.control_client().unwrap();
+    let mut client = ipc.client::<ipc_schema::DaemonControl>().unwrap();
     let t = Duration::from_secs(5);
     // the daemon may still be starting: retry the first request
     let mut st = None;

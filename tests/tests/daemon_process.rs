@@ -127,7 +127,7 @@ fn sighup_rereads_the_reference_for_the_next_run() {
         .cleanup_stale(false)
         .create()
         .unwrap();
-    let mut client = ipc.control_client().unwrap();
+    let mut client = ipc.client::<ipc_schema::DaemonControl>().unwrap();
     let t = Duration::from_secs(5);
     let id_of = |r: &model::Reference| daemon::reference::to_wire(r).unwrap().header.reference_id;
     let mut id = 0;

@@ -5,12 +5,13 @@
 //! looked up next to this test's own profile directory, then in `target/{debug,release}`, or
 //! taken from `$VSERVO_PLANT_BIN`.
 
+use ipc_schema::lockstep::{Commander, TickData};
 use ipc_schema::{
     cleanup_stale, plant_flags, CommandMode, FaultCode, FeatureState, Header, JointCommand,
     PlantState, Prefix,
 };
 use model::{Scenario, Vec5};
-use sim_plant::lockstep_client::{LockstepClient, TickData};
+use sim_plant::wire::answer;
 use sim_plant::Command;
 use std::path::PathBuf;
 use std::process::{Child, Stdio};
@@ -82,7 +83,7 @@ fn track(q: Vec5, qdot: Vec5) -> Command {
     Command::Track { q, qdot }
 }
 
-fn next(c: &mut LockstepClient, plant: &PlantProc) -> TickData {
+fn next(c: &mut Commander, plant: &PlantProc) -> TickData {
     match c.wait_tick(WAIT).expect("ipc") {
         Some(t) => t,
         None => panic!(
@@ -110,7 +111,7 @@ fn plant_lockstep_10000_cycles_without_loss_or_reordering() {
     let sc = scenario();
     let p = Prefix::unique("plant-10k");
     let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     const N: u64 = 10_000;
     for k in 0..N {
         let t = next(&mut c, &plant);
@@ -120,15 +121,15 @@ fn plant_lockstep_10000_cycles_without_loss_or_reordering() {
         let f = t.features.expect("features of this tick");
         assert_eq!((f.header.tick, f.header.seq), (k, k));
         assert_eq!(f.frame, k, "the 1 kHz camera delivers one frame per tick");
-        let s = t.status.expect("status of this tick");
+        let s = t.status;
         assert_eq!(s.header.tick, k);
         assert_eq!(s.counters.commands_received, k);
         let (q, qd) = wiggle(&sc.q_init, k + 1);
-        c.send(k, Some(&track(q, qd))).unwrap();
+        answer(&mut c, k, Some(&track(q, qd))).unwrap();
     }
     let t = next(&mut c, &plant);
     assert_eq!(t.state.header.tick, N);
-    let s = t.status.unwrap();
+    let s = t.status;
     assert_eq!(s.state(), PlantState::Tracking);
     assert_eq!(s.counters.commands_received, N);
     assert_eq!(s.counters.commands_applied, N);
@@ -159,7 +160,7 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
             "4096",
         ],
     );
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     let mut h = std::collections::hash_map::DefaultHasher::new();
     let hdr = |h: &mut std::collections::hash_map::DefaultHasher, x: &Header| {
         (x.seq, x.tick, x.time_ns).hash(h);
@@ -179,7 +180,7 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
             (x.u.to_bits(), x.v.to_bits(), x.state).hash(&mut h);
         }
         let (q, qd) = wiggle(&sc.q_init, k + 1);
-        c.send(k, Some(&track(q, qd))).unwrap();
+        answer(&mut c, k, Some(&track(q, qd))).unwrap();
     }
     drop(plant);
     h.finish()
@@ -199,27 +200,27 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
     let sc = scenario();
     // the commander first
     let p = Prefix::unique("plant-order-a");
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
     for k in 0..100 {
         let t = next(&mut c, &plant);
         assert_eq!(t.state.header.tick, k);
-        c.send(k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+        answer(&mut c, k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
     }
     drop(plant);
     // the plant first: it repeats tick 0 until the commander answers
     let p = Prefix::unique("plant-order-b");
     let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
     std::thread::sleep(Duration::from_millis(300));
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..100 {
         let t = next(&mut c, &plant);
         assert_eq!(t.state.header.tick, k);
-        c.send(k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+        answer(&mut c, k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
     }
     let t = next(&mut c, &plant);
     assert_eq!(t.state.header.tick, 100);
-    assert_eq!(t.status.unwrap().counters.stale_commands, 0);
+    assert_eq!(t.status.counters.stale_commands, 0);
 }
 
 #[test]
@@ -227,20 +228,20 @@ fn plant_watchdog_holds_the_arm_when_commands_stop_lockstep() {
     let sc = scenario();
     let p = Prefix::unique("plant-wd-ls");
     let plant = PlantProc::spawn(&p, &["--clock", "lockstep", "--watchdog-ms", "20"]);
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     let mut qd = Vec5::zeros();
     qd[4] = 0.5;
     for k in 0..10u64 {
         next(&mut c, &plant);
         let mut q = sc.q_init;
         q[4] += 0.5 * (k + 1) as f64 * 1e-3;
-        c.send(k, Some(&track(q, qd))).unwrap();
+        answer(&mut c, k, Some(&track(q, qd))).unwrap();
     }
     // from here on only Tick commands: time passes, nobody commands
     let mut held_at = None;
     for k in 10..200u64 {
         let t = next(&mut c, &plant);
-        let s = t.status.unwrap();
+        let s = t.status;
         if k <= 30 {
             assert_eq!(s.state(), PlantState::Tracking, "tick {k}");
         } else {
@@ -249,11 +250,11 @@ fn plant_watchdog_holds_the_arm_when_commands_stop_lockstep() {
             assert_ne!(t.state.flags & plant_flags::WATCHDOG_HOLD, 0);
             held_at.get_or_insert(k);
         }
-        c.send(k, None).unwrap();
+        answer(&mut c, k, None).unwrap();
     }
     assert_eq!(held_at, Some(31));
     let t = next(&mut c, &plant);
-    assert_eq!(t.status.unwrap().counters.watchdog_trips, 1);
+    assert_eq!(t.status.counters.watchdog_trips, 1);
     // at rest
     assert!(t.state.qdot.iter().all(|v| v.abs() < 1e-9));
 }
@@ -339,7 +340,7 @@ fn plant_reports_occluded_and_outside_features() {
             &bx,
         ],
     );
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     let t = next(&mut c, &plant);
     let f = t.features.unwrap();
     let states: Vec<_> = f.valid().iter().map(|x| x.state()).collect();
@@ -359,7 +360,7 @@ fn plant_reports_occluded_and_outside_features() {
     for k in 0..1500u64 {
         let mut q = sc.q_init;
         q[0] += 1.0 * (k + 1) as f64 * 1e-3;
-        c.send(k, Some(&track(q, qd))).unwrap();
+        answer(&mut c, k, Some(&track(q, qd))).unwrap();
         let t = next(&mut c, &plant);
         let f = t.features.unwrap();
         if f.valid().iter().any(|x| x.state() == FeatureState::Outside) {
@@ -380,23 +381,23 @@ fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
     let sc = scenario();
     let p = Prefix::unique("plant-reject");
     let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     let t0 = next(&mut c, &plant);
     let q0 = t0.state.q;
     let mut nan = sc.q_init;
     nan[1] = f64::NAN;
-    c.send(0, Some(&track(nan, Vec5::zeros()))).unwrap();
+    answer(&mut c, 0, Some(&track(nan, Vec5::zeros()))).unwrap();
     let t = next(&mut c, &plant);
-    let s = t.status.unwrap();
+    let s = t.status;
     assert_eq!(s.counters.rejected_nan, 1);
     assert_eq!(s.fault(), FaultCode::NanCommand);
     assert_ne!(t.state.flags & plant_flags::COMMAND_REJECTED, 0);
     assert_eq!(t.state.q, q0, "a rejected command must not move the arm");
     let mut far = sc.q_init;
     far[2] = sc.robot.upper[2] + 0.2;
-    c.send(1, Some(&track(far, Vec5::zeros()))).unwrap();
+    answer(&mut c, 1, Some(&track(far, Vec5::zeros()))).unwrap();
     let t = next(&mut c, &plant);
-    let s = t.status.unwrap();
+    let s = t.status;
     assert_eq!(s.counters.rejected_limits, 1);
     assert_eq!(s.fault(), FaultCode::CommandOutsideLimits);
     assert_eq!(t.state.q, q0);
@@ -407,16 +408,16 @@ fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
         ..JointCommand::default()
     };
     m.q.copy_from_slice(sc.q_init.as_slice());
-    c.send_raw(m).unwrap();
+    c.send(m, true).unwrap();
     let t = next(&mut c, &plant);
-    let s = t.status.unwrap();
+    let s = t.status;
     assert_eq!(s.counters.rejected_invalid, 1);
     assert_eq!(s.counters.commands_applied, 0);
     assert_eq!(s.state(), PlantState::Waiting);
     // a valid one is applied
-    c.send(3, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+    answer(&mut c, 3, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
     let t = next(&mut c, &plant);
-    let s = t.status.unwrap();
+    let s = t.status;
     assert_eq!(s.counters.commands_applied, 1);
     assert_eq!(s.state(), PlantState::Tracking);
     assert_eq!(t.state.flags & plant_flags::COMMAND_REJECTED, 0);
@@ -427,10 +428,10 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     let sc = scenario();
     let p = Prefix::unique("plant-kill");
     let mut plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..50 {
         next(&mut c, &plant);
-        c.send(k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+        answer(&mut c, k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
     }
     plant.signal(libc::SIGKILL);
     let st = plant.wait_exit(WAIT).expect("the plant did not die");
@@ -441,7 +442,7 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     for k in 0..50 {
         let t = next(&mut c, &plant2);
         assert_eq!(t.state.header.tick, k);
-        c.send(k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+        answer(&mut c, k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
     }
     // Who removes the dead node's resources is a race: the new plant's start-up cleanup (it then
     // logs "dead node"), or iceoryx2's own dead-node handling in the ports this test keeps open.
@@ -455,7 +456,7 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
 fn plant_sigterm_exits_cleanly() {
     let p = Prefix::unique("plant-term");
     let mut plant = PlantProc::spawn(&p, &["--clock", "realtime"]);
-    let mut c = LockstepClient::connect(&p, "listener").unwrap();
+    let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGTERM);
     let st = plant.wait_exit(WAIT).expect("no exit after SIGTERM");
@@ -465,7 +466,7 @@ fn plant_sigterm_exits_cleanly() {
     // SIGINT too
     let p = Prefix::unique("plant-int");
     let mut plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
-    let mut c = LockstepClient::connect(&p, "listener").unwrap();
+    let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGINT);
     let st = plant.wait_exit(WAIT).expect("no exit after SIGINT");
@@ -521,14 +522,14 @@ fn plant_faults_from_flags_and_from_the_control_service() {
             "3",
         ],
     );
-    let mut c = LockstepClient::connect(&p, "commander").unwrap();
+    let mut c = Commander::connect(&p, "commander").unwrap();
     next(&mut c, &plant);
     // schedule NaN features for ticks 20..22 through the plant's control service
     let tool = Ipc::builder(&p, "tool")
         .cleanup_stale(false)
         .create()
         .unwrap();
-    let mut ctl = tool.plant_control_client().unwrap();
+    let mut ctl = tool.client::<ipc_schema::PlantControl>().unwrap();
     let resp = ctl
         .inject(
             FaultInjection {
@@ -554,7 +555,7 @@ fn plant_faults_from_flags_and_from_the_control_service() {
     let mut dropped = vec![];
     let mut nan = vec![];
     for k in 0..40u64 {
-        c.send(k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
+        answer(&mut c, k, Some(&track(sc.q_init, Vec5::zeros()))).unwrap();
         let t = next(&mut c, &plant);
         assert_eq!(t.state.header.tick, k + 1);
         match t.features {

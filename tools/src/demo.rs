@@ -23,7 +23,7 @@ use crate::shared::flags::CacheFlags;
 use crate::shared::reference::prepare_reference;
 use crate::shared::table::table;
 use anyhow::Context;
-use ipc_schema::{ControlClient, ControllerState, Ipc, Prefix};
+use ipc_schema::{ControlClient, ControllerState, DaemonControl, Ipc, Prefix};
 use model::Scenario;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -203,7 +203,7 @@ fn utc_stamp() -> String {
 
 /// Sends the reference and the start request, retrying while the daemon comes up.
 fn hand_over(
-    client: &mut ControlClient,
+    client: &mut ControlClient<DaemonControl>,
     wire: &ipc_schema::OwnedReference,
     deadline: Instant,
     stop: &AtomicBool,
@@ -338,7 +338,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut client = loop {
-        match ipc.control_client() {
+        match ipc.client::<DaemonControl>() {
             Ok(c) => break c,
             Err(e) => {
                 if Instant::now() > deadline

@@ -42,7 +42,7 @@ fn publish(r: &model::Reference, prefix: Option<&str>, timeout_s: f64) -> anyhow
         .cleanup_stale(false)
         .create()
         .context("iceoryx2 node")?;
-    let mut client = ipc.control_client()?;
+    let mut client = ipc.client::<ipc_schema::DaemonControl>()?;
     let timeout = std::time::Duration::from_secs_f64(timeout_s.max(0.01));
     let resp = client.load_reference(&wire, timeout).with_context(|| {
         format!("no answer from a vservo-daemon on prefix `{prefix}` within {timeout_s} s")
