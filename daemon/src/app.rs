@@ -240,19 +240,64 @@ fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
     crate::reference::from_model(&r).with_context(|| path.display().to_string())
 }
 
-fn check_reference(sc: &Scenario, r: &RunReference) -> Result<(), String> {
+/// Why a reference cannot be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The segments in shared memory do not form a valid reference.
+    #[error(transparent)]
+    Wire(#[from] ipc_schema::ReferenceError),
+    /// The reference does not convert to the controller's form.
+    #[error(transparent)]
+    Reference(#[from] control::reference::RunReferenceError),
+    /// The reference's feature count differs from the scenario's target.
+    #[error("the reference has {reference} features, the scenario's target {scenario} corners")]
+    Features { reference: usize, scenario: usize },
+    /// The reference names another scenario.
+    #[error("the reference is for scenario \"{reference}\", the daemon runs \"{scenario}\"")]
+    Scenario { reference: String, scenario: String },
+}
+
+/// Why a run cannot start; [`StartError::code`] is the control service's error code.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("a run is active")]
+    Busy,
+    #[error("no reference loaded")]
+    NoReference,
+    #[error("no joint state from the plant yet")]
+    NoJointState,
+    #[error("the joint state holds NaN")]
+    JointStateNotFinite,
+    #[error("cannot open the log in {dir}: {source}")]
+    Log {
+        dir: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+impl StartError {
+    /// The control service's code for it.
+    pub fn code(&self) -> ControlError {
+        match self {
+            StartError::Busy => ControlError::Busy,
+            StartError::NoReference => ControlError::NoReference,
+            _ => ControlError::Internal,
+        }
+    }
+}
+
+fn check_reference(sc: &Scenario, r: &RunReference) -> Result<(), LoadError> {
     if r.n != sc.target_corners_m.len() {
-        return Err(format!(
-            "the reference has {} features, the scenario's target {} corners",
-            r.n,
-            sc.target_corners_m.len()
-        ));
+        return Err(LoadError::Features {
+            reference: r.n,
+            scenario: sc.target_corners_m.len(),
+        });
     }
     if !r.scenario.is_empty() && r.scenario != sc.name {
-        return Err(format!(
-            "the reference is for scenario \"{}\", the daemon runs \"{}\"",
-            r.scenario, sc.name
-        ));
+        return Err(LoadError::Scenario {
+            reference: r.scenario.clone(),
+            scenario: sc.name.clone(),
+        });
     }
     Ok(())
 }
@@ -497,10 +542,12 @@ impl App {
                         "a run is active: a new reference replaces the old one only between runs",
                     );
                 }
-                let r = OwnedReference::from_wire(&req.reference, segs)
-                    .map_err(|e| e.to_string())
-                    .and_then(|w| crate::reference::from_wire(&w).map_err(|e| e.to_string()))
-                    .and_then(|r| check_reference(&self.scenario, &r).map(|()| r));
+                let r = (|| -> Result<RunReference, LoadError> {
+                    let w = OwnedReference::from_wire(&req.reference, segs)?;
+                    let r = crate::reference::from_wire(&w)?;
+                    check_reference(&self.scenario, &r)?;
+                    Ok(r)
+                })();
                 match r {
                     Ok(r) => {
                         let msg = format!(
@@ -512,12 +559,12 @@ impl App {
                         self.idle = ControllerState::Ready;
                         self.reply_ok(req, &msg)
                     }
-                    Err(e) => self.reply_err(req, ControlError::InvalidReference, &e),
+                    Err(e) => self.reply_err(req, ControlError::InvalidReference, &e.to_string()),
                 }
             }
             ControlKind::Start => match self.start_run() {
                 Ok(id) => self.reply_ok(req, &format!("run {id} started")),
-                Err((code, msg)) => self.reply_err(req, code, &msg),
+                Err(e) => self.reply_err(req, e.code(), &e.to_string()),
             },
             ControlKind::Stop => {
                 if self.run.is_some() {
@@ -544,9 +591,9 @@ impl App {
         }
     }
 
-    fn start_run(&mut self) -> Result<String, (ControlError, String)> {
+    fn start_run(&mut self) -> Result<String, StartError> {
         if self.run.is_some() {
-            return Err((ControlError::Busy, "a run is active".into()));
+            return Err(StartError::Busy);
         }
         if let Some(sc) = self.staged_scenario.take() {
             self.scenario = sc;
@@ -555,16 +602,13 @@ impl App {
             self.reference = Some(r);
         }
         let Some(reference) = self.reference.clone() else {
-            return Err((ControlError::NoReference, "no reference loaded".into()));
+            return Err(StartError::NoReference);
         };
         let Some(js) = self.latch.joints else {
-            return Err((
-                ControlError::Internal,
-                "no joint state from the plant yet".into(),
-            ));
+            return Err(StartError::NoJointState);
         };
         if js.q.iter().any(|v| !v.is_finite()) {
-            return Err((ControlError::Internal, "the joint state holds NaN".into()));
+            return Err(StartError::JointStateNotFinite);
         }
         let sc = &self.scenario;
         let cfg = ControllerConfig::from_scenario(sc);
@@ -604,11 +648,11 @@ impl App {
             };
             match LogWriter::start(&cfg, info, self.args.clock == Clock::Lockstep) {
                 Ok(w) => Some(w),
-                Err(e) => {
-                    return Err((
-                        ControlError::Internal,
-                        format!("cannot open the log in {}: {e}", cfg.dir.display()),
-                    ))
+                Err(source) => {
+                    return Err(StartError::Log {
+                        dir: cfg.dir.clone(),
+                        source,
+                    })
                 }
             }
         };
@@ -716,7 +760,7 @@ impl App {
         }
         if let Some(p) = self.args.reference.clone() {
             match load_reference_file(&p).and_then(|r| {
-                check_reference(&self.scenario, &r).map_err(anyhow::Error::msg)?;
+                check_reference(&self.scenario, &r)?;
                 Ok(r)
             }) {
                 Ok(r) => {
@@ -753,7 +797,7 @@ impl App {
             && self.reference.is_some()
             && self.latch.joints.is_some()
         {
-            if let Err((_, e)) = self.start_run() {
+            if let Err(e) = self.start_run() {
                 tracing::error!("cannot start: {e}");
                 self.exit = Some(1);
             }

@@ -1,10 +1,8 @@
 //! `vservo demo --lockstep` with the real `vservo-plant` and `vservo-daemon` leaves a complete
 //! run folder, and nothing running.
 
-mod tools_support;
-
+use crate::support::tools::*;
 use serde_json::Value;
-use tools_support::*;
 
 /// Processes whose command line names the demo's prefix `vservo-demo-<pid>`.
 fn left_running(demo_pid: u32) -> Vec<String> {

@@ -1,9 +1,7 @@
 //! The run's signals on iceoryx2: what a lockstep daemon publishes on `daemon/cycle`,
 //! `daemon/event` and `daemon/run` is what its log holds.
 
-mod daemon_support;
-
-use daemon_support::*;
+use crate::support::daemon::*;
 use ipc_schema::{CycleMessage, EventMessage, Ipc, Prefix, RunMessage};
 use std::time::{Duration, Instant};
 

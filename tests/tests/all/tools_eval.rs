@@ -1,10 +1,8 @@
 //! `vservo eval`: the shipped scenarios against their `[expect]` tables (in lockstep, in
 //! process), and a failing expectation makes it exit non-zero.
 
-mod tools_support;
-
+use crate::support::tools::*;
 use serde_json::Value;
-use tools_support::*;
 
 /// Scenarios whose `[expect]` states the thesis's result but which do not reach it yet, with
 /// what happens instead (measured). Remove an entry when its scenario passes.

@@ -3,6 +3,8 @@
 
 #![allow(dead_code)]
 
+pub use super::{bin, tmpdir};
+
 use control::controller::{CmdMode, LawUsed, Mode};
 use model::Scenario;
 use runlog::record::{CycleRecord, EventRecord, Timing};
@@ -11,11 +13,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::Duration;
-
-/// A workspace binary (the shared lookup of the tests crate).
-pub fn bin(name: &str) -> PathBuf {
-    tests::bin(name)
-}
 
 /// The workspace root.
 pub fn root() -> PathBuf {
@@ -42,20 +39,6 @@ pub fn vservo_ok(args: &[&str]) -> String {
         String::from_utf8_lossy(&o.stderr)
     );
     String::from_utf8(o.stdout).expect("utf-8")
-}
-
-/// A fresh temporary folder.
-pub fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "vservo-tools-{tag}-{}-{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_nanos()
-    ));
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// The run metadata the daemon writes (the keys the tools read).

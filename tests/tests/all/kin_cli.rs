@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn vservo() -> PathBuf {
-    tests::bin("vservo")
+    crate::support::bin("vservo")
 }
 
 fn run_json(args: &[&str]) -> serde_json::Value {

@@ -1,10 +1,8 @@
 //! `vservo inspect`, `export` and `plot` still read a version 2 log (`runlog/tests/fixtures/
 //! record-v2.mcap`, written by the version 2 writer: points `[u, v]`, absent values `null`).
 
-mod tools_support;
-
+use crate::support::tools::*;
 use serde_json::Value;
-use tools_support::*;
 
 fn fixture() -> String {
     root()

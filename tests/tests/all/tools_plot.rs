@@ -1,10 +1,8 @@
 //! `vservo plot` writes every figure as a non-empty PNG that decodes and an SVG, from a log of a
 //! real closed-loop run.
 
-mod tools_support;
-
+use crate::support::tools::*;
 use std::time::Duration;
-use tools_support::*;
 
 #[test]
 fn plot_writes_images_that_decode() {

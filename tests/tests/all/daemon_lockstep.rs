@@ -2,11 +2,9 @@
 //! equal the in-process loop's, faults injected through the plant hold the arm, and the control
 //! service answers. Every test uses its own prefix.
 
-mod daemon_support;
-
+use crate::support::daemon::*;
 use control::controller::{CmdMode, Fault, Mode};
 use control::{Controller, ControllerConfig};
-use daemon_support::*;
 use harness::run_closed_loop;
 use ipc_schema::{ControlError, ControllerState, Ipc, Prefix};
 use runlog::reader::{read_log, LogFile, Topics};

@@ -1,15 +1,13 @@
 //! `vservo inspect` on logs written by the daemon's writer from hand-made records whose summary
 //! is known, and on files cut short.
 
-mod tools_support;
-
+use crate::support::tools::*;
 use control::controller::{Fault, LawUsed, Mode};
 use ipc_schema::plant_flags;
 use model::Scenario;
 use runlog::record::{CycleRecord, EventRecord};
 use serde_json::Value;
 use std::time::Duration;
-use tools_support::*;
 
 fn scenario() -> Scenario {
     Scenario::resolve("thesis-visibility").unwrap()

@@ -3,28 +3,13 @@
 
 #![allow(dead_code)]
 
+pub use super::{bin, tmpdir};
+
 use ipc_schema::Prefix;
 use model::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
-
-/// A built binary of the workspace: next to this test's profile directory, else
-/// `$CARGO_TARGET_DIR` or `<workspace>/target`, `debug` then `release`.
-pub fn bin(name: &str) -> PathBuf {
-    tests::bin(name)
-}
-
-/// A fresh temporary directory.
-pub fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "vservo-{tag}-{}-{}",
-        std::process::id(),
-        ipc_schema::clock::monotonic_ns()
-    ));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
-}
 
 /// A child process, killed (by its pid) when dropped.
 pub struct Proc {

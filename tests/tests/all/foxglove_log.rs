@@ -3,9 +3,7 @@
 //! (`tests::foxglove_schema`); what users plot is stored (e = s - s*, its norm and max, the joints
 //! relative to their limits); message times and pose timestamps are UNIX time.
 
-mod daemon_support;
-
-use daemon_support::*;
+use crate::support::daemon::*;
 use ipc_schema::Prefix;
 use serde_json::Value;
 use std::collections::BTreeMap;

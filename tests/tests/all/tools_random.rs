@@ -2,11 +2,9 @@
 //! scenes replay from their TOML files, and four shards merge to the unsharded table. A small
 //! case (4 scenes of each kind at 5000 roadmap nodes, one row) with one shared roadmap cache.
 
-mod tools_support;
-
+use crate::support::tools::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
-use tools_support::*;
 
 fn lines(stdout: &str) -> Vec<Value> {
     stdout

@@ -19,10 +19,6 @@ use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(10);
 
-fn plant_bin() -> PathBuf {
-    tests::bin("vservo-plant")
-}
-
 /// A running plant; killed when dropped.
 struct PlantProc {
     child: Child,
@@ -34,7 +30,7 @@ impl PlantProc {
         let log =
             std::env::temp_dir().join(format!("{}.plant.log", prefix.as_str().replace('/', "_")));
         let err = std::fs::File::create(&log).expect("log file");
-        let child = std::process::Command::new(plant_bin())
+        let child = std::process::Command::new(crate::support::bin("vservo-plant"))
             .arg("--prefix")
             .arg(prefix.as_str())
             .args(args)
@@ -475,7 +471,7 @@ fn plant_sigterm_exits_cleanly() {
 
 #[test]
 fn plant_help_documents_every_flag() {
-    let out = std::process::Command::new(plant_bin())
+    let out = std::process::Command::new(crate::support::bin("vservo-plant"))
         .arg("--help")
         .output()
         .unwrap();

@@ -2,9 +2,7 @@
 //! reference, sd_notify reaches a NOTIFY_SOCKET, the unit files verify. Every test uses its own
 //! iceoryx2 prefix.
 
-mod daemon_support;
-
-use daemon_support::*;
+use crate::support::daemon::*;
 use ipc_schema::{Ipc, Prefix};
 use runlog::reader::{read_log, Topics};
 use std::os::unix::net::UnixDatagram;

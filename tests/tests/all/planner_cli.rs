@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 const NODES: &str = "3000";
 
 fn vservo() -> PathBuf {
-    tests::bin("vservo")
+    crate::support::bin("vservo")
 }
 
 /// A temporary file path, unique to this process and call, removed when dropped.

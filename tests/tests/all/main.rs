@@ -1,0 +1,20 @@
+//! The end-to-end tests of vservo, one test binary: each module tests one process or tool
+//! through the real binaries (`.ci/run` builds them first; [`support::bin`] finds them).
+//! Every test uses its own iceoryx2 prefix (`Prefix::unique`) and its own temporary directory,
+//! so the tests run in parallel.
+
+mod support;
+
+mod daemon_live;
+mod daemon_lockstep;
+mod daemon_process;
+mod foxglove_log;
+mod kin_cli;
+mod planner_cli;
+mod plant_e2e;
+mod tools_demo;
+mod tools_eval;
+mod tools_inspect;
+mod tools_plot;
+mod tools_random;
+mod tools_v2_log;
