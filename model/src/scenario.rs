@@ -6,9 +6,9 @@
 
 use crate::camera::{Camera, Intrinsics};
 use crate::robot::{camera_mount, DhRow, Robot};
-use crate::scene::{Obstacle, Scene};
+use crate::scene::{Contact, Obstacle, Scene};
 use crate::Vec5;
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{Point2, Point3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use std::fmt;
 use std::path::Path;
@@ -59,6 +59,47 @@ impl fmt::Display for ScenarioError {
 }
 
 impl std::error::Error for ScenarioError {}
+
+/// Why a configuration is not a valid task configuration ([`Scenario::check_configuration`]).
+/// The loader reports it as the [`ScenarioError`] of `task.q_init_deg` or `task.q_goal_deg`.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ConfigurationError {
+    /// `q[joint]` (0-based) is outside `[lower, upper]`.
+    #[error(
+        "joint {} at {:.3} deg is outside its limits [{:.3}, {:.3}] deg",
+        .joint + 1,
+        .value_rad.to_degrees(),
+        .lower_rad.to_degrees(),
+        .upper_rad.to_degrees()
+    )]
+    OutsideLimits {
+        joint: usize,
+        value_rad: f64,
+        lower_rad: f64,
+        upper_rad: f64,
+    },
+    /// The arm touches an obstacle, the floor or itself (the first contact found).
+    #[error("the arm collides there ({0:?})")]
+    Collides(Contact),
+    /// A target corner is behind the camera.
+    #[error("target corner {corner} is behind the camera (depth {depth_m:.4} m)")]
+    CornerBehind { corner: usize, depth_m: f64 },
+    /// A target corner projects outside the image.
+    #[error(
+        "target corner {corner} is outside the image at ({:.1}, {:.1}) px (image {width_px}x{height_px})",
+        .px.x,
+        .px.y
+    )]
+    CornerOutsideImage {
+        corner: usize,
+        px: Point2<f64>,
+        width_px: u32,
+        height_px: u32,
+    },
+    /// The line of sight from the camera to a target corner crosses `obstacles[obstacle]`.
+    #[error("target corner {corner} is hidden by obstacle {obstacle}")]
+    CornerHidden { corner: usize, obstacle: usize },
+}
 
 /// Control law of the daemon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -523,13 +564,13 @@ impl Ctx<'_> {
         &self,
         span: Option<std::ops::Range<usize>>,
         key: &str,
-        msg: impl Into<String>,
+        msg: impl fmt::Display,
     ) -> ScenarioError {
         ScenarioError {
             file: self.file.to_string(),
             line: span.map(|s| self.line_of(s.start)),
             key: key.to_string(),
-            message: msg.into(),
+            message: msg.to_string(),
         }
     }
 }
@@ -720,8 +761,7 @@ impl Scenario {
             )?;
             corners.push(Point3::new(p[0], p[1], p[2]));
         }
-        check_coplanar(&corners)
-            .map_err(|m| ctx.err(Some(corners_sp.span()), "target.corners_m", m))?;
+        check_coplanar(&ctx, Some(corners_sp.span()), &corners)?;
 
         // [[obstacles]]
         let mut obstacles = Vec::new();
@@ -813,40 +853,43 @@ impl Scenario {
             ("task.q_goal_deg", &sc.q_goal, raw.task.q_goal_deg.span()),
         ] {
             sc.check_configuration(q)
-                .map_err(|m| ctx.err(Some(sp), key, m))?;
+                .map_err(|e| ctx.err(Some(sp), key, e))?;
         }
         Ok(sc)
     }
 
     /// Checks a task configuration: inside the limits, collision-free, and every target corner in
-    /// front of the camera, inside the image and not hidden by an obstacle. The message says what failed.
-    pub fn check_configuration(&self, q: &Vec5) -> Result<(), String> {
+    /// front of the camera, inside the image and not hidden by an obstacle. The error says what
+    /// failed first, in that order.
+    pub fn check_configuration(&self, q: &Vec5) -> Result<(), ConfigurationError> {
         for i in 0..5 {
             if !(q[i] >= self.robot.lower[i] && q[i] <= self.robot.upper[i]) {
-                return Err(format!(
-                    "joint {} at {:.3} deg is outside its limits [{:.3}, {:.3}] deg",
-                    i + 1,
-                    q[i].to_degrees(),
-                    self.robot.lower[i].to_degrees(),
-                    self.robot.upper[i].to_degrees()
-                ));
+                return Err(ConfigurationError::OutsideLimits {
+                    joint: i,
+                    value_rad: q[i],
+                    lower_rad: self.robot.lower[i],
+                    upper_rad: self.robot.upper[i],
+                });
             }
         }
         if let Some(c) = self.scene.first_contact(&self.robot, q) {
-            return Err(format!("the arm collides there ({c:?})"));
+            return Err(ConfigurationError::Collides(c));
         }
         for (j, (px, depth)) in self.true_image(q).iter().enumerate() {
             match px {
                 None => {
-                    return Err(format!(
-                        "target corner {j} is behind the camera (depth {depth:.4} m)"
-                    ))
+                    return Err(ConfigurationError::CornerBehind {
+                        corner: j,
+                        depth_m: *depth,
+                    })
                 }
                 Some(p) if !self.camera.in_image(p, 0.0) => {
-                    return Err(format!(
-                        "target corner {j} is outside the image at ({:.1}, {:.1}) px (image {}x{})",
-                        p.x, p.y, self.camera.width_px, self.camera.height_px
-                    ))
+                    return Err(ConfigurationError::CornerOutsideImage {
+                        corner: j,
+                        px: *p,
+                        width_px: self.camera.width_px,
+                        height_px: self.camera.height_px,
+                    })
                 }
                 _ => {}
             }
@@ -854,7 +897,10 @@ impl Scenario {
         let eye = Point3::from(self.robot.fk(q).translation.vector);
         for (j, corner) in self.target_corners_m.iter().enumerate() {
             if let Some(o) = self.scene.occluder(&eye, corner) {
-                return Err(format!("target corner {j} is hidden by obstacle {o}"));
+                return Err(ConfigurationError::CornerHidden {
+                    corner: j,
+                    obstacle: o,
+                });
             }
         }
         Ok(())
@@ -1105,15 +1151,25 @@ fn plane_normal(pts: &[Point3<f64>]) -> Vector3<f64> {
     Vector3::new(vt[(imin, 0)], vt[(imin, 1)], vt[(imin, 2)])
 }
 
-/// Coplanarity within 0.1 mm, and a non-degenerate (non-collinear) set.
-fn check_coplanar(pts: &[Point3<f64>]) -> Result<(), String> {
+/// Coplanarity within 0.1 mm, and a non-degenerate (non-collinear) set: the corners of
+/// `target.corners_m` (at `span`).
+fn check_coplanar(
+    ctx: &Ctx,
+    span: Option<std::ops::Range<usize>>,
+    pts: &[Point3<f64>],
+) -> Result<(), ScenarioError> {
+    let key = "target.corners_m";
     let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
     let spread = pts
         .iter()
         .map(|p| (p.coords - c).norm())
         .fold(0.0, f64::max);
     if spread < 1e-3 {
-        return Err("the corners are (nearly) one point; expected a planar target".into());
+        return Err(ctx.err(
+            span,
+            key,
+            "the corners are (nearly) one point; expected a planar target",
+        ));
     }
     let n = plane_normal(pts);
     let dev = pts
@@ -1121,9 +1177,13 @@ fn check_coplanar(pts: &[Point3<f64>]) -> Result<(), String> {
         .map(|p| n.dot(&(p.coords - c)).abs())
         .fold(0.0, f64::max);
     if dev > 1e-4 {
-        return Err(format!(
-            "the corners are not coplanar: a corner lies {:.2} mm off their best-fit plane (at most 0.1 mm)",
-            dev * 1e3
+        return Err(ctx.err(
+            span,
+            key,
+            format!(
+                "the corners are not coplanar: a corner lies {:.2} mm off their best-fit plane (at most 0.1 mm)",
+                dev * 1e3
+            ),
         ));
     }
     // collinear: second singular direction must have extent
@@ -1133,7 +1193,11 @@ fn check_coplanar(pts: &[Point3<f64>]) -> Result<(), String> {
         .map(|p| (p.coords - pts[0].coords - u * u.dot(&(p.coords - pts[0].coords))).norm())
         .fold(0.0, f64::max);
     if off < 1e-3 {
-        return Err("the corners are collinear; expected a planar target with area".into());
+        return Err(ctx.err(
+            span,
+            key,
+            "the corners are collinear; expected a planar target with area",
+        ));
     }
     Ok(())
 }
