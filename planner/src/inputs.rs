@@ -15,27 +15,62 @@ use nalgebra::Point2;
 /// The pixels of the target's corners.
 pub type Image = Vec<Point2<f64>>;
 
+/// One of the two images of a scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScenarioImage {
+    /// At `q_init`.
+    Initial,
+    /// At `q_goal`.
+    Desired,
+}
+
+impl std::fmt::Display for ScenarioImage {
+    /// `initial`, `desired`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ScenarioImage::Initial => "initial",
+            ScenarioImage::Desired => "desired",
+        })
+    }
+}
+
+/// Why a scenario's images cannot be rendered.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// Target corner `corner` is behind the true camera in the `image` image.
+    #[error(
+        "target corner {corner} is behind the camera in the {image} image (depth {depth_m:.3} m)"
+    )]
+    CornerBehind {
+        corner: usize,
+        image: ScenarioImage,
+        depth_m: f64,
+    },
+}
+
 /// The initial and desired images of a scenario: the true camera at `q_init` and `q_goal`.
-pub fn scenario_images(sc: &Scenario) -> Result<(Image, Image), String> {
-    let render = |q, what| -> Result<Vec<Point2<f64>>, String> {
+pub fn scenario_images(sc: &Scenario) -> Result<(Image, Image), InputError> {
+    let render = |q, image| -> Result<Image, InputError> {
         sc.true_image(q)
             .into_iter()
             .enumerate()
             .map(|(j, (p, z))| {
-                p.ok_or_else(|| {
-                    format!("target corner {j} is behind the camera in the {what} image (depth {z:.3} m)")
+                p.ok_or(InputError::CornerBehind {
+                    corner: j,
+                    image,
+                    depth_m: z,
                 })
             })
             .collect()
     };
     Ok((
-        render(&sc.q_init, "initial")?,
-        render(&sc.q_goal, "desired")?,
+        render(&sc.q_init, ScenarioImage::Initial)?,
+        render(&sc.q_goal, ScenarioImage::Desired)?,
     ))
 }
 
 /// The query of a scenario: its images, `q_init`, the estimated intrinsics and `d^*`.
-pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, String> {
+pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
     let (s_init, s_desired) = scenario_images(sc)?;
     Ok(QueryInput {
         s_init,

@@ -30,6 +30,7 @@ pub mod search;
 pub mod view;
 
 pub use file::RoadmapFileError;
+pub use inputs::InputError;
 pub use plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 pub use post::TimingOptions;
 pub use query::Planner;

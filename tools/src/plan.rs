@@ -76,7 +76,7 @@ fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let sc = args.flags.resolve()?;
-    let input = inputs::scenario_query(&sc).map_err(anyhow::Error::msg)?;
+    let input = inputs::scenario_query(&sc)?;
 
     if args.regulation_only {
         let r = regulation_only(&sc, &input)?;

@@ -42,7 +42,7 @@ pub fn prepare_reference(
     cache: &Path,
 ) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
     let t0 = Instant::now();
-    let input = inputs::scenario_query(sc).map_err(anyhow::Error::msg)?;
+    let input = inputs::scenario_query(sc)?;
     if sc.control.law == Law::Classical {
         let r = regulation_only(sc, &input);
         let info = |failure| PlanInfo {
