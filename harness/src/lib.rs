@@ -24,5 +24,6 @@ pub use closed_loop::{closed_loop, run_closed_loop, LoopOptions, Observer, Recor
 pub use plant::{DaemonStall, IdealPlant, PlantModel, Stall};
 pub use reference::{
     goal_on_start_branch, joint_line_reference, joint_path_reference, regulation_reference,
+    ImageFault, TestReferenceError,
 };
 pub use sim_plant::SimPlant;

@@ -2,9 +2,41 @@
 //! with its true images splined ([`joint_line_reference`], [`joint_path_reference`]), and a
 //! regulation-only reference ([`regulation_reference`]).
 
-use model::reference::{Sample, REFERENCE_VERSION};
+use model::reference::{ReferenceError, Sample, REFERENCE_VERSION};
 use model::spline::{CubicSpline, EndCondition};
-use model::{Reference, Scenario, Vec5};
+use model::{ModelError, Reference, Scenario, Vec5};
+use nalgebra::Point2;
+
+/// Why the true image at a configuration cannot be a reference's.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ImageFault {
+    /// Target corner `corner` is behind the camera (depth `depth_m`).
+    #[error("a corner is behind the camera")]
+    CornerBehind { corner: usize, depth_m: f64 },
+    /// Target corner `corner` projects to `px`, outside the image shrunk by the margin.
+    #[error("a corner leaves the image at ({:.1}, {:.1})", .px.x, .px.y)]
+    CornerLeaves { corner: usize, px: Point2<f64> },
+}
+
+/// Why a test reference cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TestReferenceError {
+    /// A polyline needs a start and an end.
+    #[error("need at least two via points, got {found}")]
+    TooFewVias { found: usize },
+    /// The image at the reference's sample at `t_s` (s).
+    #[error("t = {t_s:.3} s: {fault}")]
+    Sample { t_s: f64, fault: ImageFault },
+    /// The image at the start or the goal.
+    #[error("{0}")]
+    Image(ImageFault),
+    /// The spline through the images.
+    #[error("{0}")]
+    Spline(ModelError),
+    /// The reference made is not consistent.
+    #[error("{0}")]
+    Reference(ReferenceError),
+}
 
 /// Moves `q_goal` to the IK branch of the same camera pose nearest `q_init` (the branch the
 /// planner picks), so a test reference does not cross the stretched-elbow singularity. The
@@ -21,7 +53,10 @@ pub fn goal_on_start_branch(sc: &mut Scenario) {
 /// planner's speed limits with a smoothstep, its **true** images and depth ratios splined (C2,
 /// clamped ends), with the scenario's estimated intrinsics and d*. `Err` names the first sample
 /// whose image leaves the field of view by `margin_px`.
-pub fn joint_line_reference(sc: &Scenario, margin_px: f64) -> Result<Reference, String> {
+pub fn joint_line_reference(
+    sc: &Scenario,
+    margin_px: f64,
+) -> Result<Reference, TestReferenceError> {
     joint_path_reference(sc, &[sc.q_init, sc.q_goal], margin_px)
 }
 
@@ -30,9 +65,9 @@ pub fn joint_path_reference(
     sc: &Scenario,
     via: &[Vec5],
     margin_px: f64,
-) -> Result<Reference, String> {
+) -> Result<Reference, TestReferenceError> {
     if via.len() < 2 {
-        return Err("need at least two via points".into());
+        return Err(TestReferenceError::TooFewVias { found: via.len() });
     }
     // Dense geometric samples along the polyline, by arc length in joint space.
     let seg_len: Vec<f64> = via.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
@@ -68,16 +103,16 @@ pub fn joint_path_reference(
     let wmax = sc.planner.max_rot_speed_deg_s.to_radians();
     let duration = (1.5 * (max_dp / vmax).max(max_dr / wmax)).max(0.5);
     let d_star_true = sc.true_d_star();
-    let image = |q: &Vec5| -> Result<(Vec<[f64; 2]>, Vec<f64>), String> {
+    let image = |q: &Vec5| -> Result<(Vec<[f64; 2]>, Vec<f64>), ImageFault> {
         let mut s = Vec::new();
         let mut rho = Vec::new();
-        for (px, z) in sc.true_image(q) {
-            let p = px.ok_or("a corner is behind the camera")?;
+        for (j, (px, z)) in sc.true_image(q).into_iter().enumerate() {
+            let p = px.ok_or(ImageFault::CornerBehind {
+                corner: j,
+                depth_m: z,
+            })?;
             if !sc.camera.in_image(&p, margin_px) {
-                return Err(format!(
-                    "a corner leaves the image at ({:.1}, {:.1})",
-                    p.x, p.y
-                ));
+                return Err(ImageFault::CornerLeaves { corner: j, px: p });
             }
             s.push([p.x, p.y]);
             rho.push(z / d_star_true);
@@ -93,19 +128,19 @@ pub fn joint_path_reference(
     for i in 0..=k {
         let ti = duration * i as f64 / k as f64;
         let q = q_of(smooth(ti / duration));
-        let (s, rho) = image(&q).map_err(|e| format!("t = {ti:.3} s: {e}"))?;
+        let (s, rho) = image(&q).map_err(|fault| TestReferenceError::Sample { t_s: ti, fault })?;
         t.push(ti);
         let mut v: Vec<f64> = s.iter().flatten().copied().collect();
         v.extend(&rho);
         vals.push(v);
     }
-    let spline =
-        CubicSpline::interpolate(&t, &vals, EndCondition::Clamped).map_err(|e| e.to_string())?;
+    let spline = CubicSpline::interpolate(&t, &vals, EndCondition::Clamped)
+        .map_err(TestReferenceError::Spline)?;
     let ns = (duration / 0.005).ceil() as usize;
     for i in 0..=ns {
         let ti = duration * i as f64 / ns as f64;
         let q = q_of(smooth(ti / duration));
-        let (s, rho) = image(&q).map_err(|e| format!("t = {ti:.3} s: {e}"))?;
+        let (s, rho) = image(&q).map_err(|fault| TestReferenceError::Sample { t_s: ti, fault })?;
         samples.push(Sample {
             t_s: ti,
             q_rad: [q[0], q[1], q[2], q[3], q[4]],
@@ -114,8 +149,8 @@ pub fn joint_path_reference(
         });
     }
     let k_hat = sc.estimated_intrinsics;
-    let (s0, _) = image(&sc.q_init)?;
-    let (s1, rho1) = image(&sc.q_goal)?;
+    let (s0, _) = image(&sc.q_init).map_err(TestReferenceError::Image)?;
+    let (s1, rho1) = image(&sc.q_goal).map_err(TestReferenceError::Image)?;
     let mut r = Reference {
         version: REFERENCE_VERSION,
         scenario: sc.name.clone(),
@@ -131,22 +166,25 @@ pub fn joint_path_reference(
         goal_blend_px: 0.0,
     };
     r.set_spline(&spline);
-    r.validate().map_err(|e| e.to_string())?;
+    r.validate().map_err(TestReferenceError::Reference)?;
     Ok(r)
 }
 
 /// A regulation-only reference to the image at `q_goal` (classical IBVS).
-pub fn regulation_reference(sc: &Scenario, q_goal: &Vec5) -> Result<Reference, String> {
+pub fn regulation_reference(sc: &Scenario, q_goal: &Vec5) -> Result<Reference, TestReferenceError> {
     let d_true = {
         let mut s2 = sc.clone();
         s2.q_goal = *q_goal;
         s2.true_d_star()
     };
-    let img = |q: &Vec5| -> Result<(Vec<[f64; 2]>, Vec<f64>), String> {
+    let img = |q: &Vec5| -> Result<(Vec<[f64; 2]>, Vec<f64>), TestReferenceError> {
         let mut s = Vec::new();
         let mut rho = Vec::new();
-        for (px, z) in sc.true_image(q) {
-            let p = px.ok_or("a corner is behind the camera")?;
+        for (j, (px, z)) in sc.true_image(q).into_iter().enumerate() {
+            let p = px.ok_or(TestReferenceError::Image(ImageFault::CornerBehind {
+                corner: j,
+                depth_m: z,
+            }))?;
             s.push([p.x, p.y]);
             rho.push(z / d_true);
         }
