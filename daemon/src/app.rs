@@ -141,7 +141,7 @@ fn rt_setup(args: &Args) -> rt::RtReport {
     ] {
         match res {
             Ok(()) => tracing::info!("{what}: on"),
-            Err(e) if e == "not asked" => {}
+            Err(rt::RtError::NotAsked) => {}
             Err(e) => tracing::warn!("{what} not permitted ({e}); running without it"),
         }
     }

@@ -7,33 +7,57 @@ use serde::{Deserialize, Serialize};
 /// What [`setup`] managed to do; each failure is a warning, never fatal.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RtReport {
-    pub mlockall: Result<(), String>,
-    pub sched_fifo: Result<(), String>,
-    pub affinity: Result<(), String>,
+    pub mlockall: Result<(), RtError>,
+    pub sched_fifo: Result<(), RtError>,
+    pub affinity: Result<(), RtError>,
 }
 
-fn errno() -> String {
-    std::io::Error::last_os_error().to_string()
+/// Why one realtime setting is not in effect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RtError {
+    /// The caller did not ask for it.
+    #[error("not asked")]
+    NotAsked,
+    /// The system call failed with `errno` (e.g. `EPERM` without the capability).
+    #[error("{}", std::io::Error::from_raw_os_error(*.errno))]
+    Os { errno: i32 },
+}
+
+/// The error of the system call just made.
+fn last_os_error() -> RtError {
+    RtError::Os {
+        errno: std::io::Error::last_os_error()
+            .raw_os_error()
+            .unwrap_or_default(),
+    }
 }
 
 /// Locks memory, switches the calling thread to SCHED_FIFO at `priority` (if `Some`) and pins it
 /// to `cpu` (if `Some`). Call it from the loop thread.
 pub fn setup(priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> RtReport {
     let mut r = RtReport {
-        mlockall: Err("not asked".into()),
-        sched_fifo: Err("not asked".into()),
-        affinity: Err("not asked".into()),
+        mlockall: Err(RtError::NotAsked),
+        sched_fifo: Err(RtError::NotAsked),
+        affinity: Err(RtError::NotAsked),
     };
     if lock_memory {
         // SAFETY: plain syscall.
         let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        r.mlockall = if rc == 0 { Ok(()) } else { Err(errno()) };
+        r.mlockall = if rc == 0 {
+            Ok(())
+        } else {
+            Err(last_os_error())
+        };
     }
     if let Some(p) = priority {
         let param = libc::sched_param { sched_priority: p };
         // SAFETY: valid param; 0 = the calling thread.
         let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-        r.sched_fifo = if rc == 0 { Ok(()) } else { Err(errno()) };
+        r.sched_fifo = if rc == 0 {
+            Ok(())
+        } else {
+            Err(last_os_error())
+        };
     }
     if let Some(c) = cpu {
         // SAFETY: cpu_set_t is plain data; CPU_SET on a valid index.
@@ -42,7 +66,11 @@ pub fn setup(priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> Rt
             libc::CPU_SET(c, &mut set);
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
         };
-        r.affinity = if rc == 0 { Ok(()) } else { Err(errno()) };
+        r.affinity = if rc == 0 {
+            Ok(())
+        } else {
+            Err(last_os_error())
+        };
     }
     r
 }
