@@ -38,6 +38,25 @@ fn kind_of(topic: &str) -> Kind {
     }
 }
 
+/// A message whose JSON is not the record its topic carries (a wrong record layout, not a
+/// damaged file).
+#[derive(Debug, thiserror::Error)]
+#[error("a {topic} message: {error}")]
+pub struct MessageError {
+    /// The message's topic ([`TOPIC_CYCLE`], [`TOPIC_POSE`], [`TOPIC_EVENT`]).
+    pub topic: &'static str,
+    /// Why its JSON does not parse as the topic's record.
+    pub error: serde_json::Error,
+}
+
+/// A `topic` message's JSON parsed as its record `T`.
+pub fn parse_message<'a, T: serde::Deserialize<'a>>(
+    topic: &'static str,
+    data: &'a [u8],
+) -> Result<T, MessageError> {
+    serde_json::from_slice(data).map_err(|error| MessageError { topic, error })
+}
+
 /// A message outside any chunk (unchunked files).
 struct Loose<'a> {
     channel: u16,
@@ -168,7 +187,7 @@ enum ChunkResult<T> {
     NeedsChannels,
     Damaged(String),
     /// A message the parser refused (not a damaged file: a wrong record layout).
-    Parse(String),
+    Parse(MessageError),
 }
 
 fn run_chunk<T: Default, F>(
@@ -179,7 +198,7 @@ fn run_chunk<T: Default, F>(
     f: &F,
 ) -> ChunkResult<T>
 where
-    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), String>,
+    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), MessageError>,
 {
     let mut out = T::default();
     let mut local: Vec<(u16, Kind)> = Vec::new();
@@ -301,7 +320,7 @@ const BATCH: usize = 16;
 pub fn process<T, F, S>(s: &mut Scan<'_>, f: F, mut sink: S) -> anyhow::Result<()>
 where
     T: Default + Send,
-    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), String> + Sync,
+    F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), MessageError> + Sync,
     S: FnMut(T),
 {
     let mut global = s.kinds.clone();
@@ -332,7 +351,7 @@ where
                     s.complete = false;
                     break 'outer;
                 }
-                ChunkResult::Parse(e) => anyhow::bail!("{e}"),
+                ChunkResult::Parse(e) => return Err(e.into()),
                 ChunkResult::NeedsChannels => unreachable!("strict mode"),
             }
         }
@@ -341,7 +360,7 @@ where
     let mut t = T::default();
     for m in &s.loose {
         let k = global.get(&m.channel).copied().unwrap_or(Kind::Other);
-        f(&mut t, k, m.log_time, m.data).map_err(anyhow::Error::msg)?;
+        f(&mut t, k, m.log_time, m.data)?;
     }
     sink(t);
     Ok(())
@@ -451,20 +470,11 @@ pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
 pub fn read_log_bytes(buf: &[u8], topics: Topics) -> anyhow::Result<LogFile> {
     let mut s = scan(buf)?;
     let mut log = LogFile::default();
-    let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), String> {
+    let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), MessageError> {
         match k {
-            Kind::Cycle if topics.cycles => out.cycles.push(
-                serde_json::from_slice(data)
-                    .map_err(|e| format!("a {TOPIC_CYCLE} message: {e}"))?,
-            ),
-            Kind::Pose if topics.poses => out.poses.push((
-                t,
-                serde_json::from_slice(data).map_err(|e| format!("a {TOPIC_POSE} message: {e}"))?,
-            )),
-            Kind::Event if topics.events => out.events.push(
-                serde_json::from_slice(data)
-                    .map_err(|e| format!("a {TOPIC_EVENT} message: {e}"))?,
-            ),
+            Kind::Cycle if topics.cycles => out.cycles.push(parse_message(TOPIC_CYCLE, data)?),
+            Kind::Pose if topics.poses => out.poses.push((t, parse_message(TOPIC_POSE, data)?)),
+            Kind::Event if topics.events => out.events.push(parse_message(TOPIC_EVENT, data)?),
             _ => {}
         }
         Ok(())

@@ -30,8 +30,10 @@
 //!
 //! `vservo inspect` prints it; `vservo eval` computes it from the records of an in-process run.
 
-use crate::reader::{meta, process, read_bytes, scan, stored_scenario, Kind, LogFile};
-use crate::record::{CycleRecord, EventKind, EventRecord};
+use crate::reader::{
+    meta, parse_message, process, read_bytes, scan, stored_scenario, Kind, LogFile, MessageError,
+};
+use crate::record::{CycleRecord, EventKind, EventRecord, TOPIC_CYCLE, TOPIC_EVENT};
 use crate::view::CycleView;
 use anyhow::Context;
 use control::{Fault, LawUsed, Mode};
@@ -481,17 +483,13 @@ pub fn summarise_path(path: &Path) -> anyhow::Result<FileSummary> {
     let ctx = RunContext::from_parts(&sc.attachments, &sc.metadata)?;
     let mut acc = Summariser::new(&ctx);
     let mut events = Vec::new();
-    let parse = |p: &mut Part, k: Kind, _t: u64, data: &[u8]| -> Result<(), String> {
+    let parse = |p: &mut Part, k: Kind, _t: u64, data: &[u8]| -> Result<(), MessageError> {
         match k {
             Kind::Cycle => p.views.push(match crate::fastview::parse(data) {
                 Some(v) => v,
-                None => {
-                    serde_json::from_slice(data).map_err(|e| format!("a cycle message: {e}"))?
-                }
+                None => parse_message(TOPIC_CYCLE, data)?,
             }),
-            Kind::Event => p
-                .events
-                .push(serde_json::from_slice(data).map_err(|e| format!("an event message: {e}"))?),
+            Kind::Event => p.events.push(parse_message(TOPIC_EVENT, data)?),
             _ => {}
         }
         Ok(())
