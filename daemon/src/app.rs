@@ -1,8 +1,8 @@
 //! The `vservo-daemon` process: iceoryx2 ports, the realtime and lockstep loops, the control
 //! service, signals, sd_notify and the log. `main.rs` only calls [`main`].
 
-use crate::rt::{self, LoopSummary, Ticker};
-use crate::wire::{self, Latch};
+use daemon::rt::{self, LoopSummary, Ticker};
+use daemon::wire::{self, Latch};
 use anyhow::Context;
 use clap::Parser;
 use control::{Controller, ControllerConfig, Mode, RunReference};
@@ -237,7 +237,7 @@ fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read the reference {}", path.display()))?;
     let r = model::Reference::from_json(&text).with_context(|| path.display().to_string())?;
-    crate::reference::from_model(&r).with_context(|| path.display().to_string())
+    daemon::reference::from_model(&r).with_context(|| path.display().to_string())
 }
 
 /// Why a reference cannot be loaded.
@@ -544,7 +544,7 @@ impl App {
                 }
                 let r = (|| -> Result<RunReference, LoadError> {
                     let w = OwnedReference::from_wire(&req.reference, segs)?;
-                    let r = crate::reference::from_wire(&w)?;
+                    let r = daemon::reference::from_wire(&w)?;
                     check_reference(&self.scenario, &r)?;
                     Ok(r)
                 })();
