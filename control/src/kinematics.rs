@@ -6,8 +6,8 @@
 //! Every twist here is a camera-frame twist `[v; w]` (m/s, rad/s); `J` is the 6x5 camera-frame
 //! Jacobian ([`model::Robot::jacobian_camera`]).
 
-use crate::controller::{limited, Controller, Fault, LawUsed, Projection};
 use crate::law::LawDemand;
+use crate::types::{limited, Controller, Fault, LawUsed, Projection};
 use model::camera::pinv;
 use model::scenario::Kinematics;
 use model::{se3, Twist, Vec5};
@@ -29,17 +29,7 @@ pub struct JointStep {
     pub twist_unrealised: Twist,
 }
 
-/// Default damping `mu` of [`damped_pinv`] (px/rad), reached at a singularity; equal to the band,
-/// so the filter is `s / band^2` under the band (see [`damped_pinv`]). Measured with `vservo eval`
-/// over gains 30-150/s: 15 px/rad passes every tracking scenario (visibility-45 at 3.7-4.6 px);
-/// 10-12 px/rad lets visibility-45 at 100-150/s wander to 18-39 px near the stretched elbow, and
-/// 20 px/rad doubles the tracking error of the calibrated runs (0.21 px on thesis-visibility).
-pub const DAMPING_PX_PER_RAD: f64 = 15.0;
-
-/// Default band of the variable damping (px/rad), see [`damped_pinv`]: the damping acts only
-/// while the smallest singular value of `I J` is under it. Along the calibrated paths the
-/// smallest singular value is 5-15 px/rad, so the damping trims only the weakest direction there.
-pub const DAMPING_BAND_PX_PER_RAD: f64 = 15.0;
+pub use crate::types::{DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
 
 /// Damped least-squares inverse `M^T (M M^T + mu^2 I)^-1 = sum_i s_i / (s_i^2 + mu^2) v_i u_i^T`
 /// (not in the thesis, which inverts `I` with Eq. 2.24's `I^+`). Under calibration error the

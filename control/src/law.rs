@@ -5,7 +5,7 @@
 //! `I` and its pseudo-inverse `I^+` the law maps it with (Eq. 3.25-3.27 at `s*(t)`; the desired,
 //! current or mean matrix of Sec. 2.2.1, the current depths from the homography, Eq. 3.3).
 
-use crate::controller::{
+use crate::types::{
     limited, Controller, FeatureFrame, LawUsed, Mode, Outputs, State, MAX_FEATURES, RESUME_RAMP_S,
 };
 use model::camera::{interaction_matrix, interaction_matrix_rho, pinv};
@@ -319,80 +319,5 @@ pub fn estimate_depths(
         Some(z)
     } else {
         None
-    }
-}
-
-/// The per-feature error averaged over new camera frames (an exponential moving average with
-/// time constant `converge_window_s`), and the spread of the raw error about it: convergence
-/// detection under pixel noise (not in the thesis; with 0.5 px of noise the raw error never stays
-/// under `converge_px` = 0.05 px). The noise is measured from the second difference of the raw
-/// error over consecutive frames, `var(e_k - 2 e_(k-1) + e_(k-2)) = 6 sigma^2` for white noise,
-/// which a smooth motion hardly changes; so the threshold grows with the measured noise and
-/// stays `converge_px` without it.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct ErrorAverage {
-    /// Averaged error `[u_0, v_0, ...]` (px).
-    pub e: [f64; 2 * MAX_FEATURES],
-    /// Estimated noise variance of one coordinate (px^2), averaged 4x slower than the error.
-    pub var: f64,
-    /// The raw errors of the two previous frames.
-    pub prev: [[f64; 2 * MAX_FEATURES]; 2],
-    /// Frames averaged (saturates).
-    pub frames: u32,
-    /// Weight of the latest frame in the average, `min(1, frame period / window)`.
-    pub weight: f64,
-    /// The last frame averaged, with its capture time (s).
-    pub frame: Option<(u64, f64)>,
-    /// Since when (run time, s) the averaged error has been under its threshold.
-    pub under_since_s: Option<f64>,
-}
-
-impl ErrorAverage {
-    /// Averages in a new frame's error `e` (a repeated frame is not averaged twice). Returns the
-    /// largest per-feature norm of the average (px) and `3 sqrt(2)` standard errors of it (px).
-    pub fn update(&mut self, frame: &FeatureFrame, e: &[f64], window_s: f64) -> (f64, f64) {
-        let n2 = e.len().min(2 * MAX_FEATURES);
-        if self.frame.map(|(f, _)| f) != Some(frame.frame) {
-            let a = match self.frame {
-                Some((_, cap)) if window_s > 0.0 => {
-                    ((frame.capture_s - cap) / window_s).clamp(0.0, 1.0)
-                }
-                _ => 1.0,
-            };
-            if self.frames >= 2 {
-                let [p1, p2] = &self.prev;
-                let d2 = (0..n2)
-                    .map(|k| (e[k] - 2.0 * p1[k] + p2[k]).powi(2))
-                    .sum::<f64>();
-                let v = d2 / (6.0 * n2.max(1) as f64);
-                let b = if self.frames == 2 { 1.0 } else { 0.25 * a };
-                self.var += b * (v - self.var);
-            }
-            for (avg, x) in self.e.iter_mut().zip(&e[..n2]) {
-                *avg += a * (x - *avg);
-            }
-            self.prev[1] = self.prev[0];
-            self.prev[0][..n2].copy_from_slice(&e[..n2]);
-            self.frames = self.frames.saturating_add(1);
-            self.weight = a;
-            self.frame = Some((frame.frame, frame.capture_s));
-        }
-        // stationary EMA of weight a: var(avg) = sigma^2 a / (2 - a)
-        let se = (self.var * self.weight / (2.0 - self.weight).max(1.0)).sqrt();
-        let worst = (0..n2 / 2)
-            .map(|j| self.e[2 * j].hypot(self.e[2 * j + 1]))
-            .fold(0.0, f64::max);
-        (worst, 3.0 * std::f64::consts::SQRT_2 * se)
-    }
-
-    /// Whether the average has been within its limit (`ok` this cycle) for `hold_s` at run time
-    /// `t_s` (s).
-    pub fn held(&mut self, ok: bool, t_s: f64, hold_s: f64) -> bool {
-        if !ok {
-            self.under_since_s = None;
-            return false;
-        }
-        let t0 = *self.under_since_s.get_or_insert(t_s);
-        t_s - t0 >= hold_s
     }
 }

@@ -16,6 +16,7 @@ pub mod guard;
 pub mod kinematics;
 mod law;
 pub mod reference;
+pub mod types;
 
 pub use controller::{
     CmdMode, Command, Controller, ControllerConfig, Fault, FeatState, FeatureFrame, Inputs,

@@ -1,11 +1,11 @@
 //! The `vservo-daemon` process: iceoryx2 ports, the realtime and lockstep loops, the control
 //! service, signals, sd_notify and the log. `main.rs` only calls [`main`].
 
-use daemon::rt::{self, LoopSummary, Ticker};
-use daemon::wire::{self, Latch};
 use anyhow::Context;
 use clap::Parser;
 use control::{Controller, ControllerConfig, Mode, RunReference};
+use daemon::rt::{self, LoopSummary, Ticker};
+use daemon::wire::{self, Latch};
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::conn::Pub;
 use ipc_schema::lockstep::{Commander, TickData};

@@ -11,7 +11,6 @@
 //!   the service and the others' requirements are met.
 //! - Node names are `<role>@<prefix>`, so [`cleanup_stale`] can find the dead nodes of one prefix.
 
-use crate::request_response::{ControlClient, ControlServer, ControlService, Factory};
 use crate::{Prefix, Topic, SCHEMA_ATTRIBUTE, SCHEMA_VERSION};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
@@ -216,7 +215,7 @@ impl IpcBuilder {
 /// A node on one prefix, and the factory of every vservo port.
 #[derive(Debug)]
 pub struct Ipc {
-    node: Node<Svc>,
+    pub(crate) node: Node<Svc>,
     prefix: Prefix,
     config: Config,
     cleanup: Option<CleanupReport>,
@@ -248,13 +247,13 @@ impl Ipc {
         self.cleanup
     }
 
-    fn service_name(&self, suffix: &str) -> Result<(String, ServiceName), IpcError> {
+    pub(crate) fn service_name(&self, suffix: &str) -> Result<(String, ServiceName), IpcError> {
         let s = self.prefix.service(suffix);
         let n = ServiceName::new(&s).map_err(|e| ice("name service", &s, e))?;
         Ok((s, n))
     }
 
-    fn verifier(&self, service: &str) -> Result<AttributeVerifier, IpcError> {
+    pub(crate) fn verifier(&self, service: &str) -> Result<AttributeVerifier, IpcError> {
         let key = AttributeKey::try_from(SCHEMA_ATTRIBUTE)
             .map_err(|e| ice("define attribute of", service, e))?;
         let value = AttributeValue::try_from(SCHEMA_VERSION.to_string().as_str())
@@ -266,7 +265,7 @@ impl Ipc {
 
     /// Turns an open failure into [`IpcError::SchemaMismatch`] when the existing service was
     /// made by another schema version (or with another payload layout), else a plain error.
-    fn open_failure(
+    pub(crate) fn open_failure(
         &self,
         service: &str,
         name: &ServiceName,
@@ -394,41 +393,5 @@ impl Ipc {
         f.listener_builder()
             .create()
             .map_err(|e| ice("create a listener on", &s, e))
-    }
-
-    /// The server of a request-response service, e.g. `ipc.server::<DaemonControl>()`.
-    pub fn server<S: ControlService>(&self) -> Result<ControlServer<S>, IpcError> {
-        let (service, f) = self.request_response::<S>()?;
-        let port = f
-            .server_builder()
-            .create()
-            .map_err(|e| ice("create a server on", &service, e))?;
-        Ok(ControlServer { port, service })
-    }
-
-    /// A client of a request-response service, e.g. `ipc.client::<PlantControl>()`.
-    pub fn client<S: ControlService>(&self) -> Result<ControlClient<S>, IpcError> {
-        let (service, f) = self.request_response::<S>()?;
-        let port = S::client_port(&f).map_err(|e| ice("create a client on", &service, e))?;
-        Ok(ControlClient {
-            port,
-            service,
-            next_id: 1,
-        })
-    }
-
-    fn request_response<S: ControlService>(&self) -> Result<(String, Factory<S>), IpcError> {
-        let (s, name) = self.service_name(S::SERVICE)?;
-        let b = self
-            .node
-            .service_builder(&name)
-            .request_response::<S::Request, S::Response>()
-            .request_user_header::<S::Header>()
-            .max_clients(qos::MAX_CLIENTS)
-            .max_servers(qos::MAX_SERVERS)
-            .max_nodes(qos::MAX_NODES);
-        let f = S::open(b, &self.verifier(&s)?)
-            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
-        Ok((s, f))
     }
 }

@@ -24,7 +24,7 @@ use crate::control::{
 };
 use crate::msg::{ControllerStatus, PlantStatus};
 use crate::reference::{OwnedReference, ReferenceSegment};
-use crate::{service, IpcError, SCHEMA_VERSION};
+use crate::{service, Ipc, IpcError, SCHEMA_VERSION};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
@@ -204,6 +204,46 @@ impl ControlService for PlantControl {
     }
     fn set_id(r: &mut PlantControlResponse, id: u64) {
         r.request_id = id;
+    }
+}
+
+/// Opening request-response services: one builder with the shared QoS and the schema attribute
+/// for every [`ControlService`].
+impl Ipc {
+    /// The server of a request-response service, e.g. `ipc.server::<DaemonControl>()`.
+    pub fn server<S: ControlService>(&self) -> Result<ControlServer<S>, IpcError> {
+        let (service, f) = self.request_response::<S>()?;
+        let port = f
+            .server_builder()
+            .create()
+            .map_err(|e| ice("create a server on", &service, e))?;
+        Ok(ControlServer { port, service })
+    }
+
+    /// A client of a request-response service, e.g. `ipc.client::<PlantControl>()`.
+    pub fn client<S: ControlService>(&self) -> Result<ControlClient<S>, IpcError> {
+        let (service, f) = self.request_response::<S>()?;
+        let port = S::client_port(&f).map_err(|e| ice("create a client on", &service, e))?;
+        Ok(ControlClient {
+            port,
+            service,
+            next_id: 1,
+        })
+    }
+
+    fn request_response<S: ControlService>(&self) -> Result<(String, Factory<S>), IpcError> {
+        let (s, name) = self.service_name(S::SERVICE)?;
+        let b = self
+            .node
+            .service_builder(&name)
+            .request_response::<S::Request, S::Response>()
+            .request_user_header::<S::Header>()
+            .max_clients(crate::conn::qos::MAX_CLIENTS)
+            .max_servers(crate::conn::qos::MAX_SERVERS)
+            .max_nodes(crate::conn::qos::MAX_NODES);
+        let f = S::open(b, &self.verifier(&s)?)
+            .map_err(|e| self.open_failure(&s, &name, MessagingPattern::RequestResponse, e))?;
+        Ok((s, f))
     }
 }
 
