@@ -90,84 +90,6 @@ impl ControlRequest {
     }
 }
 
-/// Response of the daemon's control service.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/ControlResponse/v2")]
-pub struct ControlResponse {
-    /// [`SCHEMA_VERSION`] of the server.
-    pub schema_version: u32,
-    /// Raw [`ControlResult`].
-    pub result: u32,
-    /// Raw [`ControlError`].
-    pub error: u32,
-    /// Reserved, 0.
-    pub reserved: u32,
-    /// The request's id.
-    pub request_id: u64,
-    /// A human-readable explanation, NUL-padded UTF-8.
-    pub message: [u8; 128],
-    /// The controller's status after the request.
-    pub status: ControllerStatus,
-}
-
-impl Default for ControlResponse {
-    fn default() -> Self {
-        ControlResponse {
-            schema_version: SCHEMA_VERSION,
-            result: 0,
-            error: 0,
-            reserved: 0,
-            request_id: 0,
-            message: [0; 128],
-            status: ControllerStatus::default(),
-        }
-    }
-}
-
-impl ControlResponse {
-    /// An acknowledgement.
-    pub fn ok(request_id: u64, status: ControllerStatus, message: &str) -> ControlResponse {
-        let mut r = ControlResponse {
-            result: ControlResult::Ok.as_u32(),
-            request_id,
-            status,
-            ..ControlResponse::default()
-        };
-        write_text(&mut r.message, message);
-        r
-    }
-    /// A refusal.
-    pub fn error(
-        request_id: u64,
-        error: ControlError,
-        status: ControllerStatus,
-        message: &str,
-    ) -> ControlResponse {
-        let mut r = ControlResponse {
-            result: ControlResult::Error.as_u32(),
-            error: error.as_u32(),
-            request_id,
-            status,
-            ..ControlResponse::default()
-        };
-        write_text(&mut r.message, message);
-        r
-    }
-    /// True for an acknowledgement.
-    pub fn is_ok(&self) -> bool {
-        ControlResult::from_u32(self.result) == ControlResult::Ok
-    }
-    /// The typed error.
-    pub fn error_code(&self) -> ControlError {
-        ControlError::from_u32(self.error)
-    }
-    /// The message text.
-    pub fn message(&self) -> String {
-        read_text(&self.message)
-    }
-}
-
 u32_enum! {
     /// A fault the plant can inject.
     FaultKind {
@@ -253,11 +175,12 @@ impl PlantControlRequest {
     }
 }
 
-/// Response of the plant's control service.
+/// The answer of a control service, the same layout for both: the outcome, a message, and the
+/// server's status `S` after the request ([`ControlResponse`] carries the daemon's
+/// [`ControllerStatus`], [`PlantControlResponse`] the plant's [`PlantStatus`]).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("vservo/PlantControlResponse/v2")]
-pub struct PlantControlResponse {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Response<S> {
     /// [`SCHEMA_VERSION`] of the server.
     pub schema_version: u32,
     /// Raw [`ControlResult`].
@@ -268,49 +191,74 @@ pub struct PlantControlResponse {
     pub reserved: u32,
     /// The request's id.
     pub request_id: u64,
-    /// A human-readable explanation.
+    /// A human-readable explanation, NUL-padded UTF-8.
     pub message: [u8; 128],
-    /// The plant's status after the request.
-    pub status: PlantStatus,
+    /// The server's status after the request.
+    pub status: S,
 }
 
-impl Default for PlantControlResponse {
+/// Response of the daemon's control service.
+pub type ControlResponse = Response<ControllerStatus>;
+/// Response of the plant's control service.
+pub type PlantControlResponse = Response<PlantStatus>;
+
+// SAFETY: `Response` is `#[repr(C)]` of plain integers, a byte array and a `ZeroCopySend`
+// status; the names are the wire's (what `#[derive(ZeroCopySend)]` with `type_name` would write).
+unsafe impl ZeroCopySend for Response<ControllerStatus> {
+    unsafe fn type_name() -> &'static str {
+        "vservo/ControlResponse/v2"
+    }
+}
+// SAFETY: as above.
+unsafe impl ZeroCopySend for Response<PlantStatus> {
+    unsafe fn type_name() -> &'static str {
+        "vservo/PlantControlResponse/v2"
+    }
+}
+
+impl<S: Default> Default for Response<S> {
     fn default() -> Self {
-        PlantControlResponse {
+        Response {
             schema_version: SCHEMA_VERSION,
             result: 0,
             error: 0,
             reserved: 0,
             request_id: 0,
             message: [0; 128],
-            status: PlantStatus::default(),
+            status: S::default(),
         }
     }
 }
 
-impl PlantControlResponse {
-    /// An acknowledgement or a refusal.
-    pub fn new(
-        request_id: u64,
-        error: ControlError,
-        status: PlantStatus,
-        message: &str,
-    ) -> PlantControlResponse {
+impl<S: Default> Response<S> {
+    /// An acknowledgement ([`ControlError::None`]) or a refusal.
+    pub fn new(request_id: u64, error: ControlError, status: S, message: &str) -> Response<S> {
         let result = if error == ControlError::None {
             ControlResult::Ok
         } else {
             ControlResult::Error
         };
-        let mut r = PlantControlResponse {
+        let mut r = Response {
             result: result.as_u32(),
             error: error.as_u32(),
             request_id,
             status,
-            ..PlantControlResponse::default()
+            ..Response::default()
         };
         write_text(&mut r.message, message);
         r
     }
+    /// An acknowledgement.
+    pub fn ok(request_id: u64, status: S, message: &str) -> Response<S> {
+        Response::new(request_id, ControlError::None, status, message)
+    }
+    /// A refusal.
+    pub fn error(request_id: u64, error: ControlError, status: S, message: &str) -> Response<S> {
+        Response::new(request_id, error, status, message)
+    }
+}
+
+impl<S> Response<S> {
     /// True for an acknowledgement.
     pub fn is_ok(&self) -> bool {
         ControlResult::from_u32(self.result) == ControlResult::Ok

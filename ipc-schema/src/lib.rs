@@ -90,7 +90,7 @@ pub mod request_response;
 pub use conn::{cleanup_all_stale, cleanup_stale, CleanupReport, Ipc, IpcBuilder, IpcError};
 pub use control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, ControlResult, FaultInjection,
-    FaultKind, PlantControlKind, PlantControlRequest, PlantControlResponse,
+    FaultKind, PlantControlKind, PlantControlRequest, PlantControlResponse, Response,
 };
 pub use live::{CycleMessage, EventMessage, ObstacleBox, RunMessage, MAX_OBSTACLES};
 pub use msg::{

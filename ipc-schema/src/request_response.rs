@@ -20,7 +20,7 @@
 use crate::conn::{ice, Svc};
 use crate::control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, FaultInjection, PlantControlKind,
-    PlantControlRequest, PlantControlResponse,
+    PlantControlRequest, PlantControlResponse, Response,
 };
 use crate::msg::{ControllerStatus, PlantStatus};
 use crate::reference::{OwnedReference, ReferenceSegment};
@@ -87,6 +87,23 @@ pub type ServiceBuilder<S> = Builder<
     Svc,
 >;
 
+/// What the generic server needs of an answer ([`Response`] of the server's status `S`).
+pub trait ResponseOf<S> {
+    /// A refusal.
+    fn refusal(id: u64, e: ControlError, status: S, msg: &str) -> Self;
+    /// Sets the id the answer echoes.
+    fn set_request_id(&mut self, id: u64);
+}
+
+impl<S: Default> ResponseOf<S> for Response<S> {
+    fn refusal(id: u64, e: ControlError, status: S, msg: &str) -> Self {
+        Response::error(id, e, status, msg)
+    }
+    fn set_request_id(&mut self, id: u64) {
+        self.request_id = id;
+    }
+}
+
 /// A vservo request-response service: its name and its message types.
 pub trait ControlService: Sized + 'static {
     /// Service name suffix (see [`crate::service`]).
@@ -97,10 +114,10 @@ pub trait ControlService: Sized + 'static {
     type Request: Debug + IceoryxSend + ?Sized;
     /// The request's user header (`()` when the payload carries everything).
     type Header: Debug + Copy + Default + ZeroCopySend;
-    /// The answer.
-    type Response: Debug + Copy + ZeroCopySend;
     /// The server's status, which every answer carries.
-    type Status: Copy;
+    type Status: Debug + Copy + Default + 'static;
+    /// The answer: always [`Response`] of the status.
+    type Response: Debug + Copy + ZeroCopySend + ResponseOf<Self::Status>;
 
     /// Opens or creates the service (the QoS is already set on `b`).
     fn open(
@@ -115,10 +132,6 @@ pub trait ControlService: Sized + 'static {
     fn parts(a: &Active<Self>) -> (&Self::Header, &Self::Request);
     /// The request's schema version and id.
     fn identify(h: &Self::Header, r: &Self::Request) -> (u32, u64);
-    /// A refusal.
-    fn refusal(id: u64, e: ControlError, status: Self::Status, msg: &str) -> Self::Response;
-    /// Sets the id an answer echoes.
-    fn set_id(r: &mut Self::Response, id: u64);
 }
 
 /// The daemon's control service (tools -> daemon).
@@ -161,12 +174,6 @@ impl ControlService for DaemonControl {
     fn identify(h: &ControlRequest, _: &[ReferenceSegment]) -> (u32, u64) {
         (h.schema_version, h.request_id)
     }
-    fn refusal(id: u64, e: ControlError, s: ControllerStatus, msg: &str) -> ControlResponse {
-        ControlResponse::error(id, e, s, msg)
-    }
-    fn set_id(r: &mut ControlResponse, id: u64) {
-        r.request_id = id;
-    }
 }
 
 /// The plant's control service (fault injection; tools and tests -> plant).
@@ -198,12 +205,6 @@ impl ControlService for PlantControl {
     }
     fn identify(_: &(), r: &PlantControlRequest) -> (u32, u64) {
         (r.schema_version, r.request_id)
-    }
-    fn refusal(id: u64, e: ControlError, s: PlantStatus, msg: &str) -> PlantControlResponse {
-        PlantControlResponse::new(id, e, s, msg)
-    }
-    fn set_id(r: &mut PlantControlResponse, id: u64) {
-        r.request_id = id;
     }
 }
 
@@ -271,7 +272,7 @@ impl<S: ControlService> ControlServer<S> {
             let (header, request) = S::parts(&active);
             let (version, id) = S::identify(header, request);
             let resp = if version != SCHEMA_VERSION {
-                S::refusal(
+                S::Response::refusal(
                     id,
                     ControlError::SchemaMismatch,
                     status,
@@ -282,7 +283,7 @@ impl<S: ControlService> ControlServer<S> {
                 )
             } else {
                 let mut r = handler(header, request);
-                S::set_id(&mut r, id);
+                r.set_request_id(id);
                 r
             };
             active
