@@ -18,27 +18,9 @@ fn the_cycles_and_events_on_iceoryx2_are_the_logs_records() {
     let runs = ipc.subscriber::<RunMessage>().unwrap();
     let _plant = Proc::plant(&prefix, "lockstep", &[], &dir);
     let logs = dir.join("logs");
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &[
-            "--prefix".into(),
-            prefix.to_string(),
-            "--clock".into(),
-            "lockstep".into(),
-            "--reference".into(),
-            rpath.display().to_string(),
-            "--start".into(),
-            "--exit-after-run".into(),
-            "--settle-s".into(),
-            "0.2".into(),
-            "--log-dir".into(),
-            logs.display().to_string(),
-            "--run-id".into(),
-            "live-run".into(),
-        ],
-        &[],
-        &dir,
-    );
+    let mut args = one_run(&rpath, "0.2", &logs);
+    args.extend(["--run-id".into(), "live-run".into()]);
+    let mut d = Proc::daemon(&prefix, "lockstep", &args, &dir);
     // what arrives while the run goes (a subscriber that falls behind loses the oldest samples:
     // the daemon never waits for it)
     let mut got_cycles = Vec::new();

@@ -13,17 +13,6 @@ use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(120);
 
-fn daemon_args(prefix: &Prefix, extra: &[String]) -> Vec<String> {
-    let mut a: Vec<String> = vec![
-        "--prefix".into(),
-        prefix.to_string(),
-        "--clock".into(),
-        "lockstep".into(),
-    ];
-    a.extend(extra.iter().cloned());
-    a
-}
-
 #[test]
 fn lockstep_processes_give_the_records_of_the_in_process_loop() {
     let dir = tmpdir("lockstep-hash");
@@ -32,24 +21,7 @@ fn lockstep_processes_give_the_records_of_the_in_process_loop() {
     let (rpath, reference) = write_reference(&sc, &dir);
     let _plant = Proc::plant(&prefix, "lockstep", &[], &dir);
     let logs = dir.join("logs");
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &daemon_args(
-            &prefix,
-            &[
-                "--reference".into(),
-                rpath.display().to_string(),
-                "--start".into(),
-                "--exit-after-run".into(),
-                "--settle-s".into(),
-                "0.2".into(),
-                "--log-dir".into(),
-                logs.display().to_string(),
-            ],
-        ),
-        &[],
-        &dir,
-    );
+    let mut d = Proc::daemon(&prefix, "lockstep", &one_run(&rpath, "0.2", &logs), &dir);
     let status = d.expect_exit(WAIT);
     assert_eq!(status.code(), Some(0), "daemon log:\n{}", d.log_text());
     let files = mcap_files(&logs);
@@ -95,26 +67,9 @@ fn fault_run(plant_args: &[&str], tag: &str) -> LogFile {
     let scen = no_recover_scenario(&dir);
     let _plant = Proc::plant(&prefix, "lockstep", plant_args, &dir);
     let logs = dir.join("logs");
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &daemon_args(
-            &prefix,
-            &[
-                "--scenario".into(),
-                scen.display().to_string(),
-                "--reference".into(),
-                rpath.display().to_string(),
-                "--start".into(),
-                "--exit-after-run".into(),
-                "--settle-s".into(),
-                "0.1".into(),
-                "--log-dir".into(),
-                logs.display().to_string(),
-            ],
-        ),
-        &[],
-        &dir,
-    );
+    let mut args = vec!["--scenario".into(), scen.display().to_string()];
+    args.extend(one_run(&rpath, "0.1", &logs));
+    let mut d = Proc::daemon(&prefix, "lockstep", &args, &dir);
     let status = d.expect_exit(WAIT);
     assert_eq!(
         status.code(),
@@ -188,15 +143,8 @@ fn the_control_service_loads_starts_refuses_and_stops() {
     let sc = scenario();
     let (_, reference) = write_reference(&sc, &dir);
     let _plant = Proc::plant(&prefix, "lockstep", &[], &dir);
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &daemon_args(
-            &prefix,
-            &["--log-dir".into(), dir.join("logs").display().to_string()],
-        ),
-        &[],
-        &dir,
-    );
+    let logs = ["--log-dir".into(), dir.join("logs").display().to_string()];
+    let mut d = Proc::daemon(&prefix, "lockstep", &logs, &dir);
     let ipc = Ipc::builder(&prefix, "test-client")
         .cleanup_stale(false)
         .create()

@@ -25,25 +25,7 @@ fn every_schema_and_message_of_a_fresh_lockstep_log_is_foxglove_ready() {
     );
     let logs = dir.join("logs");
     let unix_before = runlog::writer::unix_ns();
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &[
-            "--prefix".into(),
-            prefix.to_string(),
-            "--clock".into(),
-            "lockstep".into(),
-            "--reference".into(),
-            rpath.display().to_string(),
-            "--start".into(),
-            "--exit-after-run".into(),
-            "--settle-s".into(),
-            "0.1".into(),
-            "--log-dir".into(),
-            logs.display().to_string(),
-        ],
-        &[],
-        &dir,
-    );
+    let mut d = Proc::daemon(&prefix, "lockstep", &one_run(&rpath, "0.1", &logs), &dir);
     let status = d.expect_exit(Duration::from_secs(120));
     assert!(
         matches!(status.code(), Some(0 | 2)),

@@ -52,6 +52,18 @@ impl Proc {
         Proc::spawn("vservo-plant", &a, &[], dir)
     }
 
+    /// `vservo-daemon --prefix P --clock CLOCK EXTRA...`.
+    pub fn daemon(prefix: &Prefix, clock: &str, extra: &[String], dir: &Path) -> Proc {
+        let mut a: Vec<String> = vec![
+            "--prefix".into(),
+            prefix.to_string(),
+            "--clock".into(),
+            clock.into(),
+        ];
+        a.extend(extra.iter().cloned());
+        Proc::spawn("vservo-daemon", &a, &[], dir)
+    }
+
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
@@ -131,4 +143,22 @@ pub fn wait_until(timeout: Duration, what: &str, mut f: impl FnMut() -> bool) {
         assert!(start.elapsed() < timeout, "timed out waiting for {what}");
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// The daemon flags of one run that starts at once and ends the process: the reference, the
+/// settle time (s) and the log directory.
+pub fn one_run(reference: &Path, settle_s: &str, logs: &Path) -> Vec<String> {
+    [
+        "--reference",
+        &reference.display().to_string(),
+        "--start",
+        "--exit-after-run",
+        "--settle-s",
+        settle_s,
+        "--log-dir",
+        &logs.display().to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
 }
