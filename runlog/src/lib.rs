@@ -19,5 +19,6 @@ pub mod summary;
 pub mod view;
 pub mod writer;
 
+pub use reader::{MessageError, ReadError};
 pub use record::{CycleRecord, EventKind, EventRecord, PoseInFrame, SceneUpdate, Timing};
 pub use session::{EndReason, Run, Step};

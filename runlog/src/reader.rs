@@ -13,7 +13,6 @@
 //! written whole, so at the last whole chunk), and [`Scan::truncated`] says why.
 
 use crate::record::{CycleRecord, EventRecord, PoseInFrame, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE};
-use anyhow::Context;
 use mcap::read::ChunkReader;
 use mcap::records::{op, ChunkHeader, Record};
 use rayon::prelude::*;
@@ -47,6 +46,62 @@ pub struct MessageError {
     pub topic: &'static str,
     /// Why its JSON does not parse as the topic's record.
     pub error: serde_json::Error,
+}
+
+/// Why a log cannot be read (the file, its framing, a message, or what the tools need of its
+/// metadata and attachments). A file cut short is not an error: it is read to its last whole
+/// chunk and flagged in [`Scan::truncated`] / [`LogFile::truncated`].
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file cannot be read.
+    #[error("cannot read {}: {error}", path.display())]
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    /// The bytes do not start with the MCAP magic.
+    #[error("not an MCAP file (no MCAP magic at the start)")]
+    NotMcap,
+    /// A message whose JSON is not its topic's record.
+    #[error(transparent)]
+    Message(#[from] MessageError),
+    /// The log has no attachment of this name (`scenario.toml`, `reference.json`).
+    #[error("the log holds no {name} attachment")]
+    NoAttachment { name: &'static str },
+    /// The `scenario.toml` attachment does not parse as a scenario.
+    #[error("the scenario stored in the log: {0}")]
+    StoredScenario(model::scenario::ScenarioError),
+    /// The `reference.json` attachment does not parse as a reference.
+    #[error("the reference stored in the log: {0}")]
+    StoredReference(model::reference::ReferenceError),
+    /// Neither the metadata nor a stored scenario give the image size and the joint limits
+    /// ([`crate::summary::RunContext`]).
+    #[error("the log has neither the image size and joint limits in its metadata nor a scenario")]
+    NoRunContext,
+    /// One of the errors above, in the file `path`.
+    #[error("{}: {error}", path.display())]
+    File {
+        path: PathBuf,
+        error: Box<ReadError>,
+    },
+}
+
+impl ReadError {
+    /// `self` in the file `path`.
+    pub fn in_file(self, path: &Path) -> ReadError {
+        ReadError::File {
+            path: path.to_path_buf(),
+            error: Box::new(self),
+        }
+    }
+
+    /// The error without the file it happened in.
+    pub fn kind(&self) -> &ReadError {
+        match self {
+            ReadError::File { error, .. } => error.kind(),
+            e => e,
+        }
+    }
 }
 
 /// A `topic` message's JSON parsed as its record `T`.
@@ -90,9 +145,9 @@ impl Scan<'_> {
 }
 
 /// Scans an MCAP file in memory (see the module docs).
-pub fn scan(buf: &[u8]) -> anyhow::Result<Scan<'_>> {
+pub fn scan(buf: &[u8]) -> Result<Scan<'_>, ReadError> {
     if !buf.starts_with(mcap::MAGIC) {
-        anyhow::bail!("not an MCAP file (no MCAP magic at the start)");
+        return Err(ReadError::NotMcap);
     }
     let mut s = Scan {
         bytes: buf.len() as u64,
@@ -317,7 +372,7 @@ const BATCH: usize = 16;
 /// Hands every message to `f` (kind, log time in ns, JSON bytes), one `T` per chunk built in
 /// parallel, and gives the `T`s to `sink` in file order. Messages outside chunks come last.
 /// A damaged chunk ends the reading there: the reason goes into `truncated`.
-pub fn process<T, F, S>(s: &mut Scan<'_>, f: F, mut sink: S) -> anyhow::Result<()>
+pub fn process<T, F, S>(s: &mut Scan<'_>, f: F, mut sink: S) -> Result<(), MessageError>
 where
     T: Default + Send,
     F: Fn(&mut T, Kind, u64, &[u8]) -> Result<(), MessageError> + Sync,
@@ -351,7 +406,7 @@ where
                     s.complete = false;
                     break 'outer;
                 }
-                ChunkResult::Parse(e) => return Err(e.into()),
+                ChunkResult::Parse(e) => return Err(e),
                 ChunkResult::NeedsChannels => unreachable!("strict mode"),
             }
         }
@@ -413,15 +468,15 @@ pub fn attachment_text(att: &BTreeMap<String, Vec<u8>>, name: &str) -> Option<St
 pub fn stored_scenario(
     att: &BTreeMap<String, Vec<u8>>,
     md: &BTreeMap<String, String>,
-) -> anyhow::Result<model::Scenario> {
-    let text = attachment_text(att, "scenario.toml")
-        .context("the log holds no scenario.toml attachment")?;
+) -> Result<model::Scenario, ReadError> {
+    let text = attachment_text(att, "scenario.toml").ok_or(ReadError::NoAttachment {
+        name: "scenario.toml",
+    })?;
     let origin = md
         .get("scenario_origin")
         .cloned()
         .unwrap_or_else(|| "scenario.toml (log attachment)".into());
-    model::Scenario::from_toml_str(&text, &origin)
-        .map_err(|e| anyhow::anyhow!("the scenario stored in the log: {e}"))
+    model::Scenario::from_toml_str(&text, &origin).map_err(ReadError::StoredScenario)
 }
 
 /// A metadata value parsed as JSON (numbers, arrays).
@@ -431,16 +486,18 @@ pub fn meta<T: serde::de::DeserializeOwned>(md: &BTreeMap<String, String>, key: 
 
 impl LogFile {
     /// The scenario stored in the log.
-    pub fn scenario(&self) -> anyhow::Result<model::Scenario> {
+    pub fn scenario(&self) -> Result<model::Scenario, ReadError> {
         stored_scenario(&self.attachments, &self.metadata)
     }
 
     /// The reference stored in the log, if there is one and it parses.
-    pub fn reference(&self) -> anyhow::Result<model::Reference> {
-        let text = attachment_text(&self.attachments, "reference.json")
-            .context("the log holds no reference.json attachment")?;
-        model::Reference::from_json(&text)
-            .map_err(|e| anyhow::anyhow!("the reference stored in the log: {e}"))
+    pub fn reference(&self) -> Result<model::Reference, ReadError> {
+        let text = attachment_text(&self.attachments, "reference.json").ok_or(
+            ReadError::NoAttachment {
+                name: "reference.json",
+            },
+        )?;
+        model::Reference::from_json(&text).map_err(ReadError::StoredReference)
     }
 }
 
@@ -452,22 +509,25 @@ struct ChunkOut {
 }
 
 /// Reads the whole file into memory.
-pub fn read_bytes(path: &Path) -> anyhow::Result<Vec<u8>> {
-    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ReadError> {
+    std::fs::read(path).map_err(|error| ReadError::Io {
+        path: path.to_path_buf(),
+        error,
+    })
 }
 
 /// Reads a log file with every record parsed (see the module docs). A file that is not MCAP at
 /// all is an error; a file cut short is read to its last whole chunk and flagged in
 /// [`LogFile::truncated`].
-pub fn read_log(path: &Path, topics: Topics) -> anyhow::Result<LogFile> {
+pub fn read_log(path: &Path, topics: Topics) -> Result<LogFile, ReadError> {
     let buf = read_bytes(path)?;
-    let mut log = read_log_bytes(&buf, topics).with_context(|| path.display().to_string())?;
+    let mut log = read_log_bytes(&buf, topics).map_err(|e| e.in_file(path))?;
     log.path = path.to_path_buf();
     Ok(log)
 }
 
 /// [`read_log`] of a file's bytes in memory (`LogFile::path` left empty).
-pub fn read_log_bytes(buf: &[u8], topics: Topics) -> anyhow::Result<LogFile> {
+pub fn read_log_bytes(buf: &[u8], topics: Topics) -> Result<LogFile, ReadError> {
     let mut s = scan(buf)?;
     let mut log = LogFile::default();
     let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), MessageError> {

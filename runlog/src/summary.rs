@@ -32,10 +32,10 @@
 
 use crate::reader::{
     meta, parse_message, process, read_bytes, scan, stored_scenario, Kind, LogFile, MessageError,
+    ReadError,
 };
 use crate::record::{CycleRecord, EventKind, EventRecord, TOPIC_CYCLE, TOPIC_EVENT};
 use crate::view::CycleView;
-use anyhow::Context;
 use control::{Fault, LawUsed, Mode};
 use ipc_schema::plant_flags;
 use serde::Serialize;
@@ -68,7 +68,7 @@ impl RunContext {
     }
 
     /// From a log file read whole.
-    pub fn from_log(log: &LogFile) -> anyhow::Result<RunContext> {
+    pub fn from_log(log: &LogFile) -> Result<RunContext, ReadError> {
         RunContext::from_parts(&log.attachments, &log.metadata)
     }
 
@@ -77,7 +77,7 @@ impl RunContext {
     pub fn from_parts(
         att: &BTreeMap<String, Vec<u8>>,
         md: &BTreeMap<String, String>,
-    ) -> anyhow::Result<RunContext> {
+    ) -> Result<RunContext, ReadError> {
         let sc = stored_scenario(att, md).ok();
         let base = match &sc {
             Some(sc) => RunContext::from_scenario(sc),
@@ -99,9 +99,7 @@ impl RunContext {
             rate_hz: meta(md, "rate_hz").unwrap_or(base.rate_hz),
         };
         if !c.width_px.is_finite() || !c.lower_rad[0].is_finite() {
-            anyhow::bail!(
-                "the log has neither the image size and joint limits in its metadata nor a scenario"
-            );
+            return Err(ReadError::NoRunContext);
         }
         Ok(c)
     }
@@ -477,10 +475,10 @@ struct Part {
 
 /// Reads and summarises a log file: the records are parsed as [`CycleView`]s and folded in
 /// file order, never all held in memory.
-pub fn summarise_path(path: &Path) -> anyhow::Result<FileSummary> {
+pub fn summarise_path(path: &Path) -> Result<FileSummary, ReadError> {
     let buf = read_bytes(path)?;
-    let mut sc = scan(&buf).with_context(|| path.display().to_string())?;
-    let ctx = RunContext::from_parts(&sc.attachments, &sc.metadata)?;
+    let mut sc = scan(&buf).map_err(|e| e.in_file(path))?;
+    let ctx = RunContext::from_parts(&sc.attachments, &sc.metadata).map_err(|e| e.in_file(path))?;
     let mut acc = Summariser::new(&ctx);
     let mut events = Vec::new();
     let parse = |p: &mut Part, k: Kind, _t: u64, data: &[u8]| -> Result<(), MessageError> {
@@ -500,7 +498,7 @@ pub fn summarise_path(path: &Path) -> anyhow::Result<FileSummary> {
         }
         events.extend(p.events);
     })
-    .with_context(|| path.display().to_string())?;
+    .map_err(|e| ReadError::from(e).in_file(path))?;
     let summary = acc.finish();
     let n = summary.cycles;
     Ok(FileSummary {

@@ -324,3 +324,43 @@ fn a_version_3_file_carries_the_scene_and_poses_in_unix_time() {
         t0
     );
 }
+
+/// What cannot be read is a typed error whose message names the file and what failed.
+#[test]
+fn read_errors_name_the_file_and_what_failed() {
+    use runlog::ReadError;
+    let dir = tmpdir("errors");
+    let missing = dir.join("missing.mcap");
+    let e = read_log(&missing, Topics::ALL).unwrap_err();
+    assert!(matches!(e, ReadError::Io { .. }), "{e:?}");
+    assert!(
+        e.to_string()
+            .starts_with(&format!("cannot read {}: ", missing.display())),
+        "{e}"
+    );
+
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"hello").unwrap();
+    let want = format!(
+        "{}: not an MCAP file (no MCAP magic at the start)",
+        junk.display()
+    );
+    let e = read_log(&junk, Topics::ALL).unwrap_err();
+    assert!(matches!(e.kind(), ReadError::NotMcap), "{e:?}");
+    assert_eq!(e.to_string(), want);
+    let e = runlog::summary::summarise_path(&junk).unwrap_err();
+    assert_eq!(e.to_string(), want);
+    assert!(matches!(
+        read_log_bytes(b"hello", Topics::ALL),
+        Err(ReadError::NotMcap)
+    ));
+
+    let empty = runlog::reader::LogFile::default();
+    let e = empty.scenario().unwrap_err();
+    assert_eq!(e.to_string(), "the log holds no scenario.toml attachment");
+    let e = empty.reference().unwrap_err();
+    assert_eq!(e.to_string(), "the log holds no reference.json attachment");
+    let e = runlog::summary::RunContext::from_log(&empty).unwrap_err();
+    assert!(matches!(e, ReadError::NoRunContext), "{e:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
