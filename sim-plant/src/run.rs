@@ -1,17 +1,17 @@
 //! The `vservo-plant` process: a [`Plant`] wired to iceoryx2 under one of the two clocks (see
 //! the README, "Two clocks").
 
-use crate::params::{FaultSpec, PlantParams};
+use crate::params::{FaultSpec, ParamsError, PlantParams};
 use crate::plant::{Command, Outputs, Plant};
 use crate::wire::{self, command_from_wire, Stamp, WireCommand};
-use anyhow::Context;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
+use iceoryx2::port::{ReceiveError, SendError};
 use ipc_schema::clock::{monotonic_ns, sleep_until_ns};
 use ipc_schema::conn::{Pub, Sub, Svc};
 use ipc_schema::notify::{NotifyState, SdNotify};
 use ipc_schema::{
-    service, CameraFeatures, CleanupReport, ClockMode, ControlError, ControlServer, Ipc,
+    service, CameraFeatures, CleanupReport, ClockMode, ControlError, ControlServer, Ipc, IpcError,
     JointCommand, JointState, PlantControl, PlantControlKind, PlantControlResponse, PlantCounters,
     PlantStatus, Prefix, TICK_NS,
 };
@@ -35,6 +35,35 @@ pub struct RunConfig {
     pub max_ticks: Option<u64>,
     /// For the start-up log line.
     pub scenario_name: String,
+}
+
+/// Why the plant process stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The plant parameters are not valid.
+    #[error("plant parameters: {0}")]
+    Params(ParamsError),
+    /// The iceoryx2 node cannot be created (or its stale resources cleaned).
+    #[error("iceoryx2 node: {0}")]
+    Node(IpcError),
+    /// A port (publisher, subscriber, notifier, listener, control server) cannot be opened.
+    #[error(transparent)]
+    Port(#[from] IpcError),
+    /// The plant control service failed to receive a request or send a response.
+    #[error("plant control service: {0}")]
+    Control(IpcError),
+    /// A message (`status`, `features`, `joint state`) cannot be published.
+    #[error("publish {what}: {error:?}")]
+    Publish {
+        what: &'static str,
+        error: SendError,
+    },
+    /// The tick event cannot be notified.
+    #[error("notify: {0:?}")]
+    Notify(NotifierNotifyError),
+    /// The command subscriber cannot receive.
+    #[error("receive command: {0:?}")]
+    Receive(ReceiveError),
 }
 
 /// What a run did.
@@ -96,7 +125,7 @@ impl Process {
 
     /// Publishes the current outputs as a new message set (status, features, joint state) and
     /// notifies.
-    fn publish_new(&mut self) -> anyhow::Result<()> {
+    fn publish_new(&mut self) -> Result<(), RunError> {
         let st = self.stamp();
         let sent = Sent {
             js: wire::joint_state(&self.out, st),
@@ -109,7 +138,7 @@ impl Process {
     }
 
     /// Sends the last message set again (lockstep repeat).
-    fn republish(&mut self) -> anyhow::Result<()> {
+    fn republish(&mut self) -> Result<(), RunError> {
         if let Some(mut s) = self.last {
             self.transport.retransmits += 1;
             // the status carries the counters: refresh them, keep the header
@@ -121,29 +150,35 @@ impl Process {
         Ok(())
     }
 
-    fn send(&self, mut s: Sent) -> anyhow::Result<()> {
+    fn send(&self, mut s: Sent) -> Result<(), RunError> {
         let now = monotonic_ns();
         s.status.header.sent_ns = now;
         self.ports
             .status
             .send_copy(s.status)
-            .map_err(|e| anyhow::anyhow!("publish status: {e:?}"))?;
+            .map_err(|error| RunError::Publish {
+                what: "status",
+                error,
+            })?;
         if let Some(mut f) = s.feat {
             f.header.sent_ns = now;
             self.ports
                 .feat
                 .send_copy(f)
-                .map_err(|e| anyhow::anyhow!("publish features: {e:?}"))?;
+                .map_err(|error| RunError::Publish {
+                    what: "features",
+                    error,
+                })?;
         }
         s.js.header.sent_ns = monotonic_ns();
         self.ports
             .js
             .send_copy(s.js)
-            .map_err(|e| anyhow::anyhow!("publish joint state: {e:?}"))?;
-        self.ports
-            .tick_out
-            .notify()
-            .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+            .map_err(|error| RunError::Publish {
+                what: "joint state",
+                error,
+            })?;
+        self.ports.tick_out.notify().map_err(RunError::Notify)?;
         Ok(())
     }
 
@@ -178,7 +213,7 @@ impl Process {
     }
 
     /// Answers plant control requests.
-    fn serve_control(&mut self) -> anyhow::Result<()> {
+    fn serve_control(&mut self) -> Result<(), RunError> {
         let status = self.status();
         let plant = &mut self.plant;
         let mut changed = false;
@@ -220,7 +255,7 @@ impl Process {
                     "unknown request",
                 ),
             })
-            .context("plant control service")?;
+            .map_err(RunError::Control)?;
         if changed {
             self.out = self.plant.outputs();
         }
@@ -229,12 +264,12 @@ impl Process {
 }
 
 /// Runs the plant until `stop` turns true or `max_ticks` ticks are done.
-pub fn run(cfg: RunConfig, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
+pub fn run(cfg: RunConfig, stop: &AtomicBool) -> Result<RunSummary, RunError> {
     let seed = cfg.params.seed;
-    let plant = Plant::new(cfg.params.clone()).context("plant parameters")?;
+    let plant = Plant::new(cfg.params.clone()).map_err(RunError::Params)?;
     let ipc = Ipc::builder(&cfg.prefix, "vservo-plant")
         .create()
-        .context("iceoryx2 node")?;
+        .map_err(RunError::Node)?;
     let cleanup = ipc.cleanup_report();
     if let Some(r) = cleanup {
         if r.dead > 0 {
@@ -319,7 +354,7 @@ fn lockstep(
     cfg: &RunConfig,
     stop: &AtomicBool,
     notify: &mut SdNotify,
-) -> anyhow::Result<()> {
+) -> Result<(), RunError> {
     p.epoch_ns = 0;
     p.publish_new()?;
     let repeat_ns = (cfg.lockstep_repeat_ms.max(0.1) * 1e6) as u64;
@@ -332,12 +367,7 @@ fn lockstep(
         // events first, so one that comes after the queue check below still wakes the wait
         let _ = p.ports.tick_in.try_wait(|_| {});
         let mut taken: Option<JointCommand> = None;
-        while let Some(s) = p
-            .ports
-            .cmd
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receive command: {e:?}"))?
-        {
+        while let Some(s) = p.ports.cmd.receive().map_err(RunError::Receive)? {
             let c = *s;
             drop(s);
             if !p.track_seq(&c) {
@@ -386,7 +416,7 @@ fn realtime(
     cfg: &RunConfig,
     stop: &AtomicBool,
     notify: &mut SdNotify,
-) -> anyhow::Result<()> {
+) -> Result<(), RunError> {
     p.epoch_ns = monotonic_ns();
     p.publish_new()?;
     while !done(p, cfg, stop) {
@@ -409,12 +439,7 @@ fn realtime(
         }
         // the newest command received since the last tick
         let mut newest: Option<JointCommand> = None;
-        while let Some(s) = p
-            .ports
-            .cmd
-            .receive()
-            .map_err(|e| anyhow::anyhow!("receive command: {e:?}"))?
-        {
+        while let Some(s) = p.ports.cmd.receive().map_err(RunError::Receive)? {
             let c = *s;
             drop(s);
             // a command superseded within one tick is neither applied nor lost

@@ -583,3 +583,33 @@ fn wire_round_trip_and_lockstep_messages() {
     assert_eq!((f.frame, f.capture_ns, f.n), (3, 3_000_000, 4));
     assert_eq!(js.flags & plant_flags::NO_FEATURES, 0);
 }
+
+/// Invalid parameters stop the process before it touches iceoryx2, with a typed error that
+/// names them.
+#[test]
+fn run_refuses_invalid_parameters() {
+    use crate::run::{run, RunConfig, RunError};
+    let mut params = PlantParams::from_scenario(&visibility());
+    params.camera_noise_px = -1.0;
+    let cfg = RunConfig {
+        prefix: ipc_schema::Prefix::new("vservo-test-invalid-params").unwrap(),
+        clock: ipc_schema::ClockMode::Lockstep,
+        params,
+        lockstep_repeat_ms: 5.0,
+        lockstep_spin_us: 0,
+        max_ticks: Some(1),
+        scenario_name: "thesis-visibility".into(),
+    };
+    let e = run(cfg, &std::sync::atomic::AtomicBool::new(false)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RunError::Params(crate::ParamsError::Negative("camera_noise_px"))
+        ),
+        "{e:?}"
+    );
+    assert_eq!(
+        e.to_string(),
+        "plant parameters: camera_noise_px must be finite and >= 0"
+    );
+}
