@@ -712,6 +712,15 @@ impl SceneUpdate {
         SceneUpdate::new(t_ns, &boxes, &target)
     }
 
+    /// The same scene with every entity stamped `t_ns` (the message's log time, UNIX ns): the
+    /// log writer's scene at a file's start, the live view's re-sent scene.
+    pub fn stamped(mut self, t_ns: u64) -> SceneUpdate {
+        for e in &mut self.entities {
+            e.timestamp = FoxgloveTime::from_ns(t_ns);
+        }
+        self
+    }
+
     /// The scene of boxes `(centre, quaternion [x, y, z, w], half extents)` and a target polygon
     /// (corners), all in `base` (m), stamped `t_ns`: what [`SceneUpdate::of_scenario`] and the
     /// live view (from the `daemon/run` message) build.
@@ -968,8 +977,13 @@ pub const SCENE_UPDATE_SCHEMA: &str = r#"{
   }
 }"#;
 
+/// The message encoding of every channel (MCAP `message_encoding`, Foxglove `encoding`).
+pub const MESSAGE_ENCODING: &str = "json";
+/// The encoding of every schema of [`CHANNELS`].
+pub const SCHEMA_ENCODING: &str = "jsonschema";
+
 /// The schemas of the log, `(topic, schema name, JSON Schema)`: what the writer and the live
-/// view declare.
+/// view (`vservo view`) declare, with [`MESSAGE_ENCODING`] and [`SCHEMA_ENCODING`].
 pub const CHANNELS: [(&str, &str, &str); 4] = [
     (TOPIC_CYCLE, "vservo.Cycle", CYCLE_SCHEMA),
     (TOPIC_POSE, "foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA),

@@ -25,7 +25,7 @@
 
 use crate::record::{
     log_time_ns, CycleRecord, EventKind, EventRecord, PoseInFrame, SceneUpdate, CHANNELS,
-    TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE, TOPIC_SCENE,
+    MESSAGE_ENCODING, SCHEMA_ENCODING, TOPIC_CYCLE, TOPIC_EVENT, TOPIC_POSE, TOPIC_SCENE,
 };
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 use mcap::records::MessageHeader;
@@ -325,9 +325,11 @@ impl McapFile {
         let mut ids = [0u16; CHANNELS.len()];
         for (id, (topic, name, schema)) in ids.iter_mut().zip(CHANNELS) {
             let sch = w
-                .add_schema(name, "jsonschema", schema.as_bytes())
+                .add_schema(name, SCHEMA_ENCODING, schema.as_bytes())
                 .map_err(io)?;
-            *id = w.add_channel(sch, topic, "json", &none).map_err(io)?;
+            *id = w
+                .add_channel(sch, topic, MESSAGE_ENCODING, &none)
+                .map_err(io)?;
         }
         let ch = |topic: &str| {
             CHANNELS
@@ -368,10 +370,7 @@ impl McapFile {
         })
         .map_err(io)?;
         if let Some(scene) = &run.scene {
-            let mut scene = scene.clone();
-            for e in &mut scene.entities {
-                e.timestamp = crate::record::FoxgloveTime::from_ns(t);
-            }
+            let scene = scene.clone().stamped(t);
             let data = serde_json::to_vec(&scene).map_err(std::io::Error::other)?;
             w.write_to_known_channel(
                 &MessageHeader {
