@@ -14,6 +14,7 @@ mod plan;
 mod plot;
 mod roadmap;
 mod shared;
+mod view;
 
 #[derive(Parser)]
 #[command(
@@ -49,6 +50,9 @@ enum Command {
     Eval(eval::Args),
     /// Plan, run vservo-plant and vservo-daemon, log, plot and summarise one scenario.
     Demo(demo::Args),
+    /// Serve a running daemon's signals live to Foxglove (WebSocket, the log's topics and
+    /// schemas).
+    View(view::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -62,6 +66,7 @@ fn main() -> std::process::ExitCode {
         Command::Plot(a) => plot::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::View(a) => view::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
