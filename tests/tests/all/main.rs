@@ -18,3 +18,4 @@ mod tools_inspect;
 mod tools_plot;
 mod tools_random;
 mod tools_v2_log;
+mod view_live;

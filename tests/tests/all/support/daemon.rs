@@ -20,13 +20,28 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(bin_name: &str, args: &[String], envs: &[(&str, String)], dir: &Path) -> Proc {
+        Proc::spawn_with(bin_name, args, envs, dir, Stdio::null())
+    }
+
+    /// As [`Proc::spawn`], with stdout piped (`child.stdout`).
+    pub fn spawn_piped(bin_name: &str, args: &[String], dir: &Path) -> Proc {
+        Proc::spawn_with(bin_name, args, &[], dir, Stdio::piped())
+    }
+
+    fn spawn_with(
+        bin_name: &str,
+        args: &[String],
+        envs: &[(&str, String)],
+        dir: &Path,
+        stdout: Stdio,
+    ) -> Proc {
         let log = dir.join(format!(
             "{bin_name}-{}.log",
             ipc_schema::clock::monotonic_ns()
         ));
         let err = std::fs::File::create(&log).expect("log file");
         let mut cmd = std::process::Command::new(bin(bin_name));
-        cmd.args(args).stdout(Stdio::null()).stderr(err);
+        cmd.args(args).stdout(stdout).stderr(err);
         for (k, v) in envs {
             cmd.env(k, v);
         }
