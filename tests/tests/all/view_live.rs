@@ -62,25 +62,7 @@ fn a_lockstep_run_reaches_a_foxglove_client_on_the_logs_channels() {
     // then the run
     let _plant = Proc::plant(&prefix, "lockstep", &[], &dir);
     let logs = dir.join("logs");
-    let mut d = Proc::spawn(
-        "vservo-daemon",
-        &[
-            "--prefix".into(),
-            prefix.to_string(),
-            "--clock".into(),
-            "lockstep".into(),
-            "--reference".into(),
-            rpath.display().to_string(),
-            "--start".into(),
-            "--exit-after-run".into(),
-            "--settle-s".into(),
-            "0.2".into(),
-            "--log-dir".into(),
-            logs.display().to_string(),
-        ],
-        &[],
-        &dir,
-    );
+    let mut d = Proc::daemon(&prefix, "lockstep", &one_run(&rpath, "0.2", &logs), &dir);
 
     // frames until a cycle, the scene and the run's end event came and the daemon is done (the
     // scene is re-sent every second, so it comes even after the run)
