@@ -10,10 +10,6 @@ use std::time::{Duration, Instant};
 
 fn realtime_daemon(prefix: &Prefix, dir: &std::path::Path, rpath: &std::path::Path) -> Proc {
     let args: Vec<String> = [
-        "--prefix",
-        prefix.as_str(),
-        "--clock",
-        "realtime",
         "--reference",
         &rpath.display().to_string(),
         "--start",
@@ -28,7 +24,7 @@ fn realtime_daemon(prefix: &Prefix, dir: &std::path::Path, rpath: &std::path::Pa
     .iter()
     .map(|s| s.to_string())
     .collect();
-    Proc::spawn("vservo-daemon", &args, &[], dir)
+    Proc::daemon(prefix, "realtime", &args, dir)
 }
 
 #[test]

@@ -5,6 +5,8 @@
 //! looked up next to this test's own profile directory, then in `target/{debug,release}`, or
 //! taken from `$VSERVO_PLANT_BIN`.
 
+use crate::support::daemon::Proc;
+use crate::support::tmpdir;
 use ipc_schema::lockstep::{Commander, TickData};
 use ipc_schema::{
     cleanup_stale, plant_flags, CommandMode, FaultCode, FeatureState, Header, JointCommand,
@@ -13,63 +15,9 @@ use ipc_schema::{
 use model::{Scenario, Vec5};
 use sim_plant::wire::answer;
 use sim_plant::Command;
-use std::path::PathBuf;
-use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(10);
-
-/// A running plant; killed when dropped.
-struct PlantProc {
-    child: Child,
-    log: PathBuf,
-}
-
-impl PlantProc {
-    fn spawn(prefix: &Prefix, args: &[&str]) -> PlantProc {
-        let log =
-            std::env::temp_dir().join(format!("{}.plant.log", prefix.as_str().replace('/', "_")));
-        let err = std::fs::File::create(&log).expect("log file");
-        let child = std::process::Command::new(crate::support::bin("vservo-plant"))
-            .arg("--prefix")
-            .arg(prefix.as_str())
-            .args(args)
-            .stdout(Stdio::null())
-            .stderr(err)
-            .spawn()
-            .expect("spawn vservo-plant");
-        PlantProc { child, log }
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    fn signal(&self, sig: i32) {
-        // SAFETY: plain kill(2) on our own child's pid.
-        unsafe { libc::kill(self.child.id() as i32, sig) };
-    }
-
-    /// Waits for the exit (None after `timeout`).
-    fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        None
-    }
-}
-
-impl Drop for PlantProc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        let _ = std::fs::remove_file(&self.log);
-    }
-}
 
 fn scenario() -> Scenario {
     Scenario::resolve("thesis-visibility").unwrap()
@@ -79,12 +27,12 @@ fn track(q: Vec5, qdot: Vec5) -> Command {
     Command::Track { q, qdot }
 }
 
-fn next(c: &mut Commander, plant: &PlantProc) -> TickData {
+fn next(c: &mut Commander, plant: &Proc) -> TickData {
     match c.wait_tick(WAIT).expect("ipc") {
         Some(t) => t,
         None => panic!(
             "no tick from the plant within {WAIT:?}; its log:\n{}",
-            plant.log()
+            plant.log_text()
         ),
     }
 }
@@ -106,7 +54,7 @@ fn wiggle(q0: &Vec5, k: u64) -> (Vec5, Vec5) {
 fn plant_lockstep_10000_cycles_without_loss_or_reordering() {
     let sc = scenario();
     let p = Prefix::unique("plant-10k");
-    let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "commander").unwrap();
     const N: u64 = 10_000;
     for k in 0..N {
@@ -143,11 +91,10 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
     let sc = scenario();
     let p = Prefix::unique("plant-repro");
     let seed_s = seed.to_string();
-    let plant = PlantProc::spawn(
+    let plant = Proc::plant(
         &p,
+        "lockstep",
         &[
-            "--clock",
-            "lockstep",
             "--seed",
             &seed_s,
             "--noise-px",
@@ -155,6 +102,7 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
             "--encoder-counts",
             "4096",
         ],
+        &tmpdir("plant"),
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -197,7 +145,7 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
     // the commander first
     let p = Prefix::unique("plant-order-a");
     let mut c = Commander::connect(&p, "commander").unwrap();
-    let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     for k in 0..100 {
         let t = next(&mut c, &plant);
         assert_eq!(t.state.header.tick, k);
@@ -206,7 +154,7 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
     drop(plant);
     // the plant first: it repeats tick 0 until the commander answers
     let p = Prefix::unique("plant-order-b");
-    let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     std::thread::sleep(Duration::from_millis(300));
     let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..100 {
@@ -223,7 +171,7 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
 fn plant_watchdog_holds_the_arm_when_commands_stop_lockstep() {
     let sc = scenario();
     let p = Prefix::unique("plant-wd-ls");
-    let plant = PlantProc::spawn(&p, &["--clock", "lockstep", "--watchdog-ms", "20"]);
+    let plant = Proc::plant(&p, "lockstep", &["--watchdog-ms", "20"], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "commander").unwrap();
     let mut qd = Vec5::zeros();
     qd[4] = 0.5;
@@ -260,7 +208,7 @@ fn plant_watchdog_holds_the_arm_when_commands_stop_realtime() {
     use ipc_schema::{Ipc, JointState, PlantStatus};
     let sc = scenario();
     let p = Prefix::unique("plant-wd-rt");
-    let plant = PlantProc::spawn(&p, &["--clock", "realtime"]);
+    let plant = Proc::plant(&p, "realtime", &[], &tmpdir("plant"));
     let ipc = Ipc::builder(&p, "commander")
         .cleanup_stale(false)
         .create()
@@ -301,7 +249,11 @@ fn plant_watchdog_holds_the_arm_when_commands_stop_realtime() {
             tracking = s.state() == PlantState::Tracking && seq > 50;
         }
     }
-    assert!(tracking, "the plant never tracked; log:\n{}", plant.log());
+    assert!(
+        tracking,
+        "the plant never tracked; log:\n{}",
+        plant.log_text()
+    );
     // stop commanding: the plant must hold by itself
     let start = Instant::now();
     let mut held = None;
@@ -325,16 +277,11 @@ fn plant_reports_occluded_and_outside_features() {
     let mid = (eye + sc.target_corners_m[0].coords) / 2.0;
     let bx = format!("{},{},{},0.005,0.005,0.005", mid.x, mid.y, mid.z);
     let p = Prefix::unique("plant-flags");
-    let plant = PlantProc::spawn(
+    let plant = Proc::plant(
         &p,
-        &[
-            "--clock",
-            "lockstep",
-            "--unplanned-box-at",
-            "0",
-            "--unplanned-box",
-            &bx,
-        ],
+        "lockstep",
+        &["--unplanned-box-at", "0", "--unplanned-box", &bx],
+        &tmpdir("plant"),
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     let t = next(&mut c, &plant);
@@ -376,7 +323,7 @@ fn plant_reports_occluded_and_outside_features() {
 fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
     let sc = scenario();
     let p = Prefix::unique("plant-reject");
-    let plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "commander").unwrap();
     let t0 = next(&mut c, &plant);
     let q0 = t0.state.q;
@@ -423,7 +370,7 @@ fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
 fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     let sc = scenario();
     let p = Prefix::unique("plant-kill");
-    let mut plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let mut plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..50 {
         next(&mut c, &plant);
@@ -433,7 +380,7 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     let st = plant.wait_exit(WAIT).expect("the plant did not die");
     assert!(!st.success());
     // a new plant on the same prefix: it cleans the dead one's resources and works
-    let plant2 = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let plant2 = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     c.reset().unwrap();
     for k in 0..50 {
         let t = next(&mut c, &plant2);
@@ -443,7 +390,7 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     // Who removes the dead node's resources is a race: the new plant's start-up cleanup (it then
     // logs "dead node"), or iceoryx2's own dead-node handling in the ports this test keeps open.
     // Either way nothing of the dead plant may be left, and the new one must work (above).
-    let _ = plant2.log();
+    let _ = plant2.log_text();
     let r = cleanup_stale(&p).unwrap();
     assert_eq!(r.dead, 0, "dead nodes left behind: {r:?}");
 }
@@ -451,17 +398,17 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
 #[test]
 fn plant_sigterm_exits_cleanly() {
     let p = Prefix::unique("plant-term");
-    let mut plant = PlantProc::spawn(&p, &["--clock", "realtime"]);
+    let mut plant = Proc::plant(&p, "realtime", &[], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGTERM);
     let st = plant.wait_exit(WAIT).expect("no exit after SIGTERM");
-    assert!(st.success(), "{st:?}; log:\n{}", plant.log());
-    assert!(plant.log().contains("stopped after"));
+    assert!(st.success(), "{st:?}; log:\n{}", plant.log_text());
+    assert!(plant.log_text().contains("stopped after"));
     assert_eq!(cleanup_stale(&p).unwrap().dead, 0);
     // SIGINT too
     let p = Prefix::unique("plant-int");
-    let mut plant = PlantProc::spawn(&p, &["--clock", "lockstep"]);
+    let mut plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
     let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGINT);
@@ -507,16 +454,11 @@ fn plant_faults_from_flags_and_from_the_control_service() {
     use ipc_schema::{FaultInjection, FaultKind, Ipc};
     let sc = scenario();
     let p = Prefix::unique("plant-faults");
-    let plant = PlantProc::spawn(
+    let plant = Proc::plant(
         &p,
-        &[
-            "--clock",
-            "lockstep",
-            "--drop-features-at",
-            "0.010",
-            "--drop-features-ticks",
-            "3",
-        ],
+        "lockstep",
+        &["--drop-features-at", "0.010", "--drop-features-ticks", "3"],
+        &tmpdir("plant"),
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     next(&mut c, &plant);
