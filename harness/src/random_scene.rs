@@ -86,7 +86,7 @@ pub fn generate(spec: &SceneSpec, seed: u64, index: u64) -> Result<Generated, Ge
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15));
     for proposals in 1..=MAX_PROPOSALS {
         if let Some(toml) = propose(spec, seed, index, &mut rng) {
-            match row_scenario(&toml, 0.0, 0.0, false, false) {
+            match row_scenario(&toml, &Row::EXACT) {
                 Ok(sc) if valid(&sc) => return Ok(Generated { toml, proposals }),
                 Ok(_) => {}
                 // the loader's own geometric checks (a colliding start or goal) reject it
@@ -98,19 +98,43 @@ pub fn generate(spec: &SceneSpec, seed: u64, index: u64) -> Result<Generated, Ge
     Err(GenerateError::Exhausted(MAX_PROPOSALS))
 }
 
-/// The scene's TOML for one row of the table: intrinsics error, pixel noise, planning with the
-/// true intrinsics, and the law.
-pub fn with_row(
-    toml: &str,
-    intrinsics_error: f64,
-    noise_px: f64,
-    plan_with_true_intrinsics: bool,
-    classical: bool,
-) -> String {
-    let law = if classical { "classical" } else { "tracking" };
-    toml.replace("@NOISE@", &format!("{noise_px}"))
-        .replace("@ERROR@", &format!("{intrinsics_error}"))
-        .replace("@PLANTRUE@", &format!("{plan_with_true_intrinsics}"))
+/// One row of the benchmark's table: what varies between runs of the same generated scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    /// `[estimate] intrinsics_error`.
+    pub intrinsics_error: f64,
+    /// `[camera] noise_px`.
+    pub noise_px: f64,
+    /// `[estimate] plan_with_true_intrinsics`.
+    pub plan_with_true_intrinsics: bool,
+    /// `[estimate] intrinsics_uncertainty`.
+    pub intrinsics_uncertainty: f64,
+    /// Classical IBVS (Eq. 2.24) instead of the tracking law.
+    pub classical: bool,
+}
+
+impl Row {
+    /// Exact calibration, no noise, the tracking law, the default uncertainty.
+    pub const EXACT: Row = Row {
+        intrinsics_error: 0.0,
+        noise_px: 0.0,
+        plan_with_true_intrinsics: false,
+        intrinsics_uncertainty: model::scenario::INTRINSICS_UNCERTAINTY,
+        classical: false,
+    };
+}
+
+/// The scene's TOML for one row of the table.
+pub fn with_row(toml: &str, row: &Row) -> String {
+    let law = if row.classical {
+        "classical"
+    } else {
+        "tracking"
+    };
+    toml.replace("@NOISE@", &format!("{}", row.noise_px))
+        .replace("@ERROR@", &format!("{}", row.intrinsics_error))
+        .replace("@PLANTRUE@", &format!("{}", row.plan_with_true_intrinsics))
+        .replace("@UNCERTAINTY@", &format!("{}", row.intrinsics_uncertainty))
         .replace("@LAW@", law)
 }
 
@@ -292,6 +316,7 @@ noise_px = @NOISE@
 [estimate]
 intrinsics_error = @ERROR@
 plan_with_true_intrinsics = @PLANTRUE@
+intrinsics_uncertainty = @UNCERTAINTY@
 
 [target]
 corners_m = [{corners_txt}]
@@ -343,19 +368,6 @@ fn valid(sc: &Scenario) -> bool {
 }
 
 /// [`with_row`] then load.
-pub fn row_scenario(
-    toml: &str,
-    intrinsics_error: f64,
-    noise_px: f64,
-    plan_with_true_intrinsics: bool,
-    classical: bool,
-) -> Result<Scenario, ScenarioError> {
-    let text = with_row(
-        toml,
-        intrinsics_error,
-        noise_px,
-        plan_with_true_intrinsics,
-        classical,
-    );
-    Scenario::from_toml_str(&text, "<random>")
+pub fn row_scenario(toml: &str, row: &Row) -> Result<Scenario, ScenarioError> {
+    Scenario::from_toml_str(&with_row(toml, row), "<random>")
 }

@@ -34,18 +34,24 @@ fn data(name: &str) -> std::path::PathBuf {
         .join(name)
 }
 
-/// `../shared/cases/case-collision-40.toml` with the reference the planner made for it before the
-/// planner had margins: at 40 % intrinsics error the tracking error grew from 3 to 13 px in 0.4 s
-/// and the plant latched a collision at 3.9 s.
-#[test]
-fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
-    let sc = Scenario::load(&data("case-collision-40.toml")).expect("scenario");
-    let text =
-        std::fs::read_to_string(data("case-collision-40.reference.json")).expect("reference");
+/// What a guarded closed-loop run of a stored scene and reference showed.
+struct Guarded {
+    mode: Mode,
+    fault: Option<Fault>,
+    plant_collisions: u64,
+    min_clearance_m: f64,
+    margin_m: f64,
+    fault_detail: String,
+}
+
+/// Runs `tests/data/<name>.toml` with `<name>.reference.json` against sim-plant's plant.
+fn run_guarded(name: &str) -> Guarded {
+    let sc = Scenario::load(&data(&format!("{name}.toml"))).expect("scenario");
+    let text = std::fs::read_to_string(data(&format!("{name}.reference.json"))).expect("reference");
     let reference = model::Reference::from_json(&text).expect("reference json");
     let rr = daemon::reference::from_model(&reference).expect("reference");
     let cfg = ControllerConfig::from_scenario(&sc);
-    let margin = cfg.control.min_clearance_m;
+    let margin_m = cfg.control.min_clearance_m;
     let ctrl = Controller::new(cfg, sc.robot.clone(), rr);
     let mut plant = SimPlant::new(&sc, vec![]);
     let mut watch = Watch {
@@ -59,28 +65,63 @@ fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
         settle_s: Some(0.5),
     };
     let sum = closed_loop(ctrl, &mut plant, opts, &mut watch);
-
-    assert_eq!(sum.mode, Mode::Fault);
-    assert_eq!(watch.fault, Some(Fault::WouldCollide));
-    assert_eq!(
-        plant.out.counters.collisions, 0,
-        "the plant saw no collision"
-    );
-    assert!(
-        watch.min_clearance_m >= margin,
-        "true clearance {:.4} m under the margin {margin} m",
-        watch.min_clearance_m
-    );
-    let fault = watch
+    let fault_detail = watch
         .events
         .iter()
         .find(|e| e.event == EventKind::Fault)
-        .expect("a fault event");
+        .map(|e| e.detail.clone())
+        .unwrap_or_default();
+    Guarded {
+        mode: sum.mode,
+        fault: watch.fault,
+        plant_collisions: plant.out.counters.collisions,
+        min_clearance_m: watch.min_clearance_m,
+        margin_m,
+        fault_detail,
+    }
+}
+
+/// The guard stopped the run with `would_collide`, before the plant saw a collision and with the
+/// arm's true clearance above the margin.
+fn assert_stopped_in_time(g: &Guarded) {
+    assert_eq!(g.mode, Mode::Fault);
+    assert_eq!(g.fault, Some(Fault::WouldCollide));
+    assert_eq!(g.plant_collisions, 0, "the plant saw no collision");
     assert!(
-        fault
-            .detail
+        g.min_clearance_m >= g.margin_m,
+        "true clearance {:.4} m under the margin {} m",
+        g.min_clearance_m,
+        g.margin_m
+    );
+}
+
+/// `../shared/cases/case-collision-40.toml` with the reference the planner made for it before the
+/// planner had margins: at 40 % intrinsics error the tracking error grew from 3 to 13 px in 0.4 s
+/// and the plant latched a collision at 3.9 s.
+#[test]
+fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
+    let g = run_guarded("case-collision-40");
+    assert_stopped_in_time(&g);
+    assert!(
+        g.fault_detail
             .starts_with("would_collide: camera vs link 0, clearance "),
         "{}",
-        fault.detail
+        g.fault_detail
+    );
+}
+
+/// A random occlusion scene (`eval --random --seed 1001`, scene 4) at 40 % intrinsics error,
+/// planned with the estimate: the tracked image pulls the arm off the planned joint path (up to
+/// 25 px of tracking error) toward the box, and the guard stops it.
+#[test]
+fn the_guard_stops_a_random_scene_whose_tracking_deviates_toward_a_box() {
+    let g = run_guarded("guard-obstacle-40");
+    assert_stopped_in_time(&g);
+    // measured: "would_collide: base vs obstacle 0, clearance 4.8 mm (margin 5.0 mm)"
+    assert!(
+        g.fault_detail
+            .starts_with("would_collide: base vs obstacle 0, clearance "),
+        "{}",
+        g.fault_detail
     );
 }

@@ -65,6 +65,45 @@ impl Intrinsics {
     }
 }
 
+/// The set of intrinsics a relative uncertainty `u` allows around an estimate `C^`: every
+/// parameter independently in `[(1 - u) p^, (1 + u) p^]`, i.e. `p = p^ (1 + delta)` with
+/// `delta` in `[-u, u]^4` (order fx, fy, cx, cy). The scenario's `intrinsics_error = e` puts the
+/// truth at `delta = 1 / (1 + e) - 1` for every parameter: inside the set when `u >= e / (1 + e)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntrinsicsBox {
+    pub estimate: Intrinsics,
+    /// `u`, in `[0, 1)`.
+    pub relative: f64,
+}
+
+impl IntrinsicsBox {
+    /// The intrinsics at `delta` (fx, fy, cx, cy), each relative to the estimate.
+    pub fn at(&self, delta: [f64; 4]) -> Intrinsics {
+        let k = &self.estimate;
+        Intrinsics {
+            fx: k.fx * (1.0 + delta[0]),
+            fy: k.fy * (1.0 + delta[1]),
+            cx: k.cx * (1.0 + delta[2]),
+            cy: k.cy * (1.0 + delta[3]),
+        }
+    }
+
+    /// The 16 corners (`delta_i = +-u`); empty when `u = 0` (the set is the estimate).
+    pub fn corners(&self) -> Vec<Intrinsics> {
+        if !(self.relative > 0.0) {
+            return Vec::new();
+        }
+        let u = self.relative;
+        (0..16u32)
+            .map(|bits| {
+                self.at(std::array::from_fn(
+                    |i| if bits >> i & 1 == 1 { u } else { -u },
+                ))
+            })
+            .collect()
+    }
+}
+
 /// Distance (px) of a pixel inside the border of a `width_px x height_px` image: positive
 /// inside, negative outside. The image spans `[0, width] x [0, height]`. The one definition of
 /// the field-of-view margin (camera, controller, planner, run summary).

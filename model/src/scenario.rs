@@ -386,6 +386,10 @@ pub struct Scenario {
     /// ones: the thesis's robustness runs (Fig. 4.10, 4.11, 4.17) track a path planned at the true
     /// calibration with an erroneous one.
     pub plan_with_true_intrinsics: bool,
+    /// Relative uncertainty of the estimated intrinsics the planner plans over
+    /// ([`crate::camera::IntrinsicsBox`]): along the path a state must pass the view constraints
+    /// for every intrinsics of the set. `[estimate] intrinsics_uncertainty`, in `[0, 0.5]`.
+    pub intrinsics_uncertainty: f64,
     /// Target corners in the base frame; only the plant and the checks read them.
     pub target_corners_m: Vec<Point3<f64>>,
     pub scene: Scene,
@@ -486,8 +490,16 @@ fn default_focal() -> f64 {
 fn default_rate() -> f64 {
     1000.0
 }
+fn default_uncertainty() -> f64 {
+    INTRINSICS_UNCERTAINTY
+}
 
-#[derive(Deserialize, Default)]
+/// Default `[estimate] intrinsics_uncertainty` (chosen by measurement, README).
+pub const INTRINSICS_UNCERTAINTY: f64 = 0.01;
+/// Largest `[estimate] intrinsics_uncertainty`.
+pub const MAX_INTRINSICS_UNCERTAINTY: f64 = 0.5;
+
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawEstimate {
     #[serde(default)]
@@ -498,6 +510,8 @@ struct RawEstimate {
     d_star_m: Option<f64>,
     #[serde(default)]
     plan_with_true_intrinsics: bool,
+    #[serde(default = "default_uncertainty")]
+    intrinsics_uncertainty: f64,
     #[serde(default)]
     fx_px: Option<f64>,
     #[serde(default)]
@@ -506,6 +520,22 @@ struct RawEstimate {
     cx_px: Option<f64>,
     #[serde(default)]
     cy_px: Option<f64>,
+}
+
+impl Default for RawEstimate {
+    fn default() -> Self {
+        RawEstimate {
+            intrinsics_error: 0.0,
+            d_star_error: 0.0,
+            d_star_m: None,
+            plan_with_true_intrinsics: false,
+            intrinsics_uncertainty: INTRINSICS_UNCERTAINTY,
+            fx_px: None,
+            fy_px: None,
+            cx_px: None,
+            cy_px: None,
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -733,6 +763,14 @@ impl Scenario {
         if let Some(d) = est.d_star_m {
             positive(&ctx, "estimate.d_star_m", d)?;
         }
+        let u = est.intrinsics_uncertainty;
+        if !(u.is_finite() && (0.0..=MAX_INTRINSICS_UNCERTAINTY).contains(&u)) {
+            return Err(ctx.err(
+                None,
+                "estimate.intrinsics_uncertainty",
+                format!("expected a relative uncertainty in [0, {MAX_INTRINSICS_UNCERTAINTY}], found {u}"),
+            ));
+        }
 
         // [target]
         let corners_sp = &raw.target.corners_m;
@@ -839,6 +877,7 @@ impl Scenario {
             d_star_error: est.d_star_error,
             d_star_override_m: est.d_star_m,
             plan_with_true_intrinsics: est.plan_with_true_intrinsics,
+            intrinsics_uncertainty: est.intrinsics_uncertainty,
             target_corners_m: corners,
             scene,
             q_init,

@@ -148,6 +148,7 @@ fn main() {
             q_init: qa,
             intrinsics: sc.estimated_intrinsics,
             d_star: s2.estimated_d_star(),
+            intrinsics_uncertainty: planner::inputs::planning_uncertainty(&sc),
         };
         match planner.plan(&sc.name, &input) {
             Ok(p) => {

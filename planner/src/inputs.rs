@@ -78,6 +78,7 @@ pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
         q_init: sc.q_init,
         intrinsics: planning_intrinsics(sc),
         d_star: sc.estimated_d_star(),
+        intrinsics_uncertainty: planning_uncertainty(sc),
     })
 }
 
@@ -100,6 +101,16 @@ pub fn planning_intrinsics(sc: &Scenario) -> model::Intrinsics {
         sc.camera.intrinsics
     } else {
         sc.estimated_intrinsics
+    }
+}
+
+/// The intrinsics uncertainty the planner plans over: the scenario's, or none when it plans with
+/// the true intrinsics (they are exact by construction).
+pub fn planning_uncertainty(sc: &Scenario) -> f64 {
+    if sc.plan_with_true_intrinsics {
+        0.0
+    } else {
+        sc.intrinsics_uncertainty
     }
 }
 

@@ -18,6 +18,9 @@ pub struct QueryInput {
     pub intrinsics: Intrinsics,
     /// Estimated desired depth `d^*` (m).
     pub d_star: f64,
+    /// Relative uncertainty of `intrinsics` the path is planned over
+    /// ([`model::camera::IntrinsicsBox`]); 0 plans with the estimate alone.
+    pub intrinsics_uncertainty: f64,
 }
 
 /// Why a query failed.
@@ -83,6 +86,11 @@ pub struct SearchStats {
     pub edges_checked: usize,
     pub edges_failed: usize,
     pub checked_states: u64,
+    /// Intrinsics hypotheses every path state passed besides the estimate (the corners of the
+    /// uncertainty set, [`crate::uncertainty`]).
+    pub hypotheses: usize,
+    /// Corners of the set no homography decomposition explains (not needed, module docs).
+    pub hypotheses_dropped: usize,
 }
 
 /// The report of a plan (`vservo plan --json` prints it).
@@ -125,4 +133,6 @@ pub struct Plan {
     pub report: PlanReport,
     /// The certified joint path the reference follows (every vertex is a reference sample).
     pub path: Vec<Vec5>,
+    /// The reconstruction (Sec. 3.2) of the goal the plan reaches, under the estimate.
+    pub reconstruction: model::homography::Reconstruction,
 }

@@ -32,7 +32,9 @@ use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchSt
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
 use crate::search::{SearchGraph, Step};
+use crate::uncertainty::Hypothesis;
 use crate::view::{View, ViewFailure};
+use model::camera::IntrinsicsBox;
 use model::homography::{self, Reconstruction};
 use model::scenario::PlannerConfig;
 use model::scene::Contact;
@@ -119,6 +121,16 @@ pub fn validate_input(robot: &Robot, input: &QueryInput) -> Result<(), PlanError
         return Err(fail(
             FailureKind::InvalidInput,
             "intrinsics must be finite with fx, fy > 0",
+        ));
+    }
+    let u = input.intrinsics_uncertainty;
+    if !(u.is_finite() && (0.0..=model::scenario::MAX_INTRINSICS_UNCERTAINTY).contains(&u)) {
+        return Err(fail(
+            FailureKind::InvalidInput,
+            format!(
+                "the intrinsics uncertainty must be in [0, {}], got {u}",
+                model::scenario::MAX_INTRINSICS_UNCERTAINTY
+            ),
         ));
     }
     if !(input.d_star.is_finite() && input.d_star > 0.0) {
@@ -333,8 +345,21 @@ fn tally<K: std::fmt::Display>(why: &HashMap<K, usize>) -> String {
 }
 
 impl<'a> Planner<'a> {
-    fn checker(&self, recon: &Reconstruction, b_t_i: &Isometry3<f64>) -> Checker<'a> {
-        Checker {
+    /// The checker of one goal's reconstruction, with the corners of the uncertainty set; returns
+    /// how many corners no decomposition explains.
+    fn checker(
+        &self,
+        recon: &Reconstruction,
+        b_t_i: &Isometry3<f64>,
+        input: &QueryInput,
+    ) -> (Checker<'a>, usize) {
+        let set = IntrinsicsBox {
+            estimate: input.intrinsics,
+            relative: input.intrinsics_uncertainty,
+        };
+        let (hypotheses, dropped) =
+            Hypothesis::corners(&set, recon, &input.s_init, &input.s_desired);
+        let checker = Checker {
             lp: LocalPlanner::new(self.robot, self.scene)
                 .with_margins(Margins::from_config(self.config)),
             view: View::new(
@@ -345,10 +370,12 @@ impl<'a> Planner<'a> {
                 &self.scene.obstacles,
                 self.config.geometric_verification,
             )
-            .with_occlusion_margin(self.config.occlusion_margin_px),
+            .with_occlusion_margin(self.config.occlusion_margin_px)
+            .with_hypotheses(hypotheses),
             step_px: (0.5 * self.config.fov_margin_px).max(1.0),
             measured: vec![],
-        }
+        };
+        (checker, dropped)
     }
 
     /// Links of `q` to its nearest roadmap nodes; `forward` = from `q` to the node.
@@ -490,8 +517,10 @@ impl<'a> Planner<'a> {
         let mut first_error: Option<PlanError> = None;
         for goal in tries {
             stats.goals_tried += 1;
-            let mut checker = self.checker(&goal.recon, &b_t_i);
+            let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
             checker.measured = vec![input.q_init, goal.q];
+            stats.hypotheses = checker.view.hypotheses();
+            stats.hypotheses_dropped = dropped;
             let mut states = 0u64;
             // the start state itself
             if let Err(f) = checker.view_check(&[input.q_init], &mut states) {
@@ -707,6 +736,7 @@ impl<'a> Planner<'a> {
                 reference: out.reference,
                 report,
                 path: out.path,
+                reconstruction: goal.recon.clone(),
             });
         }
         Err(with_time(first_error.unwrap_or_else(|| {

@@ -32,6 +32,9 @@ pub enum PlannerError {
     Build(String),
 }
 
+/// Draws after which a build with no free sample stops (the free space is empty).
+const EMPTY_DRAWS: u64 = 1_000_000;
+
 /// Version of the roadmap file format and of the construction (local planner constants
 /// included). Part of the roadmap key.
 pub const FORMAT_VERSION: u32 = 1;
@@ -433,7 +436,11 @@ pub fn build(
             }
         }
         report(Stage::Sampling, nodes.len() as u64, n as u64);
-        if stats.samples_drawn > max_draws {
+        // no free sample at all in the first million draws: the free space is empty, and
+        // drawing on to the cap would only take minutes
+        if stats.samples_drawn > max_draws
+            || (nodes.is_empty() && stats.samples_drawn >= EMPTY_DRAWS)
+        {
             return Err(PlannerError::Build(format!(
                 "only {} collision-free samples in {} draws: the free space is (nearly) empty",
                 nodes.len(),

@@ -37,6 +37,7 @@
 //!
 //! Not modelled: the arm occluding its own camera (the camera looks away from the arm).
 
+use crate::uncertainty::Hypothesis;
 use model::homography::Reconstruction;
 use model::scene::Obstacle;
 use model::Intrinsics;
@@ -104,24 +105,57 @@ struct Box3 {
     half: Vector3<f64>,
 }
 
+/// The target and its plane as one intrinsics hypothesis reconstructs them, in the base frame.
+#[derive(Debug, Clone)]
+struct Estimate {
+    k: Intrinsics,
+    /// Reconstructed target points (m, scaled by the d* error).
+    points_b: Vec<Point3<f64>>,
+    /// Target plane: `n . X = c`, `n` pointing away from the cameras.
+    plane_n: Vector3<f64>,
+    plane_c: f64,
+}
+
+impl Estimate {
+    fn new(k: Intrinsics, recon: &Reconstruction, b_t_i: &Isometry3<f64>) -> Estimate {
+        let points_b = recon.points_initial().iter().map(|p| b_t_i * p).collect();
+        let (n_i, d_i) = recon.plane_initial();
+        let plane_n = b_t_i.rotation * n_i;
+        let plane_c = d_i + plane_n.dot(&b_t_i.translation.vector);
+        Estimate {
+            k,
+            points_b,
+            plane_n,
+            plane_c,
+        }
+    }
+}
+
+/// Another hypothesis of the intrinsics uncertainty set ([`crate::uncertainty`]).
+#[derive(Debug, Clone)]
+struct Alternative {
+    hypothesis: Hypothesis,
+    est: Estimate,
+}
+
 /// The planner's model of the camera's view (module docs).
 #[derive(Debug, Clone)]
 pub struct View {
-    k: Intrinsics,
+    est: Estimate,
+    /// The nominal reconstruction and `bT_i`, for the planned image's homography.
+    recon: Reconstruction,
+    b_t_i: Isometry3<f64>,
     width: f64,
     height: f64,
     /// Required margin inside the image (px).
     pub margin_px: f64,
-    /// Reconstructed target points in the base frame (m, scaled by the d* error).
-    points_b: Vec<Point3<f64>>,
-    /// Target plane in the base frame: `n . X = c`, `n` pointing away from the cameras.
-    plane_n: Vector3<f64>,
-    plane_c: f64,
     d_star: f64,
     boxes: Vec<Box3>,
     geometric_verification: bool,
     /// Required gap between the target's and an obstacle's projected hulls (px, module docs).
     pub occlusion_margin_px: f64,
+    /// The uncertainty set's hypotheses a path state must pass as well ([`Self::with_hypotheses`]).
+    alternatives: Vec<Alternative>,
 }
 
 impl View {
@@ -134,18 +168,13 @@ impl View {
         obstacles: &[Obstacle],
         geometric_verification: bool,
     ) -> View {
-        let points_b = recon.points_initial().iter().map(|p| b_t_i * p).collect();
-        let (n_i, d_i) = recon.plane_initial();
-        let plane_n = b_t_i.rotation * n_i;
-        let plane_c = d_i + plane_n.dot(&b_t_i.translation.vector);
         View {
-            k: *recon.intrinsics(),
+            est: Estimate::new(*recon.intrinsics(), recon, b_t_i),
+            recon: recon.clone(),
+            b_t_i: *b_t_i,
             width: f64::from(image_size.0),
             height: f64::from(image_size.1),
             margin_px,
-            points_b,
-            plane_n,
-            plane_c,
             d_star: recon.d_star(),
             boxes: obstacles
                 .iter()
@@ -157,7 +186,27 @@ impl View {
                 .collect(),
             geometric_verification,
             occlusion_margin_px: 0.0,
+            alternatives: Vec::new(),
         }
+    }
+
+    /// The same view checking every path state under `hypotheses` too ([`crate::uncertainty`]):
+    /// the camera that shows the planned image under each, and what it sees. Measured states
+    /// ([`Self::check_measured`]) are not.
+    pub fn with_hypotheses(mut self, hypotheses: Vec<Hypothesis>) -> View {
+        self.alternatives = hypotheses
+            .into_iter()
+            .map(|h| Alternative {
+                est: Estimate::new(h.k, &h.recon, &self.b_t_i),
+                hypothesis: h,
+            })
+            .collect();
+        self
+    }
+
+    /// How many hypotheses besides the nominal one a path state must pass.
+    pub fn hypotheses(&self) -> usize {
+        self.alternatives.len()
     }
 
     /// The same view with the occlusion margin `margin_px` (module docs); `View::new` has none.
@@ -173,7 +222,7 @@ impl View {
 
     /// Number of features.
     pub fn n_features(&self) -> usize {
-        self.points_b.len()
+        self.est.points_b.len()
     }
 
     fn border_margin(&self, p: &Point2<f64>) -> f64 {
@@ -182,13 +231,17 @@ impl View {
 
     /// The predicted image at the camera pose `b_t_k` (module docs).
     pub fn predict(&self, b_t_k: &Isometry3<f64>) -> Predicted {
+        self.predict_with(&self.est, b_t_k)
+    }
+
+    fn predict_with(&self, est: &Estimate, b_t_k: &Isometry3<f64>) -> Predicted {
         let inv = b_t_k.inverse();
-        let mut px = Vec::with_capacity(self.points_b.len());
-        let mut rho = Vec::with_capacity(self.points_b.len());
+        let mut px = Vec::with_capacity(est.points_b.len());
+        let mut rho = Vec::with_capacity(est.points_b.len());
         let mut min_margin = f64::INFINITY;
-        for p in &self.points_b {
+        for p in &est.points_b {
             let m = inv * p;
-            let pix = self.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
+            let pix = est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
             if m.z > 0.0 {
                 min_margin = min_margin.min(self.border_margin(&pix));
             } else {
@@ -204,59 +257,94 @@ impl View {
         }
     }
 
+    /// The camera pose that shows the image planned at `b_t_k` under hypothesis `alt`
+    /// ([`crate::uncertainty`], step 2).
+    fn pose_under(&self, alt: &Alternative, b_t_k: &Isometry3<f64>) -> Option<Isometry3<f64>> {
+        let k_t_i = b_t_k.inverse() * self.b_t_i;
+        let g = self.recon.homography_at(&k_t_i);
+        let k_t_i_alt = alt.hypothesis.pose_for(&g)?;
+        Some(self.b_t_i * k_t_i_alt.inverse())
+    }
+
     /// Checks a state: features in view by the margin, camera in front of the target plane, no
-    /// occlusion. Returns the prediction either way.
+    /// occlusion, under the nominal intrinsics and every hypothesis of [`Self::with_hypotheses`].
+    /// Returns the nominal prediction either way.
     pub fn check(&self, b_t_k: &Isometry3<f64>) -> (Predicted, Result<(), ViewFailure>) {
         let pred = self.predict(b_t_k);
-        let res = self.check_predicted(b_t_k, &pred);
+        let res = self.check_predicted(b_t_k, &pred).and_then(|()| {
+            for alt in &self.alternatives {
+                let Some(pose) = self.pose_under(alt, b_t_k) else {
+                    return Err(ViewFailure::Behind);
+                };
+                let p = self.predict_with(&alt.est, &pose);
+                self.check_with(&alt.est, &pose, &p, true)?;
+            }
+            Ok(())
+        });
         (pred, res)
     }
 
     /// [`Self::check`] at a configuration whose image was measured (`q_init`, and the goal of the
     /// desired image): the measured image shows every feature, so the measurement, not the
     /// prediction of the obstacles' images under the estimated intrinsics, decides occlusion
-    /// there; the field-of-view and the in-front tests stay.
+    /// there, and the uncertainty set's hypotheses are not asked; the field-of-view and the
+    /// in-front tests stay.
     pub fn check_measured(&self, b_t_k: &Isometry3<f64>) -> (Predicted, Result<(), ViewFailure>) {
-        let (pred, res) = self.check(b_t_k);
-        let res = match res {
-            Err(ViewFailure::Occluded(_)) => Ok(()),
-            r => r,
-        };
+        let pred = self.predict(b_t_k);
+        let res = self.check_with(&self.est, b_t_k, &pred, false);
         (pred, res)
     }
 
-    /// [`Self::check`] for an already computed prediction at `b_t_k`.
-    pub fn check_predicted(
+    /// The nominal checks of [`Self::check`] for an already computed prediction at `b_t_k`.
+    fn check_predicted(&self, b_t_k: &Isometry3<f64>, pred: &Predicted) -> Result<(), ViewFailure> {
+        self.check_with(&self.est, b_t_k, pred, true)
+    }
+
+    fn check_with(
         &self,
+        est: &Estimate,
         b_t_k: &Isometry3<f64>,
         pred: &Predicted,
+        occlusion: bool,
     ) -> Result<(), ViewFailure> {
         if pred.min_margin == f64::NEG_INFINITY {
             return Err(ViewFailure::Behind);
         }
         // the camera centre must be on the cameras' side of the plane: n . t < c
-        let d_k = self.plane_c - self.plane_n.dot(&b_t_k.translation.vector);
+        let d_k = est.plane_c - est.plane_n.dot(&b_t_k.translation.vector);
         if !(d_k > 0.0) {
             return Err(ViewFailure::Behind);
         }
         if !(pred.min_margin >= self.margin_px) {
             return Err(ViewFailure::OutOfView);
         }
-        if let Some(i) = self.occluder(b_t_k, &pred.px) {
-            return Err(ViewFailure::Occluded(i));
+        if occlusion {
+            if let Some(i) = self.occluder_with(est, b_t_k, &pred.px) {
+                return Err(ViewFailure::Occluded(i));
+            }
         }
         Ok(())
     }
 
-    /// The first obstacle whose clipped projection meets the target (module docs).
+    /// The first obstacle whose clipped projection meets the target (module docs), nominal
+    /// intrinsics.
     pub fn occluder(&self, b_t_k: &Isometry3<f64>, target_px: &[Point2<f64>]) -> Option<usize> {
+        self.occluder_with(&self.est, b_t_k, target_px)
+    }
+
+    fn occluder_with(
+        &self,
+        est: &Estimate,
+        b_t_k: &Isometry3<f64>,
+        target_px: &[Point2<f64>],
+    ) -> Option<usize> {
         if self.boxes.is_empty() {
             return None;
         }
         let inv = b_t_k.inverse();
         // target plane in the camera frame: n_k . M = d_k
-        let n_k = inv.rotation * self.plane_n;
-        let d_k = self.plane_c - self.plane_n.dot(&b_t_k.translation.vector);
+        let n_k = inv.rotation * est.plane_n;
+        let d_k = est.plane_c - est.plane_n.dot(&b_t_k.translation.vector);
         let target = convex_hull(target_px);
         let mut pts3: Vec<Point3<f64>> = Vec::with_capacity(40);
         let mut pts2: Vec<Point2<f64>> = Vec::with_capacity(40);
@@ -269,7 +357,7 @@ impl View {
             pts2.clear();
             pts2.extend(
                 pts3.iter()
-                    .map(|m| self.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
+                    .map(|m| est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
             );
             let hull = convex_hull(&pts2);
             let m = self.occlusion_margin_px;

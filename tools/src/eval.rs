@@ -75,6 +75,10 @@ pub struct Args {
     /// Pixel noise of the rows (px), comma-separated, each in [0, 10].
     #[arg(long, value_delimiter = ',', default_value = "0", value_parser = parse_noise, requires = "random")]
     noise: Vec<f64>,
+    /// `[estimate] intrinsics_uncertainty` of the rows (relative), comma-separated, each in
+    /// [0, 0.5]; a row per value (default: the scenario default).
+    #[arg(long, value_delimiter = ',', value_parser = parse_uncertainty, requires = "random")]
+    uncertainty: Vec<f64>,
     /// Also run every row planned with the true intrinsics.
     #[arg(long, requires = "random")]
     plan_true_intrinsics: bool,
@@ -126,6 +130,10 @@ fn parse_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
 
 fn parse_error(s: &str) -> Result<f64, String> {
     parse_in(s, 0.0, 0.9)
+}
+
+fn parse_uncertainty(s: &str) -> Result<f64, String> {
+    parse_in(s, 0.0, model::scenario::MAX_INTRINSICS_UNCERTAINTY)
 }
 
 fn parse_noise(s: &str) -> Result<f64, String> {
@@ -532,6 +540,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             kinds: args.kind.clone(),
             errors: args.errors.clone(),
             noise: args.noise.clone(),
+            uncertainties: if args.uncertainty.is_empty() {
+                vec![model::scenario::INTRINSICS_UNCERTAINTY]
+            } else {
+                args.uncertainty.clone()
+            },
             plan_true: args.plan_true_intrinsics,
             classical: args.classical,
             camera: args.camera,

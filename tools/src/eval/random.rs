@@ -17,7 +17,9 @@
 
 use super::{eval_one, EvalResult};
 use anyhow::Context;
-use harness::random_scene::{generate, row_scenario, with_row, CameraModel, SceneKind, SceneSpec};
+use harness::random_scene::{
+    generate, row_scenario, with_row, CameraModel, Row, SceneKind, SceneSpec,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,6 +32,8 @@ pub struct RandomArgs {
     pub kinds: Vec<SceneKind>,
     pub errors: Vec<f64>,
     pub noise: Vec<f64>,
+    /// `[estimate] intrinsics_uncertainty` of the rows.
+    pub uncertainties: Vec<f64>,
     pub plan_true: bool,
     pub classical: bool,
     pub camera: CameraModel,
@@ -51,6 +55,9 @@ pub struct RunLine {
     pub intrinsics_error: f64,
     pub noise_px: f64,
     pub plan_with_true_intrinsics: bool,
+    /// `[estimate] intrinsics_uncertainty` the scene was planned over.
+    #[serde(default)]
+    pub intrinsics_uncertainty: f64,
     pub law: String,
     /// Proposals the generator drew for this scene (1 = none rejected).
     pub proposals: u32,
@@ -66,10 +73,22 @@ pub struct RunLine {
     pub wall_s: f64,
 }
 
-fn row_label(law: &str, e: f64, noise: f64, plan_true: bool) -> String {
+fn row_label(row: &Row, with_uncertainty: bool) -> String {
     format!(
-        "{law}, error {e}, noise {noise} px{}",
-        if plan_true {
+        "{}, error {}, noise {} px{}{}",
+        if row.classical {
+            "classical"
+        } else {
+            "tracking"
+        },
+        row.intrinsics_error,
+        row.noise_px,
+        if with_uncertainty {
+            format!(", uncertainty {}", row.intrinsics_uncertainty)
+        } else {
+            String::new()
+        },
+        if row.plan_with_true_intrinsics {
             ", planned with true intrinsics"
         } else {
             ""
@@ -123,18 +142,35 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
     }
     let mut lines = Vec::new();
-    let mut rows: Vec<(String, f64, f64, bool)> = Vec::new();
-    for &e in &a.errors {
-        for &s in &a.noise {
-            rows.push(("tracking".into(), e, s, false));
-            if a.plan_true {
-                rows.push(("tracking".into(), e, s, true));
-            }
-            if a.classical {
-                rows.push(("classical".into(), e, s, false));
+    let mut rows: Vec<Row> = Vec::new();
+    for &intrinsics_error in &a.errors {
+        for &noise_px in &a.noise {
+            for &intrinsics_uncertainty in &a.uncertainties {
+                let row = Row {
+                    intrinsics_error,
+                    noise_px,
+                    plan_with_true_intrinsics: false,
+                    intrinsics_uncertainty,
+                    classical: false,
+                };
+                rows.push(row);
+                if a.plan_true {
+                    rows.push(Row {
+                        plan_with_true_intrinsics: true,
+                        ..row
+                    });
+                }
+                if a.classical {
+                    rows.push(Row {
+                        classical: true,
+                        ..row
+                    });
+                }
             }
         }
     }
+    // the uncertainty is named in the rows only when it varies
+    let with_uncertainty = a.uncertainties.len() > 1;
     for &kind in &a.kinds {
         let spec = SceneSpec {
             kind,
@@ -143,22 +179,27 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
         };
         for i in (0..a.n).filter(|i| i % a.shard.1 == a.shard.0) {
             let g = generate(&spec, a.seed, i).with_context(|| format!("scene {i}"))?;
-            for (law, e, noise, plan_true) in &rows {
-                let classical = law == "classical";
-                let sc = row_scenario(&g.toml, *e, *noise, *plan_true, classical)
+            for row in &rows {
+                let sc = row_scenario(&g.toml, row)
                     .map_err(|err| anyhow::anyhow!("scene {i}: {err}"))?;
                 let r = eval_one(&sc, 0.5, None, &a.cache, None, false)?;
-                let (success, reason) = judge(&r, *noise);
+                let (success, reason) = judge(&r, row.noise_px);
                 let s = r.summary.as_ref();
                 let line = RunLine {
                     kind,
                     seed: a.seed,
                     scene: i,
-                    row: row_label(law, *e, *noise, *plan_true),
-                    intrinsics_error: *e,
-                    noise_px: *noise,
-                    plan_with_true_intrinsics: *plan_true,
-                    law: law.clone(),
+                    row: row_label(row, with_uncertainty),
+                    intrinsics_error: row.intrinsics_error,
+                    noise_px: row.noise_px,
+                    plan_with_true_intrinsics: row.plan_with_true_intrinsics,
+                    intrinsics_uncertainty: row.intrinsics_uncertainty,
+                    law: if row.classical {
+                        "classical"
+                    } else {
+                        "tracking"
+                    }
+                    .into(),
                     proposals: g.proposals,
                     outcome: r.outcome.clone(),
                     success,
@@ -170,8 +211,17 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                 };
                 println!("{}", serde_json::to_string(&line)?);
                 if let (false, Some(dir)) = (success, &a.out) {
-                    let text = with_row(&g.toml, *e, *noise, *plan_true, classical);
-                    let name = format!("{}-{:.0}.toml", sc.name, e * 100.0);
+                    let text = with_row(&g.toml, row);
+                    let name = format!(
+                        "{}-{:.0}{}.toml",
+                        sc.name,
+                        row.intrinsics_error * 100.0,
+                        if with_uncertainty {
+                            format!("-u{:.0}", row.intrinsics_uncertainty * 100.0)
+                        } else {
+                            String::new()
+                        }
+                    );
                     let head = format!("# {}: {reason} (outcome {}).\n", line.row, r.outcome);
                     let expect = "\n[expect]\noutcome = \"converged\"\n";
                     std::fs::write(dir.join(name), head + &text + expect)?;

@@ -57,7 +57,22 @@ pub fn prepare_reference(
             Err(e) => (None, info(Some(e.to_string()))),
         });
     }
-    let (map, reused, file) = cached_roadmap(sc, cache)?;
+    let (map, reused, file) = match cached_roadmap(sc, cache) {
+        Ok(m) => m,
+        // the scene leaves the planner no free space (e.g. an obstacle inside the clearance
+        // margin of the fixed base): a result of the scene, not an error of the run
+        Err(e) if e.downcast_ref::<planner::PlannerError>().is_some() => {
+            let info = PlanInfo {
+                kind: "planned".into(),
+                roadmap_reused: None,
+                roadmap_file: None,
+                plan_s: t0.elapsed().as_secs_f64(),
+                failure: Some(format!("roadmap_failed: {e}")),
+            };
+            return Ok((None, info));
+        }
+        Err(e) => return Err(e),
+    };
     let planner = inputs::scenario_planner(sc, &map);
     let res = planner.plan(&sc.name, &input);
     let mut info = PlanInfo {

@@ -1,0 +1,196 @@
+//! Planning over the intrinsics uncertainty set (`[estimate] intrinsics_uncertainty`,
+//! `planner::uncertainty`): the planner checks the set's 16 corners; a planned path must pass
+//! every other member of the set too, which the corners alone do not prove.
+
+use model::camera::IntrinsicsBox;
+use model::Vec5;
+use planner::uncertainty::Hypothesis;
+use planner::view::View;
+use planner::{inputs, RoadmapParams};
+use rand::{Rng, SeedableRng};
+
+/// The states of a path the test checks: its vertices and 7 points inside every segment.
+fn dense(path: &[Vec5]) -> Vec<Vec5> {
+    let mut out = vec![path[0]];
+    for w in path.windows(2) {
+        for i in 1..=8 {
+            out.push(w[0] + (w[1] - w[0]) * (f64::from(i) / 8.0));
+        }
+    }
+    out
+}
+
+/// thesis-occlusion planned over an uncertainty it tolerates (README: it plans at 1 %, not at
+/// 2 %): every state of the path passes the view constraints under 1000 random members of the
+/// set and its 16 corners, each re-doing the reconstruction under its intrinsics.
+#[test]
+fn a_path_planned_over_the_set_passes_under_1000_samples_of_it_and_its_corners() {
+    let mut sc = model::Scenario::resolve("thesis-occlusion").expect("scenario");
+    sc.intrinsics_uncertainty = 0.01;
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let plan = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect("thesis-occlusion plans at 1 %");
+    assert_eq!(plan.report.search.hypotheses, 16, "{:?}", plan.report);
+
+    let set = IntrinsicsBox {
+        estimate: input.intrinsics,
+        relative: sc.intrinsics_uncertainty,
+    };
+    let u = set.relative;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut members = set.corners();
+    members.extend((0..1000).map(|_| set.at(std::array::from_fn(|_| rng.gen_range(-u..=u)))));
+
+    let b_t_i = sc.robot.fk(&input.q_init);
+    let states = dense(&plan.path);
+    let ends = [plan.path[0], *plan.path.last().unwrap()];
+    let mut checked = 0usize;
+    for k in &members {
+        let Some(h) = Hypothesis::new(*k, &plan.reconstruction, &input.s_init, &input.s_desired)
+        else {
+            continue; // no decomposition under k: k cannot have taken the measured images
+        };
+        let view = View::new(
+            &plan.reconstruction,
+            &b_t_i,
+            (sc.camera.width_px, sc.camera.height_px),
+            sc.planner.fov_margin_px,
+            &sc.scene.obstacles,
+            sc.planner.geometric_verification,
+        )
+        .with_occlusion_margin(sc.planner.occlusion_margin_px)
+        .with_hypotheses(vec![h]);
+        for q in &states {
+            let pose = sc.robot.fk(q);
+            let res = if ends.contains(q) {
+                view.check_measured(&pose).1
+            } else {
+                view.check(&pose).1
+            };
+            assert_eq!(
+                res,
+                Ok(()),
+                "intrinsics {k:?} reject the planned state {q:?}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 1000 * states.len(), "{checked} checks");
+}
+
+/// The nominal hypothesis gives back the planned camera: the pose that shows the planned image
+/// under the estimate is the planned pose.
+#[test]
+fn the_estimate_as_a_hypothesis_sees_what_the_nominal_view_sees() {
+    let sc = model::Scenario::resolve("thesis-occlusion").expect("scenario");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    let goals = planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input)
+        .expect("goals");
+    let goal = goals
+        .iter()
+        .find(|g| g.status.is_ok())
+        .expect("a valid goal");
+    let h = Hypothesis::new(
+        input.intrinsics,
+        &goal.recon,
+        &input.s_init,
+        &input.s_desired,
+    )
+    .expect("the estimate explains its own images");
+    let b_t_i = sc.robot.fk(&input.q_init);
+    let nominal = View::new(&goal.recon, &b_t_i, size, 0.0, &sc.scene.obstacles, false);
+    let with = nominal.clone().with_hypotheses(vec![h]);
+    for i in 0..=20 {
+        let q = input.q_init + (goal.q - input.q_init) * (f64::from(i) / 20.0);
+        let pose = sc.robot.fk(&q);
+        assert_eq!(nominal.check(&pose).1, with.check(&pose).1, "at {q:?}");
+    }
+}
+
+/// The set's corners are its 16 sign patterns around the estimate, and `u = 0` is the estimate
+/// alone.
+#[test]
+fn the_set_has_16_corners_and_none_without_uncertainty() {
+    let k = model::Intrinsics {
+        fx: 700.0,
+        fy: 720.0,
+        cx: 400.0,
+        cy: 300.0,
+    };
+    let set = IntrinsicsBox {
+        estimate: k,
+        relative: 0.1,
+    };
+    let c = set.corners();
+    assert_eq!(c.len(), 16);
+    assert!(c
+        .iter()
+        .all(|x| (x.fx - 630.0).abs() < 1e-9 || (x.fx - 770.0).abs() < 1e-9));
+    assert!(c.iter().any(|x| (x.cy - 270.0).abs() < 1e-9));
+    assert!(IntrinsicsBox {
+        estimate: k,
+        relative: 0.0
+    }
+    .corners()
+    .is_empty());
+}
+
+fn case(name: &str) -> model::Scenario {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
+    model::Scenario::load(&p).expect("scenario")
+}
+
+/// `case-occluded-40`: planned with the 40 % wrong estimate alone, the path passed behind the box
+/// and the run was occluded for 38 704 cycles. Planned over a set that holds the true intrinsics
+/// (`u = 0.3`: the truth is at `delta = 1 / 1.4 - 1 = -0.286`), the query is refused with a reason
+/// instead.
+#[test]
+fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occluded() {
+    let mut sc = case("case-occluded-40.toml");
+    sc.intrinsics_uncertainty = 0.3;
+    let truth = sc.camera.intrinsics;
+    let k = sc.estimated_intrinsics;
+    for (t, e) in [
+        (truth.fx, k.fx),
+        (truth.fy, k.fy),
+        (truth.cx, k.cx),
+        (truth.cy, k.cy),
+    ] {
+        assert!(
+            (t / e - 1.0).abs() <= sc.intrinsics_uncertainty,
+            "{t} vs {e}"
+        );
+    }
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let err = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect_err("no path keeps the target unoccluded for every intrinsics of the set");
+    assert!(
+        matches!(
+            err.kind,
+            planner::FailureKind::StartNotConnectable
+                | planner::FailureKind::GoalNotConnectable
+                | planner::FailureKind::NoPath
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("occludes the target"), "{err}");
+}
