@@ -1,5 +1,5 @@
 //! Controller update time over a closed-loop run (dev tool):
-//! `cargo run -p daemon --example bench_update`.
+//! `cargo run --release -p harness --example bench_update` (p50 and p99 with the guard on and off).
 
 use control::{Controller, ControllerConfig};
 use harness::{joint_line_reference, regulation_reference, PlantModel};
