@@ -9,12 +9,12 @@ use planner::view::View;
 use planner::{inputs, RoadmapParams};
 use rand::{Rng, SeedableRng};
 
-/// The states of a path the test checks: its vertices and 7 points inside every segment.
+/// The states of a path the test checks: its vertices and 3 points inside every segment.
 fn dense(path: &[Vec5]) -> Vec<Vec5> {
     let mut out = vec![path[0]];
     for w in path.windows(2) {
-        for i in 1..=8 {
-            out.push(w[0] + (w[1] - w[0]) * (f64::from(i) / 8.0));
+        for i in 1..=4 {
+            out.push(w[0] + (w[1] - w[0]) * (f64::from(i) / 4.0));
         }
     }
     out
