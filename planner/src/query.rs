@@ -64,6 +64,17 @@ pub enum GoalFault {
     /// Inside the planner's margins.
     #[error("{0}")]
     Margin(MarginFault),
+    /// The image predicted at the configuration is further from the measured desired image than
+    /// the best candidate's by more than the field-of-view margin: another goal.
+    #[error(
+        "its predicted image is {error_px:.1} px from the desired image, the best candidate's \
+         {best_px:.1} px (at most fov_margin_px = {limit_px} px more)"
+    )]
+    NotTheDesiredImage {
+        error_px: f64,
+        best_px: f64,
+        limit_px: f64,
+    },
 }
 
 /// One (homography candidate, IK branch) for the goal.
@@ -302,6 +313,24 @@ pub fn goal_candidates(
                 residual_rad: s.residual_rad,
                 image_error_px: if err.is_finite() { err } else { f64::INFINITY },
                 status,
+            });
+        }
+    }
+    // A candidate whose image is much further from the desired one than the best candidate's is
+    // another goal: the decomposition's other solution, whose pose the arm cannot reach. Every
+    // image predicted on the way to it is wrong: a random scene planned to such a goal at exact
+    // calibration, its true goal being inside the margins, predicted 40-110 px off mid-path and
+    // ran occluded. The goal blend stays within the field-of-view margin of the best.
+    let best_px = out
+        .iter()
+        .map(|c| c.image_error_px)
+        .fold(f64::INFINITY, f64::min);
+    for c in &mut out {
+        if c.status.is_ok() && !(c.image_error_px <= best_px + config.fov_margin_px) {
+            c.status = Err(GoalFault::NotTheDesiredImage {
+                error_px: c.image_error_px,
+                best_px,
+                limit_px: config.fov_margin_px,
             });
         }
     }

@@ -109,6 +109,13 @@ fn judge(r: &EvalResult, noise_px: f64) -> (bool, String) {
     if s.collisions > 0 {
         return (false, "collision".into());
     }
+    // the cause before the outcome it led to (an occluded run ends in a time-out)
+    if s.occluded_feature_cycles > 0 {
+        return (false, "occluded".into());
+    }
+    if s.min_fov_margin_px.is_some_and(|m| m < 0.0) || s.lost_feature_cycles > 0 {
+        return (false, "a feature left the image".into());
+    }
     if r.outcome != "converged" {
         return (false, r.outcome.clone());
     }
@@ -119,12 +126,6 @@ fn judge(r: &EvalResult, noise_px: f64) -> (bool, String) {
         .is_none_or(|e| e > 1.0 + 2.0 * noise_px)
     {
         return (false, "final error over 1 px + 2 sigma".into());
-    }
-    if s.min_fov_margin_px.is_some_and(|m| m < 0.0) || s.lost_feature_cycles > 0 {
-        return (false, "a feature left the image".into());
-    }
-    if s.occluded_feature_cycles > 0 {
-        return (false, "occluded".into());
     }
     (true, String::new())
 }
