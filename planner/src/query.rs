@@ -6,7 +6,9 @@
 //!    (candidate, branch) is scored by what can be checked: its IK residual, the image it predicts
 //!    at the pose it really reaches compared with the measured desired image, and whether it is
 //!    collision-free and passes the view constraints. The valid ones are tried best first: those
-//!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first.
+//!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first. A candidate
+//!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
+//!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal.
 //! 2. **Connect** `q_init` and `q_goal` to every one of their `neighbors_query` nearest roadmap
 //!    nodes within `range` that the local planner reaches under every constraint (the thesis stops
 //!    at the first; more links give A* more to choose from), and try the direct edge.
