@@ -495,7 +495,7 @@ fn default_uncertainty() -> f64 {
 }
 
 /// Default `[estimate] intrinsics_uncertainty` (chosen by measurement, README).
-pub const INTRINSICS_UNCERTAINTY: f64 = 0.01;
+pub const INTRINSICS_UNCERTAINTY: f64 = 0.05;
 /// Largest `[estimate] intrinsics_uncertainty`.
 pub const MAX_INTRINSICS_UNCERTAINTY: f64 = 0.5;
 

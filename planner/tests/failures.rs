@@ -62,7 +62,7 @@ fn beam_between_start_and_goal_is_no_path() {
     assert!(plan(&open).is_ok(), "the query itself is feasible");
 
     let mut sc = occlusion_with(Some(BEAM), nodes);
-    // the roadmap's cut is the point, not the uncertainty set: with the default 1 % set the
+    // the roadmap's cut is the point, not the uncertainty set: with thesis-occlusion's 1 % set the
     // beam's predicted image already leaves q_init unconnected (start_not_connectable)
     sc.intrinsics_uncertainty = 0.0;
     // the task is valid in the truth: both ends see the whole target past the beam

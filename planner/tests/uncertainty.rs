@@ -25,8 +25,11 @@ fn dense(path: &[Vec5]) -> Vec<Vec5> {
 /// set and its 16 corners, each re-doing the reconstruction under its intrinsics.
 #[test]
 fn a_path_planned_over_the_set_passes_under_1000_samples_of_it_and_its_corners() {
-    let mut sc = model::Scenario::resolve("thesis-occlusion").expect("scenario");
-    sc.intrinsics_uncertainty = 0.01;
+    let sc = model::Scenario::resolve("thesis-occlusion").expect("scenario");
+    assert_eq!(
+        sc.intrinsics_uncertainty, 0.01,
+        "thesis-occlusion states 1 %"
+    );
     let map = planner::build(
         &sc.robot,
         &sc.scene,
@@ -149,6 +152,29 @@ fn case(name: &str) -> model::Scenario {
         .join("tests/data")
         .join(name);
     model::Scenario::load(&p).expect("scenario")
+}
+
+/// `case-occluded-40` as it is, over the default set (5 %): the query is refused with a reason
+/// instead of running occluded for 38 704 cycles.
+#[test]
+fn case_occluded_40_over_the_default_set_is_refused_not_run_occluded() {
+    let sc = case("case-occluded-40.toml");
+    assert_eq!(
+        sc.intrinsics_uncertainty,
+        model::scenario::INTRINSICS_UNCERTAINTY
+    );
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let err = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect_err("refused");
+    assert!(err.to_string().contains("no roadmap node"), "{err}");
 }
 
 /// `case-occluded-40`: planned with the 40 % wrong estimate alone, the path passed behind the box

@@ -293,15 +293,13 @@ fn walled_off_scenario_reports_no_path() {
     let base = model::scenario::builtin("thesis-occlusion").unwrap();
     assert!(base.contains(shelf), "the built-in scenario changed");
     let file = Tmp::new("walled-off.toml");
-    // the roadmap's cut is the point, not the uncertainty set: with the default 1 % set the
-    // beam's predicted image already leaves q_init unconnected (start_not_connectable)
+    // the roadmap's cut is the point, not the uncertainty set: with thesis-occlusion's 1 % set
+    // the beam's predicted image already leaves q_init unconnected (start_not_connectable)
+    let u = "intrinsics_uncertainty = 0.01";
+    assert!(base.contains(u), "the built-in scenario changed");
     let text = base
         .replace(shelf, beam)
-        .replace("[estimate]\n", "[estimate]\nintrinsics_uncertainty = 0.0\n");
-    assert!(
-        text.contains("intrinsics_uncertainty = 0.0"),
-        "no [estimate] table"
-    );
+        .replace(u, "intrinsics_uncertainty = 0.0");
     std::fs::write(&file.0, text).unwrap();
     let out = Tmp::new("ref.json");
     let o = run(&[
