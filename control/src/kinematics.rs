@@ -48,9 +48,12 @@ pub use crate::types::{DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
 /// `band = 6` the joint-rate demand of occlusion-spline-40 jumped as `s_min` crossed 6 px/rad,
 /// saturated the elbow's acceleration at 0.22 s and lost the target at 1.3 s.
 pub fn damped_pinv(m: &DMatrix<f64>, mu: f64, band: f64) -> DMatrix<f64> {
-    let svd = m.clone().svd(true, true);
+    // a failed SVD (non-finite input, no convergence) gives NaN: the command check faults
+    let Ok(svd) = model::linalg::svd(m.clone(), true, true) else {
+        return model::linalg::nan_matrix(m.ncols(), m.nrows());
+    };
     let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return DMatrix::zeros(m.ncols(), m.nrows());
+        return model::linalg::nan_matrix(m.ncols(), m.nrows());
     };
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();

@@ -136,7 +136,7 @@ impl RunReference {
 fn plane_normal_towards_plane(pts: &[Point3<f64>]) -> Option<Vector3<f64>> {
     let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
     let m = nalgebra::DMatrix::from_fn(pts.len(), 3, |i, j| pts[i].coords[j] - c[j]);
-    let svd = m.svd(false, true);
+    let svd = model::linalg::svd(m, false, true).ok()?;
     let vt = svd.v_t?;
     let (imin, _) = svd
         .singular_values

@@ -200,10 +200,14 @@ pub fn interaction_matrix_rho(
 /// Moore-Penrose pseudo-inverse by SVD, dropping singular values below `rel_threshold` times the
 /// largest (ViSP's default is 1e-6).
 pub fn pinv(m: &DMatrix<f64>, rel_threshold: f64) -> DMatrix<f64> {
-    let svd = m.clone().svd(true, true);
+    let Ok(svd) = crate::linalg::svd(m.clone(), true, true) else {
+        return crate::linalg::nan_matrix(m.ncols(), m.nrows());
+    };
     let smax = svd.singular_values.max();
     let tol = rel_threshold * smax;
-    let (u, vt) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return crate::linalg::nan_matrix(m.ncols(), m.nrows());
+    };
     let mut s_inv = DMatrix::zeros(vt.nrows(), u.ncols());
     for (i, &s) in svd.singular_values.iter().enumerate() {
         if s > tol && s > 0.0 {

@@ -32,6 +32,7 @@
 
 use crate::camera::Intrinsics;
 use crate::error::ModelError;
+use crate::linalg::nearest_rotation;
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, Vector3};
 
 /// Relative threshold on the singular values below which a configuration is degenerate.
@@ -158,9 +159,8 @@ pub fn estimate(from: &[Point2<f64>], to: &[Point2<f64>]) -> Result<Matrix3<f64>
             a[(2 * j + 1, c)] = r1[c];
         }
     }
-    let svd = a
-        .try_svd(false, true, f64::EPSILON, 10_000)
-        .ok_or_else(|| err("SVD of the DLT system did not converge"))?;
+    let svd = crate::linalg::svd(a, false, true)
+        .map_err(|e| err(format!("SVD of the DLT system: {e}")))?;
     let s = &svd.singular_values; // sorted, descending
     if !above(s[7], DEGENERATE_REL * s[0]) {
         return Err(err(
@@ -261,15 +261,6 @@ impl Candidate {
     }
 }
 
-/// The rotation nearest `m` in the Frobenius norm (SVD, `U diag(1, 1, det) V^T`).
-fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u.expect("u requested"), svd.v_t.expect("v_t requested"));
-    let d = (u * vt).determinant().signum();
-    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
-    Rotation3::from_matrix_unchecked(r)
-}
-
 /// Every decomposition `{R, t/d, n}` of a Euclidean homography (Eq. 2.16).
 ///
 /// `h` may have any scale and sign: it is first normalised ([`normalize`]) to middle singular
@@ -294,7 +285,9 @@ pub fn decompose(h: &Matrix3<f64>) -> Vec<Candidate> {
     let Some(hn) = normalize(h) else {
         return Vec::new();
     };
-    let svd = hn.svd(false, true); // sorted, descending
+    let Ok(svd) = crate::linalg::svd(hn, false, true) else {
+        return Vec::new();
+    }; // sorted, descending
     let s = svd.singular_values;
     let Some(vt) = svd.v_t else {
         return Vec::new();
@@ -303,8 +296,11 @@ pub fn decompose(h: &Matrix3<f64>) -> Vec<Candidate> {
     let s3sq = (s[2] / s[1]).powi(2);
     let hth = hn.transpose() * hn - Matrix3::identity();
     if hth.amax() < PURE_ROTATION_TOL {
+        let Some(r) = nearest_rotation(&hn) else {
+            return Vec::new();
+        };
         return vec![Candidate {
-            r: nearest_rotation(&hn),
+            r,
             t_over_d: Vector3::zeros(),
             n: Vector3::z(),
         }];
@@ -322,7 +318,9 @@ pub fn decompose(h: &Matrix3<f64>) -> Vec<Candidate> {
         let hu = hn * u;
         let uu = Matrix3::from_columns(&[v2, u, n]);
         let ww = Matrix3::from_columns(&[hv2, hu, hv2.cross(&hu)]);
-        let r = nearest_rotation(&(ww * uu.transpose()));
+        let Some(r) = nearest_rotation(&(ww * uu.transpose())) else {
+            return Vec::new();
+        };
         let t = (hn - r.matrix()) * n;
         for sign in [1.0, -1.0] {
             out.push(Candidate {

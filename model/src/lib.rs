@@ -27,6 +27,7 @@
 pub mod camera;
 pub mod error;
 pub mod homography;
+pub mod linalg;
 pub mod motion;
 pub mod reference;
 pub mod robot;

@@ -1178,8 +1178,12 @@ fn plane_normal(pts: &[Point3<f64>]) -> Vector3<f64> {
     let n = pts.len() as f64;
     let c = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
     let m = nalgebra::DMatrix::from_fn(pts.len(), 3, |i, j| pts[i].coords[j] - c[j]);
-    let svd = m.svd(false, true);
-    let vt = svd.v_t.expect("v_t");
+    let Ok(svd) = crate::linalg::svd(m, false, true) else {
+        return Vector3::repeat(f64::NAN);
+    };
+    let Some(vt) = svd.v_t else {
+        return Vector3::repeat(f64::NAN);
+    };
     // smallest singular value is last for a 3-column matrix with >= 3 rows
     let (imin, _) = svd
         .singular_values

@@ -30,7 +30,7 @@
 use model::camera::IntrinsicsBox;
 use model::homography::{self, Reconstruction};
 use model::Intrinsics;
-use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector3};
 
 /// One intrinsics hypothesis: `C` and the reconstruction the measured images give under it.
 #[derive(Debug, Clone)]
@@ -110,11 +110,7 @@ pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry
     }
     // orthogonal Procrustes: the rotation closest to mapping (a, b, n) to (ha, hb, hn) / lambda
     let m = ha / lambda * a.transpose() + hb / lambda * b.transpose() + hn * n.transpose();
-    let svd = m.svd(true, true);
-    let (u, v_t) = (svd.u?, svd.v_t?);
-    let mut fix = Matrix3::identity();
-    fix[(2, 2)] = (u * v_t).determinant().signum();
-    let r = Rotation3::from_matrix_unchecked(u * fix * v_t);
+    let r = model::linalg::nearest_rotation(&m)?;
     let t = (h * n / lambda - r * n) * d;
     if !t.iter().all(|x| x.is_finite()) {
         return None;
@@ -128,6 +124,7 @@ pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Rotation3;
 
     #[test]
     fn the_plane_pose_recovers_a_rigid_motion_from_its_homography() {
