@@ -494,6 +494,24 @@ fn default_uncertainty() -> f64 {
     INTRINSICS_UNCERTAINTY
 }
 
+/// Largest `[planner] nodes`.
+pub const MAX_NODES: usize = 1_000_000;
+/// Largest `[planner] neighbors_build` and `neighbors_query`.
+pub const MAX_NEIGHBORS: usize = 1000;
+/// Valid `[planner] zeta` (the re-sampling step of Eq. 3.21).
+pub const ZETA_RANGE: (f64, f64) = (1e-4, 1.0);
+/// Valid `[planner] max_speed_m_s`.
+pub const MAX_SPEED_M_S_RANGE: (f64, f64) = (1e-3, 10.0);
+/// Valid `[planner] max_rot_speed_deg_s`.
+pub const MAX_ROT_SPEED_DEG_S_RANGE: (f64, f64) = (0.1, 3600.0);
+/// Valid `[control] rate_hz`.
+pub const CONTROL_RATE_HZ_RANGE: (f64, f64) = (1.0, 10_000.0);
+/// Valid `[control] max_duration_s`.
+pub const MAX_DURATION_S_RANGE: (f64, f64) = (0.001, 3600.0);
+/// Valid joint speed (deg/s) and acceleration (deg/s^2) limits, each joint.
+pub const JOINT_SPEED_DEG_S_RANGE: (f64, f64) = (0.1, 3600.0);
+pub const JOINT_ACCEL_DEG_S2_RANGE: (f64, f64) = (0.1, 100_000.0);
+
 /// Default `[estimate] intrinsics_uncertainty` (chosen by measurement, README).
 pub const INTRINSICS_UNCERTAINTY: f64 = 0.05;
 /// Largest `[estimate] intrinsics_uncertainty`.
@@ -1053,22 +1071,31 @@ fn apply_robot(
             robot.upper[i] = p[1].to_radians();
         }
     }
-    for (sp, key, slot) in [
+    for (sp, key, slot, (lo, hi)) in [
         (
             &r.max_velocity_deg_s,
             "robot.max_velocity_deg_s",
             &mut robot.max_velocity,
+            JOINT_SPEED_DEG_S_RANGE,
         ),
         (
             &r.max_acceleration_deg_s2,
             "robot.max_acceleration_deg_s2",
             &mut robot.max_acceleration,
+            JOINT_ACCEL_DEG_S2_RANGE,
         ),
     ] {
         if let Some(v) = sp {
             let a = vec5(ctx, v, key)?;
-            if a.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-                return Err(ctx.err(Some(v.span()), key, "expected positive numbers"));
+            if let Some(x) = a
+                .iter()
+                .find(|x| !(x.is_finite() && (lo..=hi).contains(*x)))
+            {
+                return Err(ctx.err(
+                    Some(v.span()),
+                    key,
+                    format!("expected 5 numbers in [{lo}, {hi}], found {x}"),
+                ));
             }
             *slot = Vec5::from_fn(|i, _| a[i].to_radians());
         }
@@ -1111,17 +1138,51 @@ fn validate_params(
     c: &ControlConfig,
     pl: &PlantConfig,
 ) -> Result<(), ScenarioError> {
-    if p.nodes == 0 || p.neighbors_build == 0 || p.neighbors_query == 0 {
-        return Err(ctx.err(None, "planner", "nodes and neighbours must be at least 1"));
+    for (k, v, hi) in [
+        ("planner.nodes", p.nodes, MAX_NODES),
+        ("planner.neighbors_build", p.neighbors_build, MAX_NEIGHBORS),
+        ("planner.neighbors_query", p.neighbors_query, MAX_NEIGHBORS),
+    ] {
+        if !(1..=hi).contains(&v) {
+            return Err(ctx.err(
+                None,
+                k,
+                format!("expected an integer in [1, {hi}], found {v}"),
+            ));
+        }
+    }
+    // caps on what sizes the work: the samples of a path grow as 1 / zeta and as
+    // 1 / speed, the cycles as rate_hz x max_duration_s, and the period 1 / rate_hz must be > 0
+    for (k, v, (lo, hi)) in [
+        ("planner.zeta", p.zeta, ZETA_RANGE),
+        (
+            "planner.max_speed_m_s",
+            p.max_speed_m_s,
+            MAX_SPEED_M_S_RANGE,
+        ),
+        (
+            "planner.max_rot_speed_deg_s",
+            p.max_rot_speed_deg_s,
+            MAX_ROT_SPEED_DEG_S_RANGE,
+        ),
+        ("control.rate_hz", c.rate_hz, CONTROL_RATE_HZ_RANGE),
+        (
+            "control.max_duration_s",
+            c.max_duration_s,
+            MAX_DURATION_S_RANGE,
+        ),
+    ] {
+        if !(v.is_finite() && (lo..=hi).contains(&v)) {
+            return Err(ctx.err(
+                None,
+                k,
+                format!("expected a number in [{lo}, {hi}], found {v}"),
+            ));
+        }
     }
     for (k, v) in [
         ("planner.range", p.range),
-        ("planner.zeta", p.zeta),
-        ("planner.max_speed_m_s", p.max_speed_m_s),
-        ("planner.max_rot_speed_deg_s", p.max_rot_speed_deg_s),
         ("control.gain", c.gain),
-        ("control.rate_hz", c.rate_hz),
-        ("control.max_duration_s", c.max_duration_s),
         ("control.terminal_gain", c.terminal_gain),
         ("control.converge_px", c.converge_px),
         ("plant.servo_bandwidth_hz", pl.servo_bandwidth_hz),

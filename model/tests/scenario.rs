@@ -245,3 +245,69 @@ fn plan_with_true_intrinsics_is_read() {
     assert!(s.plan_with_true_intrinsics);
     assert!((s.estimated_intrinsics.fx - 1240.0 * 1.4).abs() < 1e-9);
 }
+
+/// Every capped size and rate accepts its cap and refuses the next value above it, naming the key,
+/// the value and the range (nothing is built at the cap: only loaded).
+#[test]
+fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
+    use model::scenario as s;
+    let above = |x: f64| {
+        if x == 0.0 {
+            f64::MIN_POSITIVE
+        } else {
+            x * (1.0 + 1e-12)
+        }
+    };
+    let below = |x: f64| x * (1.0 - 1e-12);
+    let int = |table: &str, key: &str, hi: usize| {
+        let at = format!("{GOOD}\n[{table}]\n{key} = {hi}\n");
+        Scenario::from_toml_str(&at, "cap.toml").unwrap_or_else(|e| panic!("{key} = {hi}: {e}"));
+        let e = err(&format!("{GOOD}\n[{table}]\n{key} = {}\n", hi + 1)).to_string();
+        assert!(e.contains(&format!("{table}.{key}")), "{e}");
+        assert!(
+            e.contains(&format!("[1, {hi}]")) && e.contains(&format!("{}", hi + 1)),
+            "{e}"
+        );
+        let e = err(&format!("{GOOD}\n[{table}]\n{key} = 0\n")).to_string();
+        assert!(e.contains(&format!("{table}.{key}")), "{e}");
+    };
+    int("planner", "nodes", s::MAX_NODES);
+    int("planner", "neighbors_build", s::MAX_NEIGHBORS);
+    int("planner", "neighbors_query", s::MAX_NEIGHBORS);
+    let float = |table: &str, key: &str, (lo, hi): (f64, f64)| {
+        for ok in [lo, hi] {
+            let at = format!("{GOOD}\n[{table}]\n{key} = {ok:e}\n");
+            Scenario::from_toml_str(&at, "cap.toml")
+                .unwrap_or_else(|e| panic!("{key} = {ok}: {e}"));
+        }
+        for bad in [below(lo), above(hi), 1e300, 1e-300] {
+            let e = err(&format!("{GOOD}\n[{table}]\n{key} = {bad:e}\n")).to_string();
+            assert!(e.contains(&format!("{table}.{key}")), "{key} = {bad}: {e}");
+            assert!(e.contains(&format!("[{lo}, {hi}]")), "{e}");
+        }
+    };
+    float("planner", "zeta", s::ZETA_RANGE);
+    float("planner", "max_speed_m_s", s::MAX_SPEED_M_S_RANGE);
+    float(
+        "planner",
+        "max_rot_speed_deg_s",
+        s::MAX_ROT_SPEED_DEG_S_RANGE,
+    );
+    float("control", "rate_hz", s::CONTROL_RATE_HZ_RANGE);
+    float("control", "max_duration_s", s::MAX_DURATION_S_RANGE);
+    let joints = |key: &str, (lo, hi): (f64, f64)| {
+        let row =
+            |v: f64| format!("{GOOD}\n[robot]\n{key} = [{v:e}, 100.0, 100.0, 100.0, 100.0]\n");
+        for ok in [lo, hi] {
+            Scenario::from_toml_str(&row(ok), "cap.toml")
+                .unwrap_or_else(|e| panic!("{key} = {ok}: {e}"));
+        }
+        for bad in [below(lo), above(hi), 1e-300] {
+            let e = err(&row(bad)).to_string();
+            assert!(e.contains(&format!("robot.{key}")), "{e}");
+            assert!(e.contains(&format!("[{lo}, {hi}]")), "{e}");
+        }
+    };
+    joints("max_velocity_deg_s", s::JOINT_SPEED_DEG_S_RANGE);
+    joints("max_acceleration_deg_s2", s::JOINT_ACCEL_DEG_S2_RANGE);
+}
