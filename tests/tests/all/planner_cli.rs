@@ -465,3 +465,28 @@ fn roadmap_build_refuses_bad_arguments() {
     ]);
     assert_clear_error(&o, "/no/such/dir/map.rmap", &["cannot write"]);
 }
+
+/// `--nodes` and `--neighbors` past their caps (`i64::MAX` panicked the planner with "capacity
+/// overflow") are refused before anything is built, with the flag, the value and the range.
+#[test]
+fn roadmap_sizes_past_their_caps_are_refused_with_the_range() {
+    for (flag, value, range) in [
+        ("--nodes", "1000001", "[1, 1000000]"),
+        ("--nodes", "9223372036854775807", "[1, 1000000]"),
+        ("--neighbors", "1001", "[1, 1000]"),
+        ("--neighbors", "9223372036854775807", "[1, 1000]"),
+    ] {
+        let out = Tmp::new("capped.json");
+        let o = run(&[
+            "plan",
+            "--scenario",
+            "thesis-visibility",
+            flag,
+            value,
+            "--out",
+            out.s(),
+        ]);
+        assert_clear_error(&o, flag, &[value, range]);
+        assert!(!out.0.exists(), "{flag} {value}: nothing written");
+    }
+}

@@ -11,10 +11,10 @@ pub struct ScenarioFlags {
     /// Scenario file or built-in name.
     #[arg(long)]
     pub scenario: String,
-    /// Number of roadmap nodes N (default: the scenario's `[planner] nodes`).
+    /// Number of roadmap nodes N, 1 to 1000000 (default: the scenario's `[planner] nodes`).
     #[arg(long)]
     pub nodes: Option<usize>,
-    /// Neighbours k per roadmap node (default: `[planner] neighbors_build`).
+    /// Neighbours k per roadmap node, 1 to 1000 (default: `[planner] neighbors_build`).
     #[arg(long)]
     pub neighbors: Option<usize>,
     /// Sampler seed (default: `[planner] seed`).
@@ -35,12 +35,19 @@ impl ScenarioFlags {
 
     /// Applies the roadmap overrides to a scenario's planner section.
     fn apply(&self, sc: &mut Scenario) -> anyhow::Result<()> {
+        use model::scenario::{MAX_NEIGHBORS, MAX_NODES};
         if let Some(n) = self.nodes {
-            anyhow::ensure!(n > 0, "--nodes must be at least 1");
+            anyhow::ensure!(
+                (1..=MAX_NODES).contains(&n),
+                "--nodes {n}: expected an integer in [1, {MAX_NODES}]"
+            );
             sc.planner.nodes = n;
         }
         if let Some(k) = self.neighbors {
-            anyhow::ensure!(k > 0, "--neighbors must be at least 1");
+            anyhow::ensure!(
+                (1..=MAX_NEIGHBORS).contains(&k),
+                "--neighbors {k}: expected an integer in [1, {MAX_NEIGHBORS}]"
+            );
             sc.planner.neighbors_build = k;
         }
         if let Some(s) = self.seed {
