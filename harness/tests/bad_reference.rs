@@ -9,6 +9,8 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 /// Loads `r` and runs 200 cycles against the plant; `Ok(final mode)` or the load error.
+/// The reference's ranges (`model::reference`) refuse pixels, depth ratios and d* far outside
+/// what a camera produces.
 fn load_and_run(sc: &Scenario, r: model::Reference) -> Result<String, String> {
     let rr = daemon::reference::from_model(&r).map_err(|e| e.to_string())?;
     let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
@@ -55,9 +57,12 @@ fn extreme_reference_values_are_refused_or_fault_and_never_hang_or_panic() {
         std::thread::spawn(move || {
             let res = std::panic::catch_unwind(|| load_and_run(&sc2, r));
             let _ = tx.send(res.map_err(|_| "panicked".to_string()));
+            // Ok(Ok(mode)) ran, Ok(Err(e)) was refused at load, Err(_) panicked
         });
         match rx.recv_timeout(Duration::from_secs(60)) {
-            Ok(Ok(outcome)) => eprintln!("{name}: {outcome:?}"),
+            // refused at load, or run to a fault
+            Ok(Ok(Err(refused))) => eprintln!("{name}: refused: {refused}"),
+            Ok(Ok(Ok(mode))) => assert_eq!(mode, "Fault", "{name}: ran on"),
             Ok(Err(p)) => panic!("{name}: {p}"),
             Err(_) => panic!("{name}: no answer in 60 s (a hang)"),
         }

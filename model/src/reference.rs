@@ -24,6 +24,17 @@ pub struct Sample {
     pub rho: Vec<f64>,
 }
 
+/// Valid `d_star_m` (m).
+pub const D_STAR_M_RANGE: (f64, f64) = (1e-4, 100.0);
+/// Valid estimated focal lengths (px).
+pub const FOCAL_PX_RANGE: (f64, f64) = (1.0, 1e6);
+/// Valid pixel coordinates, principal point included (px).
+pub const PIXEL_RANGE: (f64, f64) = (-1e6, 1e6);
+/// Valid depth ratios `Z / d*`.
+pub const RHO_RANGE: (f64, f64) = (1e-4, 1e4);
+/// Longest reference (s).
+pub const MAX_DURATION_S: f64 = 1e5;
+
 /// The reference file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Reference {
@@ -94,7 +105,9 @@ impl Reference {
         }
     }
 
-    /// Checks the file's consistency: version, sizes, finite numbers, a spline that rebuilds.
+    /// Checks the file's consistency: version, sizes, finite numbers in their ranges
+    /// ([`D_STAR_M_RANGE`], [`FOCAL_PX_RANGE`], [`PIXEL_RANGE`], [`RHO_RANGE`],
+    /// [`MAX_DURATION_S`]), a spline that rebuilds.
     pub fn validate(&self) -> Result<(), ReferenceError> {
         let err = |m: String| Err(ReferenceError(m));
         if self.version != REFERENCE_VERSION {
@@ -121,9 +134,42 @@ impl Reference {
         if let Some(v) = all.find(|v| !v.is_finite()) {
             return err(format!("non-finite number {v}"));
         }
-        if self.d_star_m <= 0.0 {
-            return err(format!("d_star_m must be > 0, found {}", self.d_star_m));
+        // ranges: what a camera and a table-top arm can produce, far inside where the maths
+        // overflows (a d_star_m of 1e-308 hung the SVD; pixels of 1e300 tracked on)
+        let range = |key: &str, v: f64, (lo, hi): (f64, f64)| -> Result<(), ReferenceError> {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                // extreme values in exponent form, not 300 digits
+                let found = if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+                    format!("{v:e}")
+                } else {
+                    format!("{v}")
+                };
+                Err(ReferenceError(format!(
+                    "{key} must be in [{lo}, {hi}], found {found}"
+                )))
+            }
+        };
+        range("d_star_m", self.d_star_m, D_STAR_M_RANGE)?;
+        let [fx, fy, cx, cy] = self.estimated_intrinsics;
+        range("estimated_intrinsics fx", fx, FOCAL_PX_RANGE)?;
+        range("estimated_intrinsics fy", fy, FOCAL_PX_RANGE)?;
+        range("estimated_intrinsics cx", cx, PIXEL_RANGE)?;
+        range("estimated_intrinsics cy", cy, PIXEL_RANGE)?;
+        for (key, px) in [
+            ("s_init_px", &self.s_init_px),
+            ("s_desired_px", &self.s_desired_px),
+        ] {
+            for v in px.iter().flatten() {
+                range(key, *v, PIXEL_RANGE)?;
+            }
         }
+        for v in &self.rho_desired {
+            range("rho_desired", *v, RHO_RANGE)?;
+        }
+        range("duration_s", self.duration_s, (0.0, MAX_DURATION_S))?;
+        range("goal_blend_px", self.goal_blend_px, (0.0, PIXEL_RANGE.1))?;
         if self.regulation_only {
             return Ok(());
         }
