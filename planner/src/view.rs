@@ -41,7 +41,7 @@ use crate::uncertainty::Hypothesis;
 use model::homography::Reconstruction;
 use model::scene::Obstacle;
 use model::Intrinsics;
-use nalgebra::{Isometry3, Point2, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Point3, Vector3};
 
 /// Near plane of the occlusion clipping (m, camera frame).
 pub const Z_NEAR: f64 = 1e-3;
@@ -257,12 +257,10 @@ impl View {
         }
     }
 
-    /// The camera pose that shows the image planned at `b_t_k` under hypothesis `alt`
-    /// ([`crate::uncertainty`], step 2).
-    fn pose_under(&self, alt: &Alternative, b_t_k: &Isometry3<f64>) -> Option<Isometry3<f64>> {
-        let k_t_i = b_t_k.inverse() * self.b_t_i;
-        let g = self.recon.homography_at(&k_t_i);
-        let k_t_i_alt = alt.hypothesis.pose_for(&g)?;
+    /// The camera pose that shows the planned image, whose pixel homography from the initial image
+    /// is `g` (Eq. 3.5), under hypothesis `alt` ([`crate::uncertainty`], step 2).
+    fn pose_under(&self, alt: &Alternative, g: &Matrix3<f64>) -> Option<Isometry3<f64>> {
+        let k_t_i_alt = alt.hypothesis.pose_for(g)?;
         Some(self.b_t_i * k_t_i_alt.inverse())
     }
 
@@ -272,8 +270,13 @@ impl View {
     pub fn check(&self, b_t_k: &Isometry3<f64>) -> (Predicted, Result<(), ViewFailure>) {
         let pred = self.predict(b_t_k);
         let res = self.check_predicted(b_t_k, &pred).and_then(|()| {
+            if self.alternatives.is_empty() {
+                return Ok(());
+            }
+            // the planned image's homography, the same for every hypothesis
+            let g = self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i));
             for alt in &self.alternatives {
-                let Some(pose) = self.pose_under(alt, b_t_k) else {
+                let Some(pose) = self.pose_under(alt, &g) else {
                     return Err(ViewFailure::Behind);
                 };
                 let p = self.predict_with(&alt.est, &pose);
