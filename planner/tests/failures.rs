@@ -5,7 +5,10 @@
 use model::scene::Obstacle;
 use model::{Scenario, Scene};
 use nalgebra::{Point3, Vector3};
-use planner::{inputs, FailureKind, PlanError, RoadmapParams};
+mod common;
+
+use common::plan;
+use planner::{FailureKind, PlanError};
 
 /// The thesis-occlusion shelf, as the built-in scenario writes it.
 const SHELF: &str = "center_m = [0.43, 0.0, 0.20]\nhalf_extents_m = [0.025, 0.025, 0.005]";
@@ -21,18 +24,6 @@ fn occlusion_with(shelf: Option<&str>, nodes: usize) -> Scenario {
     let mut sc = Scenario::from_toml_str(&text, "failures").expect("valid scenario");
     sc.planner.nodes = nodes;
     sc
-}
-
-fn plan(sc: &Scenario) -> Result<planner::Plan, PlanError> {
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
-    let input = inputs::scenario_query(sc).expect("images");
-    inputs::scenario_planner(sc, &map).plan(&sc.name, &input)
 }
 
 /// The `(start, goal)` link counts of a NoPath message.

@@ -5,15 +5,10 @@ use planner::checker::Checker;
 use planner::local::{LocalPlanner, Margins};
 use planner::query::goal_candidates;
 use planner::view::{View, ViewFailure};
-use planner::{inputs, RoadmapParams};
-use std::path::Path;
+mod common;
 
-fn case(name: &str) -> model::Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name);
-    model::Scenario::load(&p).expect("scenario")
-}
+use common::{case, plan};
+use planner::inputs;
 
 /// `case-joint-limit-0`: the plan passed the shoulder within 1.6 deg of its limit and the run
 /// reached the stop. With the margins the reference keeps `[planner] joint_limit_margin_deg` and
@@ -21,15 +16,7 @@ fn case(name: &str) -> model::Scenario {
 #[test]
 fn case_joint_limit_0_keeps_the_planner_margins_or_fails_with_a_reason() {
     let sc = case("case-joint-limit-0.toml");
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
-    let input = inputs::scenario_query(&sc).expect("images");
-    match inputs::scenario_planner(&sc, &map).plan(&sc.name, &input) {
+    match plan(&sc) {
         Ok(plan) => {
             let r = &plan.report;
             assert!(

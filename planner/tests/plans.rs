@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{check_truth, Truth};
+use common::{check_truth, plan, Truth};
 use model::scenario::Smoothing;
 use model::{se3, Scenario, Vec5};
 use planner::query::regulation_only_reference;
@@ -15,18 +15,6 @@ fn scenario(name: &str) -> Scenario {
     let mut sc = Scenario::resolve(name).expect("built-in scenario");
     sc.planner.nodes = NODES;
     sc
-}
-
-fn plan(sc: &Scenario) -> Result<Plan, planner::PlanError> {
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
-    let input = inputs::scenario_query(sc).expect("images");
-    inputs::scenario_planner(sc, &map).plan(&sc.name, &input)
 }
 
 /// Every ground-truth property of the issue; returns the measurements for the report.

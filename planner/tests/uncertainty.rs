@@ -6,7 +6,10 @@ use model::camera::IntrinsicsBox;
 use model::Vec5;
 use planner::uncertainty::Hypothesis;
 use planner::view::View;
-use planner::{inputs, RoadmapParams};
+mod common;
+
+use common::{case, plan};
+use planner::inputs;
 use rand::{Rng, SeedableRng};
 
 /// The states of a path the test checks: its vertices and 3 points inside every segment.
@@ -30,17 +33,8 @@ fn a_path_planned_over_the_set_passes_under_1000_samples_of_it_and_its_corners()
         sc.intrinsics_uncertainty, 0.01,
         "thesis-occlusion states 1 %"
     );
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
     let input = inputs::scenario_query(&sc).expect("images");
-    let plan = inputs::scenario_planner(&sc, &map)
-        .plan(&sc.name, &input)
-        .expect("thesis-occlusion plans at 1 %");
+    let plan = plan(&sc).expect("thesis-occlusion plans at 1 %");
     assert_eq!(plan.report.search.hypotheses, 16, "{:?}", plan.report);
 
     let set = IntrinsicsBox {
@@ -147,13 +141,6 @@ fn the_set_has_16_corners_and_none_without_uncertainty() {
     .is_empty());
 }
 
-fn case(name: &str) -> model::Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name);
-    model::Scenario::load(&p).expect("scenario")
-}
-
 /// `case-occluded-40` as it is, over the default set (5 %): the query is refused with a reason
 /// instead of running occluded for 38 704 cycles.
 #[test]
@@ -163,17 +150,7 @@ fn case_occluded_40_over_the_default_set_is_refused_not_run_occluded() {
         sc.intrinsics_uncertainty,
         model::scenario::INTRINSICS_UNCERTAINTY
     );
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
-    let input = inputs::scenario_query(&sc).expect("images");
-    let err = inputs::scenario_planner(&sc, &map)
-        .plan(&sc.name, &input)
-        .expect_err("refused");
+    let err = plan(&sc).expect_err("refused");
     assert!(err.to_string().contains("no roadmap node"), "{err}");
 }
 
@@ -198,17 +175,8 @@ fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occl
             "{t} vs {e}"
         );
     }
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
-    let input = inputs::scenario_query(&sc).expect("images");
-    let err = inputs::scenario_planner(&sc, &map)
-        .plan(&sc.name, &input)
-        .expect_err("no path keeps the target unoccluded for every intrinsics of the set");
+    let err =
+        plan(&sc).expect_err("no path keeps the target unoccluded for every intrinsics of the set");
     assert!(
         matches!(
             err.kind,

@@ -1,7 +1,30 @@
-//! Ground-truth checks of a planned reference: the true camera and the true scene.
+//! Shared by the planner's tests: a scenario of `tests/data`, a plan on a roadmap built for it,
+//! and the ground-truth checks of a planned reference (the true camera and the true scene).
 #![allow(dead_code)]
 
 use model::{Reference, Scenario, Vec5};
+use planner::{inputs, Plan, PlanError, RoadmapParams};
+
+/// `tests/data/<name>`, loaded.
+pub fn case(name: &str) -> Scenario {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
+    Scenario::load(&p).expect("scenario")
+}
+
+/// Builds the scenario's roadmap and plans its query.
+pub fn plan(sc: &Scenario) -> Result<Plan, PlanError> {
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(sc).expect("images");
+    inputs::scenario_planner(sc, &map).plan(&sc.name, &input)
+}
 use nalgebra::Point3;
 
 /// What the 1 kHz ground-truth check measured.
