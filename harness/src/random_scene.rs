@@ -114,6 +114,15 @@ pub struct Row {
 }
 
 impl Row {
+    /// `[control] law`: `classical` or `tracking`.
+    pub fn law(&self) -> &'static str {
+        if self.classical {
+            "classical"
+        } else {
+            "tracking"
+        }
+    }
+
     /// Exact calibration, no noise, the tracking law, the default uncertainty.
     pub const EXACT: Row = Row {
         intrinsics_error: 0.0,
@@ -126,16 +135,11 @@ impl Row {
 
 /// The scene's TOML for one row of the table.
 pub fn with_row(toml: &str, row: &Row) -> String {
-    let law = if row.classical {
-        "classical"
-    } else {
-        "tracking"
-    };
     toml.replace("@NOISE@", &format!("{}", row.noise_px))
         .replace("@ERROR@", &format!("{}", row.intrinsics_error))
         .replace("@PLANTRUE@", &format!("{}", row.plan_with_true_intrinsics))
         .replace("@UNCERTAINTY@", &format!("{}", row.intrinsics_uncertainty))
-        .replace("@LAW@", law)
+        .replace("@LAW@", row.law())
 }
 
 struct Cam {

@@ -76,11 +76,7 @@ pub struct RunLine {
 fn row_label(row: &Row, with_uncertainty: bool) -> String {
     format!(
         "{}, error {}, noise {} px{}{}",
-        if row.classical {
-            "classical"
-        } else {
-            "tracking"
-        },
+        row.law(),
         row.intrinsics_error,
         row.noise_px,
         if with_uncertainty {
@@ -195,12 +191,7 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                     noise_px: row.noise_px,
                     plan_with_true_intrinsics: row.plan_with_true_intrinsics,
                     intrinsics_uncertainty: row.intrinsics_uncertainty,
-                    law: if row.classical {
-                        "classical"
-                    } else {
-                        "tracking"
-                    }
-                    .into(),
+                    law: row.law().into(),
                     proposals: g.proposals,
                     outcome: r.outcome.clone(),
                     success,
