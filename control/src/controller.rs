@@ -510,7 +510,8 @@ impl Controller {
         }
         let mut qdot = (q_new - q0) / dt;
         if qdot.iter().any(|v| !v.is_finite()) {
-            return Err(Fault::Internal);
+            // a failed SVD gives a NaN pseudo-inverse (`model::linalg`), and so a NaN rate
+            return Err(Fault::Numerical);
         }
         // Speed (never exceeded): scale uniformly.
         let sv = (0..5)

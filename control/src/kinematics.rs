@@ -109,6 +109,7 @@ impl Controller {
             (_, kin) => {
                 // Eq. 3.29 / 2.24: r_dot = I^+ (-kappa e + ds*/dt).
                 let tw = &*d.interaction.l_pinv * &d.sdot;
+                finite(tw.as_slice())?;
                 let wanted = Twist::from_column_slice(tw.as_slice());
                 if kin == Kinematics::Strong {
                     self.strong_control(d, q0, qdot0, &wanted, dt, flags)
@@ -156,6 +157,7 @@ impl Controller {
             }
             Projection::Image => pinv(&(&*d.interaction.l * &jd), cfg.pinv_threshold) * &d.sdot,
         };
+        finite(qd.as_slice())?;
         let qd = Vec5::from_column_slice(qd.as_slice());
         let mut twist = match cfg.strong_projection {
             Projection::Euclidean => *wanted,
@@ -283,5 +285,15 @@ impl Controller {
             twist,
             twist_unrealised: wanted - twist,
         })
+    }
+}
+
+/// A stage's output must be finite: a failed SVD gives a NaN pseudo-inverse
+/// ([`model::linalg::nan_matrix`]), and so a NaN twist or rate, which IK must not see.
+fn finite(v: &[f64]) -> Result<(), Fault> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Fault::Numerical)
     }
 }

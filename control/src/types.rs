@@ -163,7 +163,10 @@ pub enum Fault {
     /// The execution guard refused a command: its motion, braking included, goes deeper into the
     /// `joint_limit_margin_deg` band next to a joint limit (latched).
     WouldPassJointLimit,
-    /// A numerical failure (non-finite command) (latched).
+    /// A numerical kernel failed (latched): an SVD met a non-finite number or did not converge
+    /// within `model::linalg::MAX_SVD_ITERATIONS`, and the command came out non-finite.
+    Numerical,
+    /// Anything else (latched; not produced by the law today).
     Internal,
 }
 

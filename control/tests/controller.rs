@@ -210,3 +210,24 @@ fn nan_joints_fault_and_the_run_resumes_when_valid() {
     assert_eq!(o.command.mode, CmdMode::Track);
     assert!(o.fault.is_none());
 }
+
+#[test]
+fn a_failed_svd_faults_as_numerical_and_sends_no_command() {
+    // a reference past its validation (d* = 1e-308: the depths 1/Z overflow, so the interaction
+    // matrix holds infinities); this hung nalgebra's uncapped SVD before
+    let (sc, mut ctrl, _) = setup(30.0);
+    ctrl.reference.d_star_m = 1e-308;
+    let q0 = [
+        sc.q_init[0],
+        sc.q_init[1],
+        sc.q_init[2],
+        sc.q_init[3],
+        sc.q_init[4],
+    ];
+    let mut st = ctrl.start(q0);
+    let inp = on_reference(&ctrl, 0.001, 0.001, q0);
+    let o = ctrl.update(&inp, &mut st);
+    assert_eq!((o.mode, o.fault), (Mode::Fault, Some(Fault::Numerical)));
+    assert_eq!(o.command.mode, CmdMode::Hold);
+    assert!(o.command.q.iter().all(|v| v.is_finite()));
+}

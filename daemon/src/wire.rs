@@ -28,6 +28,7 @@ pub fn fault_code(f: Fault) -> FaultCode {
         Fault::JointLimit | Fault::IkFailure | Fault::WouldPassJointLimit => C::JointLimit,
         Fault::Collision => C::Collision,
         Fault::WouldCollide => C::WouldCollide,
+        Fault::Numerical => C::Numerical,
         Fault::Timeout | Fault::Internal => C::Internal,
     }
 }

@@ -123,6 +123,9 @@ u32_enum! {
         Internal = 15,
         /// The daemon's execution guard refused a command that could collide (see the log).
         WouldCollide = 16,
+        /// A numerical kernel of the law failed (an SVD met a non-finite number or did not
+        /// converge); the command was not sent.
+        Numerical = 17,
     } unknown Unknown
 }
 

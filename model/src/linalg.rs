@@ -68,7 +68,7 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
 }
 
 /// A `rows x cols` matrix of NaN: what a pseudo-inverse returns when its SVD fails, so that the
-/// caller's finite-output check (the controller's `Fault::Internal`) stops the command.
+/// caller's finite-output check (the controller's `Fault::Numerical`) stops the command.
 pub fn nan_matrix(rows: usize, cols: usize) -> DMatrix<f64> {
     DMatrix::from_element(rows, cols, f64::NAN)
 }

@@ -53,7 +53,7 @@ codes!(fault_code, fault_of, Fault, "fault" {
     Fault::FeatureOutside = 4, Fault::FeatureOccluded = 5, Fault::NanJointState = 6,
     Fault::StaleJointState = 7, Fault::NoJointState = 8, Fault::JointLimit = 9,
     Fault::IkFailure = 10, Fault::Collision = 11, Fault::Timeout = 12, Fault::Internal = 13,
-    Fault::WouldCollide = 14, Fault::WouldPassJointLimit = 15,
+    Fault::WouldCollide = 14, Fault::WouldPassJointLimit = 15, Fault::Numerical = 16,
 });
 codes!(law_code, law_of, LawUsed, "law" {
     LawUsed::None = 1, LawUsed::Tracking = 2, LawUsed::Classical = 3, LawUsed::Terminal = 4,
