@@ -10,6 +10,10 @@
 //! - All processes use the same quality of service (below), so whichever starts first creates
 //!   the service and the others' requirements are met.
 //! - Node names are `<role>@<prefix>`, so [`cleanup_stale`] can find the dead nodes of one prefix.
+//! - [`IpcBuilder::exclusive`]: one live node of a role per prefix (the daemon, the plant). The
+//!   check and the node's creation run under one machine-wide `flock`
+//!   ([`START_LOCK_FILE`] in iceoryx2's root folder), so of two processes starting at once exactly
+//!   one creates its node and the other finds it alive and is refused ([`IpcError::Busy`]).
 
 use crate::{Prefix, Topic, SCHEMA_ATTRIBUTE, SCHEMA_VERSION};
 use iceoryx2::config::Config;
@@ -81,6 +85,21 @@ pub enum IpcError {
     /// A server did not answer in time.
     #[error("no answer on \"{0}\" within {1:?}")]
     Timeout(String, Duration),
+    /// An exclusive role is already held by a live process on the prefix.
+    #[error(
+        "another {role} is running on prefix {prefix}: pid {pid} ({executable}), iceoryx2 node \
+         \"{node}\"; one {role} per prefix: stop that process first, or use another --prefix"
+    )]
+    Busy {
+        role: String,
+        prefix: String,
+        node: String,
+        pid: i32,
+        executable: String,
+    },
+    /// The start lock of [`IpcBuilder::exclusive`] could not be taken.
+    #[error("cannot take the start lock {path}: {detail}")]
+    StartLock { path: String, detail: String },
 }
 
 pub(crate) fn ice(what: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
@@ -155,12 +174,53 @@ pub fn cleanup_all_stale() -> Result<CleanupReport, IpcError> {
     cleanup_impl(None)
 }
 
+/// The lock file, in iceoryx2's root folder, that serialises the start check of
+/// [`IpcBuilder::exclusive`] on this machine.
+pub const START_LOCK_FILE: &str = "vservo-start.lock";
+
+/// Takes the machine-wide start lock (held for a list of the nodes and one node creation).
+fn start_lock(cfg: &Config) -> Result<crate::supervise::FileLock, IpcError> {
+    let dir = std::path::PathBuf::from(cfg.global.root_path().to_string());
+    let path = dir.join(START_LOCK_FILE);
+    let fail = |e: std::io::Error| IpcError::StartLock {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    };
+    std::fs::create_dir_all(&dir).map_err(fail)?;
+    crate::supervise::FileLock::wait(&path).map_err(fail)
+}
+
+/// The live node named `name`, if any, as [`IpcError::Busy`].
+fn live_owner(cfg: &Config, name: &str, role: &str, prefix: &Prefix) -> Result<(), IpcError> {
+    let mut busy = None;
+    Node::<Svc>::list(cfg, |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(d) = view.details() {
+                if d.name().as_str() == name {
+                    busy = Some(IpcError::Busy {
+                        role: role.to_string(),
+                        prefix: prefix.to_string(),
+                        node: name.to_string(),
+                        pid: d.process_id().value(),
+                        executable: d.executable().to_string(),
+                    });
+                    return CallbackProgression::Stop;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| ice("list nodes of", prefix.as_str(), e))?;
+    busy.map_or(Ok(()), Err)
+}
+
 /// Builder of an [`Ipc`].
 #[derive(Debug, Clone)]
 pub struct IpcBuilder {
     prefix: Prefix,
     role: String,
     cleanup: bool,
+    exclusive: bool,
     signals: SignalHandlingMode,
 }
 
@@ -171,6 +231,7 @@ impl IpcBuilder {
             prefix: prefix.clone(),
             role: role.to_string(),
             cleanup: true,
+            exclusive: false,
             signals: SignalHandlingMode::Disabled,
         }
     }
@@ -178,6 +239,15 @@ impl IpcBuilder {
     /// Clean the dead nodes of the prefix before creating the node (default: yes).
     pub fn cleanup_stale(mut self, yes: bool) -> IpcBuilder {
         self.cleanup = yes;
+        self
+    }
+
+    /// Refuse to start when a live process already has a node of this role on the prefix
+    /// ([`IpcError::Busy`], naming its pid and node); dead ones are cleaned first as usual. The
+    /// check and the creation hold the machine-wide start lock ([`START_LOCK_FILE`]), so two
+    /// processes starting at once cannot both pass (default: no).
+    pub fn exclusive(mut self) -> IpcBuilder {
+        self.exclusive = true;
         self
     }
 
@@ -189,6 +259,13 @@ impl IpcBuilder {
 
     /// Creates the node.
     pub fn create(self) -> Result<Ipc, IpcError> {
+        let cfg = config();
+        // held until the node exists (dropped at the end of this function)
+        let _start = if self.exclusive {
+            Some(start_lock(&cfg)?)
+        } else {
+            None
+        };
         let cleanup = if self.cleanup {
             Some(cleanup_stale(&self.prefix)?)
         } else {
@@ -196,7 +273,9 @@ impl IpcBuilder {
         };
         let name = format!("{}@{}", self.role, self.prefix);
         let node_name = NodeName::new(&name).map_err(|e| ice("name node", &name, e))?;
-        let cfg = config();
+        if self.exclusive {
+            live_owner(&cfg, &name, &self.role, &self.prefix)?;
+        }
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&cfg)

@@ -4,7 +4,8 @@
 //! names (all under one configurable prefix), the schema version, and a small helper that opens
 //! nodes and services the one way every process must ([`Ipc`]).
 //!
-//! It must not depend on model maths, and does no I/O beyond iceoryx2 and the monotonic clock.
+//! It must not depend on model maths, and does no I/O beyond iceoryx2, the monotonic clock and
+//! the process plumbing of [`notify`] and [`supervise`] (lock files, a child's parent-death signal).
 //!
 //! ## Services (all under `<prefix>/`)
 //! | service | pattern | payload | writer |
@@ -86,6 +87,7 @@ pub mod msg;
 pub mod notify;
 pub mod reference;
 pub mod request_response;
+pub mod supervise;
 
 pub use conn::{cleanup_all_stale, cleanup_stale, CleanupReport, Ipc, IpcBuilder, IpcError};
 pub use control::{

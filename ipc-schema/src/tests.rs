@@ -428,3 +428,88 @@ fn the_commander_skips_answered_and_incomplete_ticks_and_sees_a_restart() {
     // the commander numbers its commands
     assert_eq!(c.next_seq(), 3);
 }
+
+#[test]
+fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-excl");
+    let first = Ipc::builder(&p, "owner").exclusive().create().unwrap();
+    let e = Ipc::builder(&p, "owner").exclusive().create().unwrap_err();
+    let msg = e.to_string();
+    match e {
+        IpcError::Busy { pid, node, .. } => {
+            assert_eq!(pid, std::process::id() as i32);
+            assert_eq!(node, format!("owner@{p}"));
+        }
+        other => panic!("expected Busy, got {other:?}"),
+    }
+    assert!(
+        msg.contains(&format!("pid {}", std::process::id())) && msg.contains("owner@"),
+        "{msg}"
+    );
+    // another role, a non-exclusive node of the same role and another prefix are not refused
+    let _other_role = Ipc::builder(&p, "tool").exclusive().create().unwrap();
+    let _shared = Ipc::builder(&p, "owner").create().unwrap();
+    let _elsewhere = Ipc::builder(&Prefix::unique("ipc-excl2"), "owner")
+        .exclusive()
+        .create()
+        .unwrap();
+    // once the owner is gone the role is free again
+    drop(first);
+    drop(_shared);
+    Ipc::builder(&p, "owner").exclusive().create().unwrap();
+}
+
+#[test]
+fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
+    let dir = std::env::temp_dir().join(format!(
+        "vservo-lock-{}-{}",
+        std::process::id(),
+        clock::monotonic_ns()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("x.lock");
+    let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
+    held.write_note("pid 42").unwrap();
+    held.write_note("pid 7").unwrap();
+    assert_eq!(supervise::read_note(&path), "pid 7");
+    // a second open file description is refused, even in the same process
+    assert!(supervise::FileLock::try_take(&path).unwrap().is_none());
+    drop(held);
+    assert!(supervise::FileLock::try_take(&path).unwrap().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn of_eight_exclusive_nodes_started_at_once_exactly_one_is_created() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::{Arc, Barrier};
+    Ipc::init_logging();
+    let p = Prefix::unique("ipc-race");
+    let n = 8;
+    let (go, tried) = (Arc::new(Barrier::new(n)), Arc::new(Barrier::new(n)));
+    let (made, busy) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+    let threads: Vec<_> = (0..n)
+        .map(|_| {
+            let (p, go, tried) = (p.clone(), go.clone(), tried.clone());
+            let (made, busy) = (made.clone(), busy.clone());
+            std::thread::spawn(move || {
+                go.wait();
+                let r = Ipc::builder(&p, "owner").exclusive().create();
+                match &r {
+                    Ok(_) => made.fetch_add(1, Ordering::SeqCst),
+                    Err(IpcError::Busy { .. }) => busy.fetch_add(1, Ordering::SeqCst),
+                    Err(e) => panic!("{e}"),
+                };
+                // every node lives until all have tried
+                tried.wait();
+                drop(r);
+            })
+        })
+        .collect();
+    for t in threads {
+        t.join().unwrap();
+    }
+    assert_eq!(made.load(Ordering::SeqCst), 1);
+    assert_eq!(busy.load(Ordering::SeqCst), n - 1);
+}
