@@ -55,23 +55,25 @@ pub struct RunReference {
 impl RunReference {
     /// From a reference file (validated here), with its id (the wire form's content hash).
     pub fn from_file(r: &model::Reference, id: u64) -> Result<RunReference, RunReferenceError> {
-        r.validate().map_err(|e| RunReferenceError(e.to_string()))?;
         let spline = if r.regulation_only {
             None
         } else {
-            Some(r.spline().map_err(|e| RunReferenceError(e.to_string()))?)
+            Some(r.spline().map_err(|e| RunReferenceError(e.0))?)
         };
         Self::from_parts(id, r.clone(), spline)
     }
 
-    /// From the file form and its spline (`None`: regulation only), checked for what the
-    /// controller needs: at least 4 features, a spline of `3 n` channels from t = 0, positive
-    /// depth ratios, a non-degenerate desired plane.
+    /// From the file form and its spline (`None`: regulation only), validated
+    /// ([`model::Reference::validate`]: every path, the file, the control service and SIGHUP,
+    /// comes through here) and checked for what the controller needs: at least 4 features, a
+    /// spline of `3 n` channels from t = 0, positive depth ratios, a non-degenerate desired
+    /// plane.
     pub fn from_parts(
         id: u64,
         file: model::Reference,
         spline: Option<CubicSpline>,
     ) -> Result<RunReference, RunReferenceError> {
+        file.validate().map_err(|e| RunReferenceError(e.0))?;
         let n = file.n_features();
         if n < 4 {
             return rerr(format!(

@@ -233,9 +233,21 @@ struct App {
     next_connect_ns: u64,
 }
 
+/// Reads and validates a reference file (`--reference` and SIGHUP); a file longer than
+/// `model::reference::MAX_FILE_BYTES` is refused before it is read.
 fn load_reference_file(path: &PathBuf) -> anyhow::Result<RunReference> {
-    let text = std::fs::read_to_string(path)
+    use std::io::Read;
+    let cap = model::reference::MAX_FILE_BYTES;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(cap as u64 + 1).read_to_string(&mut text))
         .with_context(|| format!("cannot read the reference {}", path.display()))?;
+    if text.len() > cap {
+        anyhow::bail!(
+            "{}: longer than {cap} bytes, the largest reference file",
+            path.display()
+        );
+    }
     let r = model::Reference::from_json(&text).with_context(|| path.display().to_string())?;
     daemon::reference::from_model(&r).with_context(|| path.display().to_string())
 }
@@ -313,7 +325,10 @@ fn run(args: Args) -> anyhow::Result<i32> {
     let scenario = Scenario::resolve(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
     let prefix = Prefix::resolve(args.prefix.as_deref())?;
     Ipc::init_logging();
-    let ipc = Ipc::builder(&prefix, "vservo-daemon").create()?;
+    // one daemon per prefix: a live one is named and this one refused (IpcBuilder::exclusive)
+    let ipc = Ipc::builder(&prefix, "vservo-daemon")
+        .exclusive()
+        .create()?;
     let ports = Ports {
         plant: Commander::new(&ipc)?,
         ctl_status: ipc.publisher()?,

@@ -12,6 +12,8 @@ use ipc_schema::{reference_flags, OwnedReference, ReferenceHeader, ReferenceSegm
 use model::spline::{CubicSpline, Segment};
 use model::Intrinsics;
 
+const _: () = assert!(ipc_schema::reference::MAX_SEGMENTS == model::reference::MAX_SEGMENTS);
+
 fn rerr<T>(m: impl Into<String>) -> Result<T, RunReferenceError> {
     Err(RunReferenceError(m.into()))
 }

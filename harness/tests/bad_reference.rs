@@ -11,8 +11,15 @@ use std::time::Duration;
 /// Loads `r` and runs 200 cycles against the plant; `Ok(final mode)` or the load error.
 /// The reference's ranges (`model::reference`) refuse pixels, depth ratios and d* far outside
 /// what a camera produces.
-fn load_and_run(sc: &Scenario, r: model::Reference) -> Result<String, String> {
-    let rr = daemon::reference::from_model(&r).map_err(|e| e.to_string())?;
+/// `wire`: through the control service's form (`to_wire`, then `from_wire`, as the daemon loads
+/// a published reference), else as the file (`--reference`, SIGHUP).
+fn load_and_run(sc: &Scenario, r: model::Reference, wire: bool) -> Result<String, String> {
+    let rr = if wire {
+        let w = daemon::reference::to_wire(&r).map_err(|e| e.to_string())?;
+        daemon::reference::from_wire(&w).map_err(|e| e.to_string())?
+    } else {
+        daemon::reference::from_model(&r).map_err(|e| e.to_string())?
+    };
     let ctrl = Controller::new(ControllerConfig::from_scenario(sc), sc.robot.clone(), rr);
     let mut plant = SimPlant::new(sc, vec![]);
     let mut inp = plant.observe();
@@ -49,13 +56,14 @@ fn extreme_reference_values_are_refused_or_fault_and_never_hang_or_panic() {
             }
         }),
     ];
-    for (name, mutate) in cases {
+    for ((name, mutate), wire) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
         let mut r = good.clone();
         mutate(&mut r);
+        let name = format!("{name} ({})", if wire { "wire" } else { "file" });
         let (tx, rx) = mpsc::channel();
         let sc2 = sc.clone();
         std::thread::spawn(move || {
-            let res = std::panic::catch_unwind(|| load_and_run(&sc2, r));
+            let res = std::panic::catch_unwind(|| load_and_run(&sc2, r, wire));
             let _ = tx.send(res.map_err(|_| "panicked".to_string()));
             // Ok(Ok(mode)) ran, Ok(Err(e)) was refused at load, Err(_) panicked
         });

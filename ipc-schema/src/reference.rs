@@ -127,9 +127,15 @@ impl Default for ReferenceSegment {
     }
 }
 
+/// Most segments of one reference (`model::reference::MAX_SEGMENTS`, checked equal in the
+/// daemon): about 94 MB in this form.
+pub const MAX_SEGMENTS: usize = 100_000;
+
 /// Why a reference was refused.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReferenceError {
+    /// More than [`MAX_SEGMENTS`] segments.
+    TooManySegments(usize),
     /// `n_features` is 0 or above [`MAX_FEATURES`].
     FeatureCount(u32),
     /// `n_segments` differs from the number of segments sent.
@@ -155,6 +161,9 @@ impl std::fmt::Display for ReferenceError {
             }
             ReferenceError::SegmentCount { header, actual } => {
                 write!(f, "header says {header} segments, {actual} sent")
+            }
+            ReferenceError::TooManySegments(n) => {
+                write!(f, "{n} segments, at most {MAX_SEGMENTS}")
             }
             ReferenceError::Empty => write!(f, "no segments and not regulation-only"),
             ReferenceError::NotFinite(what) => write!(f, "NaN or infinity in {what}"),
@@ -209,6 +218,10 @@ impl OwnedReference {
         header: &ReferenceHeader,
         segments: &[ReferenceSegment],
     ) -> Result<OwnedReference, ReferenceError> {
+        // never copy more than a reference may hold
+        if segments.len() > MAX_SEGMENTS {
+            return Err(ReferenceError::TooManySegments(segments.len()));
+        }
         let r = OwnedReference {
             header: *header,
             segments: segments.to_vec(),
@@ -260,6 +273,9 @@ impl OwnedReference {
         let h = &self.header;
         if h.n_features == 0 || h.n_features as usize > MAX_FEATURES {
             return Err(ReferenceError::FeatureCount(h.n_features));
+        }
+        if self.segments.len() > MAX_SEGMENTS {
+            return Err(ReferenceError::TooManySegments(self.segments.len()));
         }
         if h.n_segments as usize != self.segments.len() {
             return Err(ReferenceError::SegmentCount {

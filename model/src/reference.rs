@@ -32,8 +32,15 @@ pub const FOCAL_PX_RANGE: (f64, f64) = (1.0, 1e6);
 pub const PIXEL_RANGE: (f64, f64) = (-1e6, 1e6);
 /// Valid depth ratios `Z / d*`.
 pub const RHO_RANGE: (f64, f64) = (1e-4, 1e4);
-/// Longest reference (s).
-pub const MAX_DURATION_S: f64 = 1e5;
+/// Longest reference (s): the longest run (`[control] max_duration_s` is at most 3600 s).
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// Most spline segments (100 000: 1000 s at the planner's 10 ms; about 77 MB for 8 features).
+pub const MAX_SEGMENTS: usize = 100_000;
+/// Most dense samples (400 000: `MAX_DURATION_S` at 10 ms and more).
+pub const MAX_SAMPLES: usize = 400_000;
+/// Largest reference file (bytes, 512 MiB): [`Reference::from_json`] refuses longer text
+/// before parsing it.
+pub const MAX_FILE_BYTES: usize = 512 << 20;
 
 /// The reference file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -107,7 +114,9 @@ impl Reference {
 
     /// Checks the file's consistency: version, sizes, finite numbers in their ranges
     /// ([`D_STAR_M_RANGE`], [`FOCAL_PX_RANGE`], [`PIXEL_RANGE`], [`RHO_RANGE`],
-    /// [`MAX_DURATION_S`]), a spline that rebuilds.
+    /// [`MAX_DURATION_S`]), at most [`MAX_SEGMENTS`] segments and [`MAX_SAMPLES`] samples, a
+    /// spline that rebuilds and whose every piece stays inside its channel's range (pixels, then
+    /// depth ratios) over its whole interval.
     pub fn validate(&self) -> Result<(), ReferenceError> {
         let err = |m: String| Err(ReferenceError(m));
         if self.version != REFERENCE_VERSION {
@@ -119,6 +128,14 @@ impl Reference {
         let n = self.n_features();
         if !(1..=8).contains(&n) {
             return err(format!("expected 1 to 8 features, found {n}"));
+        }
+        for (key, len, cap) in [
+            ("segments", self.segments.len(), MAX_SEGMENTS),
+            ("samples", self.samples.len(), MAX_SAMPLES),
+        ] {
+            if len > cap {
+                return err(format!("{key}: at most {cap}, found {len}"));
+            }
         }
         if self.s_init_px.len() != n || self.rho_desired.len() != n {
             return err("s_init_px, s_desired_px and rho_desired differ in length".into());
@@ -181,6 +198,27 @@ impl Reference {
                 3 * n
             ));
         }
+        // every piece bounded over its interval: |d| + |c| tau + |b| tau^2 + |a| tau^3 (a huge
+        // coefficient tracked on before, or hung the law's SVD)
+        for (i, sg) in self.segments.iter().enumerate() {
+            let tau = sg.t1 - sg.t0;
+            for k in 0..3 * n {
+                let bound = sg.d[k].abs()
+                    + tau * (sg.c[k].abs() + tau * (sg.b[k].abs() + tau * sg.a[k].abs()));
+                let (key, cap) = if k < 2 * n {
+                    ("pixel", PIXEL_RANGE.1)
+                } else {
+                    ("depth ratio", RHO_RANGE.1)
+                };
+                if !(bound <= cap) {
+                    return err(format!(
+                        "segment {i}, channel {k}: the {key} polynomial reaches {bound:e} over \
+                         [{}, {}] s, beyond the range {cap:e}",
+                        sg.t0, sg.t1
+                    ));
+                }
+            }
+        }
         for (i, s) in self.samples.iter().enumerate() {
             if s.s_px.len() != n || s.rho.len() != n {
                 return err(format!("sample {i} has the wrong number of features"));
@@ -229,6 +267,12 @@ impl Reference {
 
     /// Parses and validates JSON.
     pub fn from_json(text: &str) -> Result<Reference, ReferenceError> {
+        if text.len() > MAX_FILE_BYTES {
+            return Err(ReferenceError(format!(
+                "{} bytes: a reference file holds at most {MAX_FILE_BYTES}",
+                text.len()
+            )));
+        }
         let r: Reference =
             serde_json::from_str(text).map_err(|e| ReferenceError(format!("JSON: {e}")))?;
         r.validate()?;
