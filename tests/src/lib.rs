@@ -4,6 +4,7 @@
 //! builds them first (`cargo build --workspace --bins`) and the tests find them here.
 
 pub mod foxglove_schema;
+pub mod fuzz;
 
 use std::path::PathBuf;
 

@@ -9,6 +9,7 @@ mod daemon_live;
 mod daemon_lockstep;
 mod daemon_process;
 mod foxglove_log;
+mod fuzz_replay;
 mod kin_cli;
 mod planner_cli;
 mod plant_e2e;
