@@ -4,9 +4,10 @@
 //! reader and asserts its invariant: no panic, and what it accepts is within its stated ranges
 //! and round-trips. A broken invariant panics, which the fuzzer reports as a crash.
 //!
-//! - [`scenario`]: `model::Scenario::from_toml_str` with its checks, then what the plant and the
-//!   daemon do first with an accepted scenario (the roadmap key, the plant, a controller on a
-//!   regulation reference, five closed-loop cycles).
+//! - [`scenario`]: `model::Scenario::from_toml_str` with its checks, then what `plan`, the plant
+//!   and the daemon do first with an accepted scenario (the roadmap key, the query's input and
+//!   goal candidates, the plant, a controller on a regulation reference, five closed-loop
+//!   cycles).
 //! - [`roadmap`]: `planner::Roadmap::from_bytes` (the roadmap cache reader) against the fixed
 //!   context [`roadmap_context`], as given and with its key and checksum repaired so the fuzzer
 //!   reaches the node and edge checks.
@@ -120,12 +121,20 @@ pub fn scenario(data: &[u8]) {
     // the scenario's own text parses again
     assert!(Scenario::from_toml_str(&sc.text, "fuzz.toml").is_ok());
 
-    // what `plan` computes before building, and the daemon and plant at start
+    // what `plan` computes around the roadmap: its key, the query's input and its goal
+    // candidates (homography decomposition, IK, the refined goal); then the daemon and the plant
     let _ = RoadmapKey::compute(
         &sc.robot,
         &sc.scene,
         &RoadmapParams::from_config(&sc.planner),
     );
+    if let Ok(input) = planner::inputs::scenario_query(&sc) {
+        if planner::query::validate_input(&sc.robot, &input).is_ok() {
+            let size = (sc.camera.width_px, sc.camera.height_px);
+            let _ =
+                planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input);
+        }
+    }
     if let Ok(r) = harness::regulation_reference(&sc, &sc.q_goal) {
         run_briefly(&sc, &r);
     }
