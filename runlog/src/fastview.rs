@@ -3,7 +3,8 @@
 //!
 //! It defines no layout of its own: the field names are [`CycleView`]'s, enums and the timing go
 //! through their serde `Deserialize`, and anything it does not expect (escapes in a key, a
-//! missing field, a value of another shape) returns `None`, so the caller falls back to serde.
+//! missing field, a value of another shape, more features than the schema allows) returns
+//! `None`, so the caller falls back to serde, which refuses what is wrong with the field's name.
 //! A test checks it against serde on every kind of record.
 
 use crate::record::Timing;
@@ -293,6 +294,9 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
             b"law" => law = Some(enum_of(p.plain_str()?)?),
             b"fs" => {
                 let s = p.plain_str()?;
+                if s.len() > MAX_N {
+                    return None; // over the schema's limit: serde names it
+                }
                 let mut l = Letters::default();
                 for (i, c) in s.bytes().take(MAX_N).enumerate() {
                     l.c[i] = c;
@@ -313,10 +317,11 @@ pub fn parse(b: &[u8]) -> Option<CycleView> {
                             _ if p.null() => None,
                             _ => return None,
                         };
-                        if pts.n < MAX_N {
-                            pts.p[pts.n] = x;
-                            pts.n += 1;
+                        if pts.n == MAX_N {
+                            return None; // over the schema's limit: serde names it
                         }
+                        pts.p[pts.n] = x;
+                        pts.n += 1;
                         match p.peek()? {
                             b',' => p.i += 1,
                             b']' => {

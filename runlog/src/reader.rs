@@ -37,14 +37,22 @@ fn kind_of(topic: &str) -> Kind {
     }
 }
 
-/// A message whose JSON is not the record its topic carries (a wrong record layout, not a
+/// A message whose JSON is not the record its topic carries (a wrong record layout, or a
+/// record over its schema's limits, `record::MAX_FEATURES` and `record::MAX_TEXT_BYTES`; not a
 /// damaged file).
 #[derive(Debug, thiserror::Error)]
-#[error("a {topic} message: {error}")]
+#[error(
+    "the {topic} message at log time {}.{:09} s: {error}",
+    log_time_ns / 1_000_000_000,
+    log_time_ns % 1_000_000_000
+)]
 pub struct MessageError {
-    /// The message's topic ([`TOPIC_CYCLE`], [`TOPIC_POSE`], [`TOPIC_EVENT`]).
+    /// The message's topic (channel: [`TOPIC_CYCLE`], [`TOPIC_POSE`], [`TOPIC_EVENT`]).
     pub topic: &'static str,
-    /// Why its JSON does not parse as the topic's record.
+    /// The message's `log_time` (UNIX ns).
+    pub log_time_ns: u64,
+    /// Why its JSON does not parse as the topic's record (the field and the limit when it is
+    /// over one).
     pub error: serde_json::Error,
 }
 
@@ -104,12 +112,18 @@ impl ReadError {
     }
 }
 
-/// A `topic` message's JSON parsed as its record `T`.
+/// A `topic` message's JSON, logged at `log_time_ns`, parsed as its record `T` (the records'
+/// deserialisers refuse what is over the schema's limits).
 pub fn parse_message<'a, T: serde::Deserialize<'a>>(
     topic: &'static str,
+    log_time_ns: u64,
     data: &'a [u8],
 ) -> Result<T, MessageError> {
-    serde_json::from_slice(data).map_err(|error| MessageError { topic, error })
+    serde_json::from_slice(data).map_err(|error| MessageError {
+        topic,
+        log_time_ns,
+        error,
+    })
 }
 
 /// A message outside any chunk (unchunked files).
@@ -517,8 +531,10 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ReadError> {
 }
 
 /// Reads a log file with every record parsed (see the module docs). A file that is not MCAP at
-/// all is an error; a file cut short is read to its last whole chunk and flagged in
-/// [`LogFile::truncated`].
+/// all is an error, and so is a record over its schema's limits (more than
+/// [`crate::record::MAX_FEATURES`] features, a text over [`crate::record::MAX_TEXT_BYTES`]):
+/// the error names the topic, the log time, the field and the limit. A file cut short is read
+/// to its last whole chunk and flagged in [`LogFile::truncated`].
 pub fn read_log(path: &Path, topics: Topics) -> Result<LogFile, ReadError> {
     let buf = read_bytes(path)?;
     let mut log = read_log_bytes(&buf, topics).map_err(|e| e.in_file(path))?;
@@ -532,9 +548,9 @@ pub fn read_log_bytes(buf: &[u8], topics: Topics) -> Result<LogFile, ReadError> 
     let mut log = LogFile::default();
     let parse = |out: &mut ChunkOut, k: Kind, t: u64, data: &[u8]| -> Result<(), MessageError> {
         match k {
-            Kind::Cycle if topics.cycles => out.cycles.push(parse_message(TOPIC_CYCLE, data)?),
-            Kind::Pose if topics.poses => out.poses.push((t, parse_message(TOPIC_POSE, data)?)),
-            Kind::Event if topics.events => out.events.push(parse_message(TOPIC_EVENT, data)?),
+            Kind::Cycle if topics.cycles => out.cycles.push(parse_message(TOPIC_CYCLE, t, data)?),
+            Kind::Pose if topics.poses => out.poses.push((t, parse_message(TOPIC_POSE, t, data)?)),
+            Kind::Event if topics.events => out.events.push(parse_message(TOPIC_EVENT, t, data)?),
             _ => {}
         }
         Ok(())

@@ -38,6 +38,17 @@
 use control::{CmdMode, Fault, FeatState, Inputs, LawUsed, Mode, Outputs};
 use serde::{Deserialize, Serialize};
 
+/// Most features a record holds: the controller's (`control::MAX_FEATURES`, equal to the wire's
+/// `ipc_schema::MAX_FEATURES`), not a copy. The readers refuse a record with more `fs` letters
+/// or more points in `s_px`, `s_star_px`, `s_star_dot_px_s` or `e_px` (the schema's `maxLength`
+/// and `maxItems`), so no tool sizes its work by a damaged or hostile record.
+pub use control::MAX_FEATURES;
+
+/// Most bytes of a free text in a message: an event's `detail`, a pose's `frame_id` (the
+/// schemas' `maxLength`). vservo writes under 700 (a guard's detail with two clearances printed
+/// in full at f64::MAX); the readers refuse longer ones.
+pub const MAX_TEXT_BYTES: usize = 1024;
+
 /// Topic of [`CycleRecord`].
 pub const TOPIC_CYCLE: &str = "/vservo/cycle";
 /// Topic of the camera pose.
@@ -105,16 +116,17 @@ pub struct CycleRecord {
     #[serde(serialize_with = "ser::time")]
     pub age_s: f64,
     /// Feature states, one letter each: `v` visible, `o` outside, `c` occluded, `b` behind,
-    /// `m` missing.
+    /// `m` missing. At most [`MAX_FEATURES`] letters.
+    #[serde(deserialize_with = "de::fs")]
     pub fs: String,
     /// Measured features (px), `None` (`{}`) when missing or not finite.
-    #[serde(serialize_with = "ser::px_opt", deserialize_with = "de::pts_opt")]
+    #[serde(serialize_with = "ser::px_opt", deserialize_with = "de::s_px")]
     pub s_px: Vec<Option<[f64; 2]>>,
     /// `s*` at the frame's capture time (px).
-    #[serde(serialize_with = "ser::px", deserialize_with = "de::pts")]
+    #[serde(serialize_with = "ser::px", deserialize_with = "de::s_star_px")]
     pub s_star_px: Vec<[f64; 2]>,
     /// `ds*/dt` (px/s).
-    #[serde(serialize_with = "ser::px_s", deserialize_with = "de::pts")]
+    #[serde(serialize_with = "ser::px_s", deserialize_with = "de::s_star_dot_px_s")]
     pub s_star_dot_px_s: Vec<[f64; 2]>,
     /// The error `e_j = s_j - s*_j` (px, Eq. 2.17) per feature, as the controller computed it;
     /// `None` (`{}`) when the features were not usable. In the JSON each entry also carries
@@ -122,7 +134,7 @@ pub struct CycleRecord {
     #[serde(
         default,
         serialize_with = "ser::err_pts",
-        deserialize_with = "de::pts_opt"
+        deserialize_with = "de::e_px"
     )]
     pub e_px: Vec<Option<[f64; 2]>>,
     /// Tracking error `max_j |s_j - s*_j|` (px); `None` (omitted) when the features were not
@@ -190,6 +202,11 @@ pub struct CycleRecord {
 fn rnd(v: f64, q: f64) -> f64 {
     let p = 10f64.powi((-q.log10()).round() as i32);
     let x = v * p;
+    if !x.is_finite() {
+        // |v| beyond f64::MAX / p (or not finite): far coarser than q already; kept, where
+        // `x / p` would write an overflow as null
+        return v + 0.0;
+    }
     let r = x.round();
     let k = if (x - r).abs() <= 4.0 * f64::EPSILON * x.abs() {
         r
@@ -349,24 +366,115 @@ impl<'de> Deserialize<'de> for JsonPoint {
     }
 }
 
-/// `deserialize_with` functions: points in either version's shape.
-mod de {
-    use super::JsonPoint;
-    use serde::de::Error;
+/// The error of a field over its schema's limit: `n` items (`unit`) where `limit` are allowed.
+pub fn over_limit<E: serde::de::Error>(field: &str, n: usize, unit: &str, limit: usize) -> E {
+    E::custom(format!(
+        "{field} holds {n} {unit}, more than the {limit} the log's schema allows"
+    ))
+}
+
+/// `deserialize_with` functions: points in either version's shape, and every array and text
+/// bounded by its schema's limit ([`MAX_FEATURES`], [`MAX_TEXT_BYTES`]) while it is parsed: the
+/// items past the limit are counted, never stored.
+pub(crate) mod de {
+    use super::{over_limit, JsonPoint, MAX_FEATURES, MAX_TEXT_BYTES};
+    use serde::de::{Error, IgnoredAny, SeqAccess, Visitor};
     use serde::{Deserialize, Deserializer};
 
-    pub fn pts_opt<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Option<[f64; 2]>>, D::Error> {
-        Ok(Vec::<JsonPoint>::deserialize(d)?
+    /// An array of at most [`MAX_FEATURES`] `T`s (field `field`).
+    pub fn bounded_seq<'de, D: Deserializer<'de>, T: Deserialize<'de>>(
+        d: D,
+        field: &'static str,
+    ) -> Result<Vec<T>, D::Error> {
+        struct V<T>(&'static str, std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> Visitor<'de> for V<T> {
+            type Value = Vec<T>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "an array of at most {MAX_FEATURES} points")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Vec<T>, A::Error> {
+                let mut v = Vec::new();
+                while let Some(x) = a.next_element::<T>()? {
+                    v.push(x);
+                    if v.len() == MAX_FEATURES {
+                        let mut n = v.len();
+                        while a.next_element::<IgnoredAny>()?.is_some() {
+                            n += 1;
+                        }
+                        if n > MAX_FEATURES {
+                            return Err(over_limit(self.0, n, "points", MAX_FEATURES));
+                        }
+                        break;
+                    }
+                }
+                Ok(v)
+            }
+        }
+        d.deserialize_seq(V(field, std::marker::PhantomData))
+    }
+
+    /// A text of at most `limit` bytes (field `field`).
+    pub fn bounded_str<'de, D: Deserializer<'de>>(
+        d: D,
+        field: &'static str,
+        limit: usize,
+    ) -> Result<String, D::Error> {
+        struct V(&'static str, usize);
+        impl Visitor<'_> for V {
+            type Value = String;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a string of at most {} bytes", self.1)
+            }
+            fn visit_str<E: Error>(self, s: &str) -> Result<String, E> {
+                if s.len() > self.1 {
+                    return Err(over_limit(self.0, s.len(), "bytes", self.1));
+                }
+                Ok(s.to_owned())
+            }
+        }
+        d.deserialize_str(V(field, limit))
+    }
+
+    fn opt_points<'de, D: Deserializer<'de>>(
+        d: D,
+        field: &'static str,
+    ) -> Result<Vec<Option<[f64; 2]>>, D::Error> {
+        Ok(bounded_seq::<D, JsonPoint>(d, field)?
             .into_iter()
             .map(|p| p.0)
             .collect())
     }
 
-    pub fn pts<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::Error> {
-        Vec::<JsonPoint>::deserialize(d)?
+    fn points<'de, D: Deserializer<'de>>(
+        d: D,
+        field: &'static str,
+    ) -> Result<Vec<[f64; 2]>, D::Error> {
+        bounded_seq::<D, JsonPoint>(d, field)?
             .into_iter()
             .map(|p| p.0.ok_or_else(|| D::Error::custom("a point without u, v")))
             .collect()
+    }
+
+    pub fn fs<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        bounded_str(d, "fs", MAX_FEATURES)
+    }
+    pub fn s_px<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Option<[f64; 2]>>, D::Error> {
+        opt_points(d, "s_px")
+    }
+    pub fn e_px<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Option<[f64; 2]>>, D::Error> {
+        opt_points(d, "e_px")
+    }
+    pub fn s_star_px<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::Error> {
+        points(d, "s_star_px")
+    }
+    pub fn s_star_dot_px_s<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::Error> {
+        points(d, "s_star_dot_px_s")
+    }
+    pub fn detail<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        bounded_str(d, "detail", MAX_TEXT_BYTES)
+    }
+    pub fn frame_id<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        bounded_str(d, "frame_id", MAX_TEXT_BYTES)
     }
 }
 
@@ -535,7 +643,8 @@ pub struct EventRecord {
     pub cycle: u64,
     /// What happened.
     pub event: EventKind,
-    /// Details (fault reason, counts, ...).
+    /// Details (fault reason, counts, ...), at most [`MAX_TEXT_BYTES`].
+    #[serde(deserialize_with = "de::detail")]
     pub detail: String,
 }
 
@@ -586,6 +695,8 @@ pub struct PoseInFrame {
     /// In the log: the message's `log_time` (UNIX). The per-cycle step makes it on the run
     /// clock; the log writer and the live view restamp it ([`PoseInFrame::stamped`]).
     pub timestamp: FoxgloveTime,
+    /// At most [`MAX_TEXT_BYTES`].
+    #[serde(deserialize_with = "de::frame_id")]
     pub frame_id: String,
     pub pose: FoxglovePose,
 }
@@ -811,24 +922,28 @@ pub const CYCLE_SCHEMA: &str = r#"{
     "law": {"type": "string", "enum": ["none", "tracking", "classical", "terminal"]},
     "frame": {"type": "integer", "minimum": 0, "description": "camera frame counter"},
     "age_s": {"type": "number", "description": "age of the frame (s)"},
-    "fs": {"type": "string", "description": "feature states: v visible, o outside, c occluded, b behind, m missing"},
+    "fs": {"type": "string", "maxLength": 8, "description": "feature states, one letter per feature: v visible, o outside, c occluded, b behind, m missing"},
     "s_px": {
       "type": "array",
+      "maxItems": 8,
       "description": "measured features (px); {} when missing or not finite",
       "items": {"type": "object", "properties": {"u": {"type": "number"}, "v": {"type": "number"}}}
     },
     "s_star_px": {
       "type": "array",
+      "maxItems": 8,
       "description": "s* at the frame's capture time (px)",
       "items": {"type": "object", "properties": {"u": {"type": "number"}, "v": {"type": "number"}}, "required": ["u", "v"]}
     },
     "s_star_dot_px_s": {
       "type": "array",
+      "maxItems": 8,
       "description": "ds*/dt (px/s)",
       "items": {"type": "object", "properties": {"u": {"type": "number"}, "v": {"type": "number"}}, "required": ["u", "v"]}
     },
     "e_px": {
       "type": "array",
+      "maxItems": 8,
       "description": "e = s - s* per feature (px) and its norm |e_j|; {} when the features were not usable",
       "items": {"type": "object", "properties": {"u": {"type": "number"}, "v": {"type": "number"}, "norm": {"type": "number", "minimum": 0}}}
     },
@@ -869,7 +984,7 @@ pub const EVENT_SCHEMA: &str = r#"{
     "t_s": {"type": "number", "description": "run clock (s)"},
     "cycle": {"type": "integer", "minimum": 0},
     "event": {"type": "string", "description": "start, fault, recovered, converged, log_dropped, end"},
-    "detail": {"type": "string"}
+    "detail": {"type": "string", "maxLength": 1024}
   },
   "required": ["t_s", "cycle", "event", "detail"]
 }"#;
@@ -890,7 +1005,7 @@ pub const POSE_IN_FRAME_SCHEMA: &str = r#"{
       },
       "description": "Timestamp of pose"
     },
-    "frame_id": {"type": "string", "description": "Frame of reference for pose position and orientation"},
+    "frame_id": {"type": "string", "maxLength": 1024, "description": "Frame of reference for pose position and orientation"},
     "pose": {
       "title": "foxglove.Pose",
       "type": "object",
@@ -1001,6 +1116,9 @@ mod tests {
         assert_eq!(rnd(-1.23456789, 1e-4), -1.2345);
         assert_eq!(rnd(0.0030000000000000005, 1e-6), 0.003);
         assert!(rnd(-1e-9, 1e-7).is_sign_positive());
+        // values whose scaling overflows stay as they are (not infinite, so not written null)
+        assert_eq!(rnd(1e308, 1e-4), 1e308);
+        assert_eq!(rnd(-f64::MAX, 1e-7), -f64::MAX);
         // a limit is never passed, a grid value stays
         let lim = 3.67_f64;
         assert!(rnd(lim, 1e-6) <= lim);
@@ -1132,5 +1250,90 @@ mod tests {
         // no usable error: e_px and the errors are absent
         assert!(r.e_px.iter().all(Option::is_none));
         assert_eq!(r.err_max_px, None);
+    }
+
+    /// The schemas state the limits the readers enforce: one source, `MAX_FEATURES` and
+    /// `MAX_TEXT_BYTES`.
+    #[test]
+    fn the_schemas_state_the_readers_limits() {
+        let cycle: serde_json::Value = serde_json::from_str(CYCLE_SCHEMA).unwrap();
+        let p = &cycle["properties"];
+        assert_eq!(p["fs"]["maxLength"], MAX_FEATURES);
+        for k in ["s_px", "s_star_px", "s_star_dot_px_s", "e_px"] {
+            assert_eq!(p[k]["maxItems"], MAX_FEATURES, "{k}");
+        }
+        let event: serde_json::Value = serde_json::from_str(EVENT_SCHEMA).unwrap();
+        assert_eq!(event["properties"]["detail"]["maxLength"], MAX_TEXT_BYTES);
+        let pose: serde_json::Value = serde_json::from_str(POSE_IN_FRAME_SCHEMA).unwrap();
+        assert_eq!(pose["properties"]["frame_id"]["maxLength"], MAX_TEXT_BYTES);
+    }
+
+    /// A record at the limits reads; one past them is refused, naming the field, the count and
+    /// the limit.
+    #[test]
+    fn a_record_over_its_schemas_limits_is_refused_naming_the_field() {
+        let mut r = record();
+        r.fs = "v".repeat(MAX_FEATURES);
+        r.s_px = vec![Some([1.0, 2.0]); MAX_FEATURES];
+        r.s_star_px = vec![[1.0, 2.0]; MAX_FEATURES];
+        r.s_star_dot_px_s = vec![[0.0, 0.0]; MAX_FEATURES];
+        r.e_px = vec![None; MAX_FEATURES];
+        let at = serde_json::to_string(&r).unwrap();
+        let back: CycleRecord = serde_json::from_str(&at).unwrap();
+        assert_eq!(serde_json::to_string(&back).unwrap(), at);
+        type Grow = fn(&mut CycleRecord);
+        let cases: [(&str, Grow, &str); 5] = [
+            (
+                "fs",
+                |r| r.fs.push('v'),
+                "fs holds 9 bytes, more than the 8",
+            ),
+            (
+                "s_px",
+                |r| r.s_px.push(None),
+                "s_px holds 9 points, more than the 8",
+            ),
+            (
+                "s_star_px",
+                |r| r.s_star_px.push([0.0; 2]),
+                "s_star_px holds 9 points",
+            ),
+            (
+                "s_star_dot_px_s",
+                |r| r.s_star_dot_px_s.push([0.0; 2]),
+                "s_star_dot_px_s holds 9 points",
+            ),
+            ("e_px", |r| r.e_px.push(None), "e_px holds 9 points"),
+        ];
+        for (field, grow, want) in cases {
+            let mut big = r.clone();
+            grow(&mut big);
+            let j = serde_json::to_string(&big).unwrap();
+            let e = serde_json::from_str::<CycleRecord>(&j)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{field}: {e}");
+        }
+        let ev = |detail: String| {
+            serde_json::to_string(&EventRecord {
+                t_s: 0.0,
+                cycle: 0,
+                event: EventKind::Start,
+                detail,
+            })
+            .unwrap()
+        };
+        assert!(serde_json::from_str::<EventRecord>(&ev("x".repeat(MAX_TEXT_BYTES))).is_ok());
+        let e = serde_json::from_str::<EventRecord>(&ev("x".repeat(MAX_TEXT_BYTES + 1)))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("detail holds 1025 bytes"), "{e}");
+        let pose = PoseInFrame::from_isometry(0, &nalgebra::Isometry3::identity());
+        let mut long = pose.clone();
+        long.frame_id = "f".repeat(MAX_TEXT_BYTES + 1);
+        let e = serde_json::from_str::<PoseInFrame>(&serde_json::to_string(&long).unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("frame_id holds 1025 bytes"), "{e}");
     }
 }

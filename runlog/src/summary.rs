@@ -481,13 +481,13 @@ pub fn summarise_path(path: &Path) -> Result<FileSummary, ReadError> {
     let ctx = RunContext::from_parts(&sc.attachments, &sc.metadata).map_err(|e| e.in_file(path))?;
     let mut acc = Summariser::new(&ctx);
     let mut events = Vec::new();
-    let parse = |p: &mut Part, k: Kind, _t: u64, data: &[u8]| -> Result<(), MessageError> {
+    let parse = |p: &mut Part, k: Kind, t: u64, data: &[u8]| -> Result<(), MessageError> {
         match k {
             Kind::Cycle => p.views.push(match crate::fastview::parse(data) {
                 Some(v) => v,
-                None => parse_message(TOPIC_CYCLE, data)?,
+                None => parse_message(TOPIC_CYCLE, t, data)?,
             }),
-            Kind::Event => p.events.push(parse_message(TOPIC_EVENT, data)?),
+            Kind::Event => p.events.push(parse_message(TOPIC_EVENT, t, data)?),
             _ => {}
         }
         Ok(())
@@ -615,12 +615,33 @@ mod tests {
         r.s_px = vec![];
         r.fs = String::new();
         check(&r);
-        r.s_px = vec![None; 20];
-        r.e_px = vec![None; 20];
-        r.fs = "v".repeat(20);
+        let n = crate::record::MAX_FEATURES;
+        r.s_px = vec![None; n];
+        r.e_px = vec![None; n];
+        r.fs = "v".repeat(n);
         r.t_s = 1e-300;
         r.twist_unrealised = [-1.5e-7, 3.0, 0.0, -0.0, 1e300, 2.5];
         check(&r);
+        // over the schema's limit: the fast parse gives up, serde names the field
+        for (field, big) in [
+            ("fs", {
+                let mut b = r.clone();
+                b.fs.push('v');
+                b
+            }),
+            ("s_px", {
+                let mut b = r.clone();
+                b.s_px.push(None);
+                b
+            }),
+        ] {
+            let j = serde_json::to_string(&big).unwrap();
+            assert_eq!(crate::fastview::parse(j.as_bytes()), None, "{field}");
+            let e = serde_json::from_str::<CycleView>(&j)
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(&format!("{field} holds 9 ")), "{e}");
+        }
         // a version 2 line (points [u, v], absent values null) parses as serde parses it
         let v2 = r#"{"cycle":7,"tick":8,"t_s":0.007,"t_ref_s":0.006,"dt_s":0.001,"mode":"fault","fault":null,"law":"none","frame":2,"age_s":0.001,"fs":"vm","s_px":[[1.5,2.25],null],"s_star_px":[[0.0,1.0],[2.0,3.0]],"s_star_dot_px_s":[[0.0,0.0],[1.0,-1.0]],"err_max_px":null,"err_norm_px":null,"twist":[0.0,0.0,0.0,0.0,0.0,0.0],"twist_unrealised":[0.0,0.0,0.0,0.0,0.0,0.5],"q":null,"q_cmd":[0.1,0.2,0.3,0.4,0.5],"qdot_cmd":[0.0,0.0,0.0,0.0,0.0],"cmd":"hold","limited":0,"plant_state":3,"plant_flags":0,"timing":null}"#;
         let serde: CycleView = serde_json::from_str(v2).unwrap();

@@ -1,13 +1,14 @@
 //! [`CycleView`]: the fields of a cycle record that the summary reads, without allocating.
 //! Parsed from the JSON by serde or, faster, by [`crate::fastview::parse`].
 
-use crate::record::{CycleRecord, JsonPoint, Timing};
+use crate::record::{over_limit, CycleRecord, JsonPoint, Timing, MAX_FEATURES};
 use control::{Fault, LawUsed, Mode};
-use serde::de::{Deserializer, SeqAccess, Visitor};
+use serde::de::{Deserializer, Visitor};
 use serde::Deserialize;
 
-/// Most features a record can carry here.
-pub const MAX_N: usize = 16;
+/// Most features a record can carry: the schema's [`MAX_FEATURES`] (a record with more is
+/// refused by the reader).
+pub const MAX_N: usize = MAX_FEATURES;
 
 /// The feature-state letters of a record (`CycleRecord::fs`), without allocating.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -25,6 +26,9 @@ impl<'de> Deserialize<'de> for Letters {
                 f.write_str("a string of feature-state letters")
             }
             fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Letters, E> {
+                if s.len() > MAX_N {
+                    return Err(over_limit("fs", s.len(), "bytes", MAX_N));
+                }
                 Ok(Letters::of(s))
             }
         }
@@ -53,24 +57,14 @@ pub struct Points {
 
 impl<'de> Deserialize<'de> for Points {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Points;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("an array of points ({u, v}, {}, [u, v] or null)")
-            }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<Points, A::Error> {
-                let mut p = Points::default();
-                while let Some(x) = a.next_element::<JsonPoint>()? {
-                    if p.n < MAX_N {
-                        p.p[p.n] = x.0;
-                        p.n += 1;
-                    }
-                }
-                Ok(p)
-            }
+        // the record's own bounded parse: more than MAX_N points is an error naming s_px
+        let v = crate::record::de::bounded_seq::<D, JsonPoint>(d, "s_px")?;
+        let mut p = Points::default();
+        for x in v {
+            p.p[p.n] = x.0;
+            p.n += 1;
         }
-        d.deserialize_seq(V)
+        Ok(p)
     }
 }
 
