@@ -2,7 +2,8 @@
 //!
 //! Writes into DIR:
 //! - `cycles.csv`: one row per cycle record, every field of `runlog::CycleRecord`
-//!   flattened (`u0, v0, ...` for the features, `e_u0, e_v0, ...` for the error, `q1..q5` for
+//!   flattened (`u0, v0, ...` for the features, at most `runlog::record::MAX_FEATURES` of them:
+//!   the reader refuses a record with more; `e_u0, e_v0, ...` for the error, `q1..q5` for
 //!   joints, ...); an empty cell is a value absent from the log (not finite, not measured, or
 //!   not stored by the log's record version: `e_*` and `q_rel*` are new in version 3).
 //! - `poses.csv`: the camera poses (`foxglove.PoseInFrame`, base frame).
@@ -190,7 +191,8 @@ pub fn export(log_path: &Path, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         .iter()
         .map(|r| r.fs.len().max(r.s_px.len()))
         .max()
-        .unwrap_or(0);
+        .unwrap_or(0)
+        .min(runlog::record::MAX_FEATURES);
     {
         let mut w = create(dir, "cycles.csv")?;
         writeln!(w, "{}", cycles_header(n))?;

@@ -15,6 +15,12 @@
 //!
 //! Text uses DejaVu Sans, built into the binary (`tools/assets`), so no font needs installing.
 //! Long runs are decimated to at most [`MAX_POINTS`] points per curve.
+//!
+//! Values are clipped to what they can physically be before anything is drawn (a log of a
+//! feature at 1e308 px made plotters loop forever): pixels to [`CLIP_PX`], run times to
+//! [`CLIP_T_S`], joints to one whole range past either limit ([`CLIP_JOINT_RANGES`]), camera
+//! speeds to [`CLIP_SPEED_M_S`] and [`CLIP_RATE_RAD_S`]; a value that is not finite is not
+//! drawn. `vservo export` keeps the logged numbers.
 
 use anyhow::Context;
 use model::{Scenario, Vec5};
@@ -27,6 +33,69 @@ use std::path::{Path, PathBuf};
 
 /// Most points drawn per curve.
 pub const MAX_POINTS: usize = 4000;
+
+/// Pixels are drawn within the valid pixel coordinates of a reference (px): +-1e6 px, a ray
+/// 89.94 deg off the optical axis at a focal length of 1000 px.
+pub const CLIP_PX: (f64, f64) = model::reference::PIXEL_RANGE;
+/// Run times are drawn within 0 .. the longest reference (s, 1e5 s; a run lasts at most the
+/// scenario's `max_duration_s`, 3600 s at most).
+pub const CLIP_T_S: (f64, f64) = (0.0, model::reference::MAX_DURATION_S);
+/// Joints are drawn at most this many of their ranges past a limit (normalised to the limits,
+/// +-3 where +-1 is the limit).
+pub const CLIP_JOINT_RANGES: f64 = 1.0;
+/// Camera linear speeds are drawn within +-1000 m/s: 100 times the fastest camera path a
+/// scenario may plan (10 m/s, `model::scenario::MAX_SPEED_M_S_RANGE`); the arm moves the
+/// camera at a few m/s.
+pub const CLIP_SPEED_M_S: f64 = 100.0 * model::scenario::MAX_SPEED_M_S_RANGE.1;
+/// Camera angular speeds are drawn within +-1000 rad/s: 20 times the sum of the A255's joint
+/// speed limits (46 rad/s).
+pub const CLIP_RATE_RAD_S: f64 = 1000.0;
+
+/// `v` clamped to `lo..=hi` (NaN stays NaN: not drawn).
+fn clip(v: f64, (lo, hi): (f64, f64)) -> f64 {
+    if v.is_nan() {
+        v
+    } else {
+        v.clamp(lo, hi)
+    }
+}
+
+fn clip_pt(p: [f64; 2]) -> [f64; 2] {
+    p.map(|v| clip(v, CLIP_PX))
+}
+
+/// The record with every drawn value clipped (module docs); joint limits `lower`, `upper`.
+fn clipped(r: &CycleRecord, lower: &[f64; 5], upper: &[f64; 5]) -> CycleRecord {
+    let mut r = r.clone();
+    let opt = |p: &Option<[f64; 2]>| p.filter(finite).map(clip_pt);
+    r.t_s = clip(r.t_s, CLIP_T_S);
+    r.s_px = r.s_px.iter().map(opt).collect();
+    r.e_px = r.e_px.iter().map(opt).collect();
+    for a in [&mut r.s_star_px, &mut r.s_star_dot_px_s] {
+        for p in a.iter_mut() {
+            *p = clip_pt(*p);
+        }
+    }
+    for (k, v) in r.twist.iter_mut().enumerate() {
+        let lim = if k < 3 {
+            CLIP_SPEED_M_S
+        } else {
+            CLIP_RATE_RAD_S
+        };
+        *v = clip(*v, (-lim, lim));
+    }
+    let joints = |q: &mut [f64; 5]| {
+        for (i, v) in q.iter_mut().enumerate() {
+            let span = CLIP_JOINT_RANGES * (upper[i] - lower[i]);
+            *v = clip(*v, (lower[i] - span, upper[i] + span));
+        }
+    };
+    if let Some(q) = r.q.as_mut() {
+        joints(q);
+    }
+    joints(&mut r.q_cmd);
+    r
+}
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
@@ -104,9 +173,20 @@ impl PlotData {
         let scenario = log.scenario().ok();
         let reference = log.reference().ok();
         let ctx = runlog::summary::RunContext::from_log(log)?;
-        let n = log.cycles.iter().map(|r| r.fs.len()).max().unwrap_or(0);
-        let first = &log.cycles[0];
-        let last = &log.cycles[log.cycles.len() - 1];
+        // the reader refuses more features than a record holds; the figures never draw more
+        let n = log
+            .cycles
+            .iter()
+            .map(|r| r.fs.len())
+            .max()
+            .unwrap_or(0)
+            .min(runlog::record::MAX_FEATURES);
+        let first = clipped(&log.cycles[0], &ctx.lower_rad, &ctx.upper_rad);
+        let last = clipped(
+            &log.cycles[log.cycles.len() - 1],
+            &ctx.lower_rad,
+            &ctx.upper_rad,
+        );
         let desired = match &reference {
             Some(r) if r.s_desired_px.len() == n => r.s_desired_px.clone(),
             _ => last.s_star_px.clone(),
@@ -145,7 +225,10 @@ impl PlotData {
             width: ctx.width_px,
             height: ctx.height_px,
             n,
-            recs: decimate(&log.cycles),
+            recs: decimate(&log.cycles)
+                .iter()
+                .map(|r| clipped(r, &ctx.lower_rad, &ctx.upper_rad))
+                .collect(),
             scenario,
             reference,
             lower: ctx.lower_rad,
@@ -166,7 +249,8 @@ fn finite(p: &[f64; 2]) -> bool {
     p[0].is_finite() && p[1].is_finite()
 }
 
-/// The range of `vals` padded by 5 % (never empty).
+/// The range of the finite `vals` padded by 5 % (never empty, never narrower than 1e-9 of
+/// its magnitude, never infinite).
 fn range(vals: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals.filter(|v| v.is_finite()) {
@@ -176,7 +260,10 @@ fn range(vals: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return 0.0..1.0;
     }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
+    let pad = ((hi - lo) * 0.05).max(1e-9 * lo.abs().max(hi.abs()).max(1.0));
+    if !(hi - lo + 2.0 * pad).is_finite() {
+        return 0.0..1.0; // wider than f64: not after clipping
+    }
     (lo - pad)..(hi + pad)
 }
 
