@@ -13,6 +13,7 @@ mod fuzz_replay;
 mod kin_cli;
 mod planner_cli;
 mod plant_e2e;
+mod tools_bounds;
 mod tools_demo;
 mod tools_eval;
 mod tools_inspect;
