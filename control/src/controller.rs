@@ -138,6 +138,44 @@ impl Controller {
     }
 
     /// A new run starting from the measured joints `q_meas`.
+    /// May a run start on these inputs? A tracking run (not classical, not regulation-only)
+    /// starts only if every feature of the reference is visible and within
+    /// `[control] start_tolerance_px` of the reference's start image `s*(0)`: a reference
+    /// planned from another pose (a daemon restarted mid-path, a stale file) would be tracked
+    /// from the wrong place. Not in the thesis. Returns the largest distance (px), `None` when
+    /// nothing is checked.
+    pub fn check_start(&self, inp: &Inputs) -> Result<Option<f64>, StartRefusal> {
+        let Some(sp) = self.reference.spline.as_ref() else {
+            return Ok(None);
+        };
+        if self.cfg.control.law == Law::Classical {
+            return Ok(None);
+        }
+        let n = self.reference.n;
+        let f = inp.features.as_ref().ok_or(StartRefusal::NoImage)?;
+        let s0 = sp.value(0.0);
+        let mut worst = 0.0f64;
+        for j in 0..n {
+            if j >= f.n || f.state[j] != FeatState::Visible {
+                return Err(StartRefusal::NotVisible { feature: j });
+            }
+            let d = (f.px[j][0] - s0[2 * j]).hypot(f.px[j][1] - s0[2 * j + 1]);
+            if !d.is_finite() {
+                return Err(StartRefusal::NotVisible { feature: j });
+            }
+            let tolerance_px = self.cfg.control.start_tolerance_px;
+            if d > tolerance_px {
+                return Err(StartRefusal::FarFromStart {
+                    feature: j,
+                    distance_px: d,
+                    tolerance_px,
+                });
+            }
+            worst = worst.max(d);
+        }
+        Ok(Some(worst))
+    }
+
     pub fn start(&self, q_meas: [f64; 5]) -> State {
         let first = if self.cfg.control.law == Law::Classical || self.reference.regulation_only() {
             Mode::Regulating

@@ -187,6 +187,28 @@ impl Fault {
     }
 }
 
+/// Why a run may not start ([`crate::Controller::check_start`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StartRefusal {
+    /// No camera frame has arrived.
+    #[error("no camera image yet")]
+    NoImage,
+    /// A feature of the reference is missing, occluded, outside or non-finite.
+    #[error("feature {feature} is not visible")]
+    NotVisible { feature: usize },
+    /// The measured image is not where the reference starts.
+    #[error(
+        "feature {feature} is {distance_px:.1} px from the reference's start image s*(0), more \
+         than start_tolerance_px = {tolerance_px}: plan again from the current pose and load \
+         the new reference"
+    )]
+    FarFromStart {
+        feature: usize,
+        distance_px: f64,
+        tolerance_px: f64,
+    },
+}
+
 /// Mode of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

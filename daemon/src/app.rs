@@ -4,6 +4,7 @@
 use anyhow::Context;
 use clap::Parser;
 use control::{Controller, ControllerConfig, Mode, RunReference};
+use daemon::monitor::{self, Heartbeat, Stage, HANG_EXIT_CODE};
 use daemon::rt::{self, LoopSummary, Ticker};
 use daemon::wire::{self, Latch};
 use ipc_schema::clock::monotonic_ns;
@@ -102,6 +103,9 @@ pub struct Args {
     /// Exit after this many seconds (for benchmarks).
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
+    /// Test hook: spin forever on entering this stage (the hang monitor's test).
+    #[arg(long, value_enum, value_name = "STAGE", hide = true)]
+    pub test_spin_in: Option<Stage>,
 }
 
 /// Entry point; returns the exit code.
@@ -203,6 +207,8 @@ struct ExitStats {
     log_writer_cpu_s: f64,
     log_writer_cpu_percent: f64,
     run_wall_s: f64,
+    /// The longest time measured in each compute stage of the loop (ms).
+    stage_longest_ms: std::collections::BTreeMap<&'static str, f64>,
 }
 
 struct App {
@@ -231,6 +237,8 @@ struct App {
     run_start_mono: u64,
     /// When `daemon/run`'s publisher next updates its connections (CLOCK_MONOTONIC ns).
     next_connect_ns: u64,
+    /// The loop's stage, watched by the hang monitor.
+    hb: Arc<Heartbeat>,
 }
 
 /// Reads and validates a reference file (`--reference` and SIGHUP); a file longer than
@@ -280,6 +288,8 @@ pub enum StartError {
     NoJointState,
     #[error("the joint state holds NaN")]
     JointStateNotFinite,
+    #[error("the start check refused: {0}")]
+    Refused(#[from] control::controller::StartRefusal),
     #[error("cannot open the log in {dir}: {source}")]
     Log {
         dir: PathBuf,
@@ -293,6 +303,7 @@ impl StartError {
         match self {
             StartError::Busy => ControlError::Busy,
             StartError::NoReference => ControlError::NoReference,
+            StartError::Refused(_) => ControlError::NotAtStart,
             _ => ControlError::Internal,
         }
     }
@@ -311,6 +322,50 @@ fn check_reference(sc: &Scenario, r: &RunReference) -> Result<(), LoadError> {
             scenario: sc.name.clone(),
         });
     }
+    Ok(())
+}
+
+/// Starts the hang monitor ([`daemon::monitor`]): when one compute stage of the loop runs longer
+/// than `[control] hang_timeout_ms`, it sends Hold on its own publisher of `daemon/command`, logs
+/// the stage and exits the process with [`HANG_EXIT_CODE`] (the stuck thread cannot be stopped;
+/// the exit ends it).
+fn start_monitor(
+    sc: &Scenario,
+    prefix: &Prefix,
+    hb: Arc<Heartbeat>,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<()> {
+    let timeout_ms = sc.control.hang_timeout_ms;
+    let timeout = Duration::from_secs_f64(timeout_ms * 1e-3);
+    let prefix = prefix.clone();
+    let watched = hb.clone();
+    monitor::spawn(hb, timeout, stop, move || {
+        // opened now, in this thread (iceoryx2 ports stay in the thread that made them)
+        let hold = Ipc::builder(&prefix, "vservo-daemon-monitor")
+            .cleanup_stale(false)
+            .create()
+            .and_then(|ipc| Ok((ipc.publisher::<JointCommand>()?, ipc)));
+        if let Err(e) = &hold {
+            tracing::warn!("hang monitor: no hold publisher ({e}); a hang only exits");
+        }
+        move |stage: Stage, ran_ns: u64| {
+            tracing::error!(
+                "hang: the loop's {} stage has run {:.0} ms, longer than hang_timeout_ms = \
+                 {timeout_ms}; holding and exiting",
+                stage.name(),
+                ran_ns as f64 * 1e-6
+            );
+            if let Ok((cmd, _ipc)) = &hold {
+                let (seq, tick) = watched.last_command();
+                let m = wire::hold_to_wire(seq + 1, tick, monotonic_ns());
+                if let Err(e) = cmd.send_copy(m) {
+                    tracing::error!("hang monitor: hold not sent: {e:?}");
+                }
+            }
+            std::process::exit(HANG_EXIT_CODE);
+        }
+    })
+    .context("cannot start the hang monitor thread")?;
     Ok(())
 }
 
@@ -337,6 +392,9 @@ fn run(args: Args) -> anyhow::Result<i32> {
         run_out: ipc.publisher()?,
         server: Some(ipc.server::<DaemonControl>()?),
     };
+    let hb = Arc::new(Heartbeat::default());
+    let monitor_stop = Arc::new(AtomicBool::new(false));
+    start_monitor(&scenario, &prefix, hb.clone(), monitor_stop.clone())?;
     let reference = match &args.reference {
         Some(p) => {
             let r = load_reference_file(p)?;
@@ -377,6 +435,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
         },
         run_start_mono: 0,
         next_connect_ns: 0,
+        hb,
     };
     tracing::info!(
         "vservo-daemon on prefix {} ({}), scenario {}",
@@ -393,6 +452,10 @@ fn run(args: Args) -> anyhow::Result<i32> {
         Clock::Realtime => app.realtime(&term, &hup, until),
         Clock::Lockstep => app.lockstep(&term, &hup, until),
     };
+    // the loop has returned: what follows (finishing the log) is not the loop's to time
+    app.hb.enter(Stage::Waiting);
+    monitor_stop.store(true, Ordering::Relaxed);
+    app.stats.stage_longest_ms = app.hb.longest_ms();
     app.notify
         .send(&[ipc_schema::notify::NotifyState::Stopping]);
     // Hold the arm and finish the log, whatever happened.
@@ -464,6 +527,7 @@ impl App {
     }
 
     fn publish_cmd(&mut self, m: JointCommand) {
+        self.hb.note_command(m.header.seq, m.header.tick);
         let lockstep = self.args.clock == Clock::Lockstep;
         if let Err(e) = self.ports.plant.send(m, lockstep) {
             tracing::warn!("publish command: {e}");
@@ -471,6 +535,7 @@ impl App {
     }
 
     fn publish_hold(&mut self) {
+        self.enter(Stage::Publish);
         let tick = self.latch.joints.map_or(0, |j| j.header.tick);
         let m = wire::hold_to_wire(self.ports.plant.next_seq(), tick, monotonic_ns());
         self.publish_cmd(m);
@@ -489,8 +554,20 @@ impl App {
         }
     }
 
+    /// Marks the loop's stage for the hang monitor (and spins there if `--test-spin-in` says so).
+    fn enter(&self, stage: Stage) {
+        self.hb.enter(stage);
+        if self.args.test_spin_in == Some(stage) {
+            tracing::warn!("--test-spin-in {}: spinning", stage.name());
+            loop {
+                std::hint::spin_loop();
+            }
+        }
+    }
+
     /// Realtime: drains every subscriber, keeping the latest of each.
     fn drain(&mut self, now_ns: u64) {
+        self.enter(Stage::Input);
         let l = match self.ports.plant.latest() {
             Ok(l) => l,
             Err(e) => {
@@ -510,7 +587,10 @@ impl App {
     fn wait_tick(&mut self, timeout: Duration) -> Option<TickData> {
         let answered = self.ports.plant.last_answered();
         let restarts = self.ports.plant.skipped().restarts;
-        match self.ports.plant.wait_tick(timeout) {
+        self.enter(Stage::Waiting);
+        let waited = self.ports.plant.wait_tick(timeout);
+        self.enter(Stage::Input);
+        match waited {
             Ok(t) => {
                 if self.ports.plant.skipped().restarts > restarts {
                     tracing::warn!("the plant restarted (tick 0 after tick {answered:?})");
@@ -527,6 +607,7 @@ impl App {
     }
 
     fn serve_control(&mut self) {
+        self.enter(Stage::Control);
         let Some(server) = self.ports.server.take() else {
             return;
         };
@@ -607,6 +688,7 @@ impl App {
     }
 
     fn start_run(&mut self) -> Result<String, StartError> {
+        self.enter(Stage::Start);
         if self.run.is_some() {
             return Err(StartError::Busy);
         }
@@ -628,6 +710,11 @@ impl App {
         let sc = &self.scenario;
         let cfg = ControllerConfig::from_scenario(sc);
         let ctrl = Controller::new(cfg, sc.robot.clone(), reference.clone());
+        // the check reads only the image (pixels and states), not the clocks
+        let inp = self.latch.inputs(self.epoch_ns, self.epoch_ns);
+        if let Some(d) = ctrl.check_start(&inp)? {
+            tracing::info!("start image within {d:.2} px of s*(0)");
+        }
         let (run, start) = runlog::Run::start(ctrl, js.q, self.args.settle_s);
         self.runs += 1;
         let id = self.args.run_id.clone().map_or_else(
@@ -762,6 +849,7 @@ impl App {
     }
 
     fn reload(&mut self) {
+        self.enter(Stage::Reload);
         tracing::info!("SIGHUP: re-reading the configuration for the next run");
         match Scenario::resolve(&self.args.scenario) {
             Ok(sc) => {
@@ -811,6 +899,7 @@ impl App {
             && self.run.is_none()
             && self.reference.is_some()
             && self.latch.joints.is_some()
+            && self.latch.features.is_some()
         {
             if let Err(e) = self.start_run() {
                 tracing::error!("cannot start: {e}");
@@ -836,6 +925,7 @@ impl App {
 
     /// One control cycle of the active run (read, step, write); `now_ns` on the run clock.
     fn cycle(&mut self, now_ns: u64, tick: u64, wake: Option<&rt::Wake>) {
+        self.enter(Stage::Cycle);
         self.cycles += 1;
         let epoch = self.epoch_ns;
         let Some(run) = self.run.as_mut() else {
@@ -896,6 +986,7 @@ impl App {
         let mut ticker = Ticker::new((1e9 / rate).round() as u64);
         self.epoch_ns = monotonic_ns();
         while !term.load(Ordering::Relaxed) && self.exit.is_none() {
+            self.enter(Stage::Waiting);
             let w = ticker.wait();
             if w.miss {
                 self.deadline_misses += 1;

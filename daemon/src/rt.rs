@@ -32,8 +32,9 @@ fn last_os_error() -> RtError {
     }
 }
 
-/// Locks memory, switches the calling thread to SCHED_FIFO at `priority` (if `Some`) and pins it
-/// to `cpu` (if `Some`). Call it from the loop thread.
+/// Locks memory, switches the calling thread to SCHED_FIFO at `priority` (if `Some`; threads it
+/// starts afterwards do not inherit it) and pins it to `cpu` (if `Some`). Call it from the loop
+/// thread.
 pub fn setup(priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> RtReport {
     let mut r = RtReport {
         mlockall: Err(RtError::NotAsked),
@@ -51,8 +52,11 @@ pub fn setup(priority: Option<i32>, cpu: Option<usize>, lock_memory: bool) -> Rt
     }
     if let Some(p) = priority {
         let param = libc::sched_param { sched_priority: p };
-        // SAFETY: valid param; 0 = the calling thread.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        // SAFETY: valid param; 0 = the calling thread. SCHED_RESET_ON_FORK: threads it starts
+        // later (the log writer) run at normal priority; only the loop thread is realtime.
+        let rc = unsafe {
+            libc::sched_setscheduler(0, libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK, &param)
+        };
         r.sched_fifo = if rc == 0 {
             Ok(())
         } else {

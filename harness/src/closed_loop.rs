@@ -71,6 +71,8 @@ pub struct RunSummary {
     pub q_final: Vec5,
     /// Why the run ended (`Exit` when `max_cycles` ran out).
     pub end: EndReason,
+    /// Why the run did not start ([`Controller::check_start`]); no cycle ran.
+    pub start_refused: Option<control::controller::StartRefusal>,
 }
 
 /// Runs `ctrl` against `plant` (see the module docs), reporting to `obs`.
@@ -82,8 +84,9 @@ pub fn closed_loop<P: PlantModel + ?Sized>(
 ) -> RunSummary {
     let mut inp = plant.observe();
     let q0 = inp.joints.map(|j| j.q).unwrap_or([0.0; 5]);
+    // the daemon's start check, on the first observation
+    let start_refused = ctrl.check_start(&inp).err();
     let (mut run, start) = Run::start(ctrl, q0, opts.settle_s.unwrap_or(f64::INFINITY));
-    obs.event(&start);
     let mut sum = RunSummary {
         mode: run.st.mode,
         cycles: 0,
@@ -94,7 +97,12 @@ pub fn closed_loop<P: PlantModel + ?Sized>(
         converged_at_s: None,
         q_final: plant.q_true(),
         end: EndReason::Exit,
+        start_refused,
     };
+    if sum.start_refused.is_some() {
+        return sum;
+    }
+    obs.event(&start);
     let mut last: Command = Outputs::default().command;
     let mut cycle = 0u64;
     for _tick in 0..opts.max_cycles {

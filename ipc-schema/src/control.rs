@@ -56,6 +56,9 @@ u32_enum! {
         UnknownRequest = 6,
         /// Anything else.
         Internal = 7,
+        /// Start refused: the measured image is not the reference's start image (or not all
+        /// visible); the message gives the distance and the tolerance.
+        NotAtStart = 8,
     }
 }
 

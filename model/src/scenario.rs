@@ -281,6 +281,12 @@ pub struct ControlConfig {
     /// included, goes deeper than this into the band next to a joint limit is not sent
     /// (`would_pass_joint_limit`).
     pub joint_limit_margin_deg: f64,
+    /// The daemon's hang monitor (ms): when one compute stage of the loop (not a wait for input)
+    /// has run longer than this, it sends Hold and exits the process (code 3), naming the stage.
+    pub hang_timeout_ms: f64,
+    /// A run starts only if every measured feature is within this distance (px) of the
+    /// reference's start image `s*(0)` (tracking law; regulation-only runs start anywhere).
+    pub start_tolerance_px: f64,
 }
 
 impl Default for ControlConfig {
@@ -301,6 +307,8 @@ impl Default for ControlConfig {
             converge_hold_s: CONVERGE_HOLD_S,
             min_clearance_m: GUARD_MIN_CLEARANCE_M,
             joint_limit_margin_deg: GUARD_JOINT_LIMIT_MARGIN_DEG,
+            hang_timeout_ms: HANG_TIMEOUT_MS,
+            start_tolerance_px: START_TOLERANCE_PX,
         }
     }
 }
@@ -313,6 +321,15 @@ pub const CONVERGE_HOLD_S: f64 = 0.2;
 pub const GUARD_MIN_CLEARANCE_M: f64 = 0.005;
 /// Default `[control] joint_limit_margin_deg` (deg), chosen by measurement (README).
 pub const GUARD_JOINT_LIMIT_MARGIN_DEG: f64 = 0.5;
+
+/// Default `[control] hang_timeout_ms` (ms), chosen by measurement (daemon/README.md).
+pub const HANG_TIMEOUT_MS: f64 = 1000.0;
+/// Valid `[control] hang_timeout_ms` (ms).
+pub const HANG_TIMEOUT_MS_RANGE: (f64, f64) = (50.0, 600_000.0);
+/// Default `[control] start_tolerance_px` (px), chosen by measurement (daemon/README.md).
+pub const START_TOLERANCE_PX: f64 = 10.0;
+/// Valid `[control] start_tolerance_px` (px).
+pub const START_TOLERANCE_PX_RANGE: (f64, f64) = (0.0, 10_000.0);
 
 /// The plant simulator's parameters (`[plant]`).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
@@ -1170,6 +1187,16 @@ fn validate_params(
             "control.max_duration_s",
             c.max_duration_s,
             MAX_DURATION_S_RANGE,
+        ),
+        (
+            "control.hang_timeout_ms",
+            c.hang_timeout_ms,
+            HANG_TIMEOUT_MS_RANGE,
+        ),
+        (
+            "control.start_tolerance_px",
+            c.start_tolerance_px,
+            START_TOLERANCE_PX_RANGE,
         ),
     ] {
         if !(v.is_finite() && (lo..=hi).contains(&v)) {

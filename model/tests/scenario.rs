@@ -295,6 +295,19 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
     );
     float("control", "rate_hz", s::CONTROL_RATE_HZ_RANGE);
     float("control", "max_duration_s", s::MAX_DURATION_S_RANGE);
+    float("control", "hang_timeout_ms", s::HANG_TIMEOUT_MS_RANGE);
+    let (_, hi) = s::START_TOLERANCE_PX_RANGE;
+    for ok in [0.0, hi] {
+        let at = format!("{GOOD}\n[control]\nstart_tolerance_px = {ok:e}\n");
+        Scenario::from_toml_str(&at, "cap.toml").unwrap_or_else(|e| panic!("{ok}: {e}"));
+    }
+    for bad in [-1e-9, above(hi)] {
+        let e = err(&format!(
+            "{GOOD}\n[control]\nstart_tolerance_px = {bad:e}\n"
+        ))
+        .to_string();
+        assert!(e.contains("control.start_tolerance_px"), "{e}");
+    }
     let joints = |key: &str, (lo, hi): (f64, f64)| {
         let row =
             |v: f64| format!("{GOOD}\n[robot]\n{key} = [{v:e}, 100.0, 100.0, 100.0, 100.0]\n");

@@ -297,7 +297,10 @@ pub fn run_lockstep(
         log,
         progress,
     };
-    closed_loop(ctrl, plant.as_mut(), opts, &mut obs);
+    let sum = closed_loop(ctrl, plant.as_mut(), opts, &mut obs);
+    if let Some(e) = sum.start_refused {
+        anyhow::bail!("the run did not start: {e}");
+    }
     Ok(obs.records)
 }
 

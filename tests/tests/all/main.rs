@@ -5,6 +5,7 @@
 
 mod support;
 
+mod daemon_hardening;
 mod daemon_live;
 mod daemon_lockstep;
 mod daemon_process;
