@@ -111,14 +111,7 @@ fn a_5_mb_fs_string_is_refused_by_export_inspect_and_plot_and_nothing_big_is_wri
         r.s_star_dot_px_s = vec![[0.0, 0.0]; MAX_FEATURES];
         r.e_px = vec![None; MAX_FEATURES];
     });
-    let csv = dir.join("at-csv");
-    vservo_ok(&[
-        "export",
-        at.to_str().unwrap(),
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
-    let text = std::fs::read_to_string(csv.join("cycles.csv")).unwrap();
+    let text = export_cycles_csv(&at, &dir.join("at-csv"));
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 1 + 5, "a header and one row per record");
     let header: Vec<&str> = lines[0].split(',').collect();
@@ -172,14 +165,7 @@ fn a_log_of_features_at_1e308_plots_and_finishes() {
         );
     }
     // export keeps the exact numbers
-    let csv = dir.join("csv");
-    vservo_ok(&[
-        "export",
-        log.to_str().unwrap(),
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
-    let text = std::fs::read_to_string(csv.join("cycles.csv")).unwrap();
+    let text = export_cycles_csv(&log, &dir.join("csv"));
     assert!(
         text.contains(&format!("{}", 1e308)),
         "1e308 not in cycles.csv"

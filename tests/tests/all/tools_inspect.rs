@@ -289,13 +289,7 @@ fn export_writes_every_record_as_csv() {
         Duration::ZERO,
     );
     let out = dir.join("csv");
-    vservo_ok(&[
-        "export",
-        path.to_str().unwrap(),
-        "--csv",
-        out.to_str().unwrap(),
-    ]);
-    let text = std::fs::read_to_string(out.join("cycles.csv")).unwrap();
+    let text = export_cycles_csv(&path, &out);
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 1 + recs.len());
     let header: Vec<&str> = lines[0].split(',').collect();

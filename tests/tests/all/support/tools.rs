@@ -41,6 +41,17 @@ pub fn vservo_ok(args: &[&str]) -> String {
     String::from_utf8(o.stdout).expect("utf-8")
 }
 
+/// `vservo export LOG --csv DIR` (it must succeed); returns `DIR/cycles.csv`'s text.
+pub fn export_cycles_csv(log: &Path, dir: &Path) -> String {
+    vservo_ok(&[
+        "export",
+        log.to_str().unwrap(),
+        "--csv",
+        dir.to_str().unwrap(),
+    ]);
+    std::fs::read_to_string(dir.join("cycles.csv")).expect("cycles.csv")
+}
+
 /// The run metadata the daemon writes (the keys the tools read).
 pub fn run_info(sc: &Scenario, reference_json: &str, clock: &str) -> RunInfo {
     let v = |x: &model::Vec5| serde_json::to_string(&x.as_slice()).unwrap();
