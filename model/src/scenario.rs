@@ -5,6 +5,7 @@
 //! where it is known, the key and what was expected; never a panic.
 
 use crate::camera::{Camera, Intrinsics};
+use crate::reference::{D_STAR_M_RANGE, FOCAL_PX_RANGE, PIXEL_RANGE};
 use crate::robot::{camera_mount, DhRow, Robot};
 use crate::scene::{Contact, Obstacle, Scene};
 use crate::Vec5;
@@ -330,6 +331,15 @@ pub const HANG_TIMEOUT_MS_RANGE: (f64, f64) = (50.0, 600_000.0);
 pub const START_TOLERANCE_PX: f64 = 10.0;
 /// Valid `[control] start_tolerance_px` (px).
 pub const START_TOLERANCE_PX_RANGE: (f64, f64) = (0.0, 10_000.0);
+
+/// Valid coordinates of the target, the obstacles and the floor (m): a table-top cell.
+pub const WORKSPACE_M_RANGE: (f64, f64) = (-100.0, 100.0);
+/// Valid angles of the file (deg): D-H angles, joint limits, obstacle orientations.
+pub const ANGLE_DEG_RANGE: (f64, f64) = (-720.0, 720.0);
+/// Largest image side (px).
+pub const MAX_IMAGE_PX: f64 = 100_000.0;
+/// Most `[[obstacles]]`.
+pub const MAX_OBSTACLES: usize = 1000;
 
 /// The plant simulator's parameters (`[plant]`).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
@@ -667,6 +677,33 @@ fn finite(
     Ok(())
 }
 
+/// Every number of `vals` finite and in `[lo, hi]`; the error names the key, the value and the
+/// range (extreme values in exponent form).
+fn within(
+    ctx: &Ctx,
+    span: Option<std::ops::Range<usize>>,
+    key: &str,
+    vals: &[f64],
+    (lo, hi): (f64, f64),
+) -> Result<(), ScenarioError> {
+    if let Some(v) = vals
+        .iter()
+        .find(|v| !(v.is_finite() && (lo..=hi).contains(*v)))
+    {
+        let found = if *v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+            format!("{v:e}")
+        } else {
+            format!("{v}")
+        };
+        return Err(ctx.err(
+            span,
+            key,
+            format!("expected numbers in [{lo}, {hi}], found {found}"),
+        ));
+    }
+    Ok(())
+}
+
 fn positive(ctx: &Ctx, key: &str, v: f64) -> Result<(), ScenarioError> {
     if !(v.is_finite() && v > 0.0) {
         return Err(ctx.err(None, key, format!("expected a positive number, found {v}")));
@@ -893,6 +930,86 @@ impl Scenario {
         let q_init = deg5(&ctx, &raw.task.q_init_deg, "task.q_init_deg")?;
         let q_goal = deg5(&ctx, &raw.task.q_goal_deg, "task.q_goal_deg")?;
 
+        // ranges: what a camera, a table-top cell and its estimate can be, far inside where the
+        // maths overflows (positivity and finiteness were checked above)
+        let k = &k_hat;
+        for (key, v, r) in [
+            ("camera.fx_px", c.fx_px, FOCAL_PX_RANGE),
+            ("camera.fy_px", c.fy_px, FOCAL_PX_RANGE),
+            ("camera.cx_px", c.cx_px, PIXEL_RANGE),
+            ("camera.cy_px", c.cy_px, PIXEL_RANGE),
+            ("camera.focal_length_m", c.focal_length_m, (1e-4, 1.0)),
+            ("camera.rate_hz", c.rate_hz, (0.1, 10_000.0)),
+            ("camera.noise_px", c.noise_px, (0.0, 100.0)),
+            (
+                "camera.width_px",
+                f64::from(c.width_px),
+                (1.0, MAX_IMAGE_PX),
+            ),
+            (
+                "camera.height_px",
+                f64::from(c.height_px),
+                (1.0, MAX_IMAGE_PX),
+            ),
+            (
+                "camera.latency_frames",
+                f64::from(c.latency_frames),
+                (0.0, 1000.0),
+            ),
+            (
+                "estimate.intrinsics_error",
+                est.intrinsics_error,
+                (-0.99, 10.0),
+            ),
+            ("estimate.d_star_error", est.d_star_error, (-0.99, 10.0)),
+            ("estimate.fx_px", k.fx, FOCAL_PX_RANGE),
+            ("estimate.fy_px", k.fy, FOCAL_PX_RANGE),
+            ("estimate.cx_px", k.cx, PIXEL_RANGE),
+            ("estimate.cy_px", k.cy, PIXEL_RANGE),
+            (
+                "estimate.d_star_m",
+                est.d_star_m.unwrap_or(1.0),
+                D_STAR_M_RANGE,
+            ),
+        ] {
+            within(&ctx, None, key, &[v], r)?;
+        }
+        within(
+            &ctx,
+            Some(corners_sp.span()),
+            "target.corners_m",
+            &corners_raw.concat(),
+            WORKSPACE_M_RANGE,
+        )?;
+        if raw.obstacles.len() > MAX_OBSTACLES {
+            return Err(ctx.err(
+                None,
+                "obstacles",
+                format!(
+                    "expected at most {MAX_OBSTACLES} obstacles, found {}",
+                    raw.obstacles.len()
+                ),
+            ));
+        }
+        for (i, ob) in raw.obstacles.iter().enumerate() {
+            let (o, sp) = (ob.get_ref(), Some(ob.span()));
+            let rpy = o.rpy_deg.clone().unwrap_or_default();
+            for (key, vals, r) in [
+                ("center_m", &o.center_m, WORKSPACE_M_RANGE),
+                (
+                    "half_extents_m",
+                    &o.half_extents_m,
+                    (1e-6, WORKSPACE_M_RANGE.1),
+                ),
+                ("rpy_deg", &rpy, ANGLE_DEG_RANGE),
+            ] {
+                within(&ctx, sp.clone(), &format!("obstacles[{i}].{key}"), vals, r)?;
+            }
+        }
+        if let Some(z) = raw.scene.as_ref().and_then(|s| s.floor_z_m) {
+            within(&ctx, None, "scene.floor_z_m", &[z], WORKSPACE_M_RANGE)?;
+        }
+
         let planner = raw.planner.unwrap_or_default();
         let control = raw.control.unwrap_or_default();
         let plant = raw.plant.unwrap_or_default();
@@ -1029,12 +1146,16 @@ fn apply_robot(
             ));
         }
         for (i, row) in rows.iter().enumerate() {
-            finite(
+            let key = format!("robot.dh[{i}]");
+            let sp = Some(dh.span());
+            within(
                 ctx,
-                Some(dh.span()),
-                &format!("robot.dh[{i}]"),
-                &[row.alpha_deg, row.a_m, row.d_m, row.offset_deg],
+                sp.clone(),
+                &key,
+                &[row.alpha_deg, row.offset_deg],
+                ANGLE_DEG_RANGE,
             )?;
+            within(ctx, sp, &key, &[row.a_m, row.d_m], (-10.0, 10.0))?;
             if row.sign != 1 && row.sign != -1 {
                 return Err(ctx.err(
                     Some(dh.span()),
@@ -1069,7 +1190,7 @@ fn apply_robot(
                     format!("expected [lower, upper], found {} numbers", p.len()),
                 ));
             }
-            finite(ctx, Some(lim.span()), &key, p)?;
+            within(ctx, Some(lim.span()), &key, p, ANGLE_DEG_RANGE)?;
             if p[0] >= p[1] {
                 return Err(ctx.err(
                     Some(lim.span()),
@@ -1130,6 +1251,7 @@ fn apply_robot(
                 ),
             ));
         }
+        within(ctx, Some(radii.span()), "robot.link_radii_m", v, (0.0, 1.0))?;
         for (l, &rad) in robot.links.iter_mut().zip(v) {
             if !(rad.is_finite() && rad > 0.0) {
                 return Err(ctx.err(
@@ -1143,6 +1265,7 @@ fn apply_robot(
     }
     if let Some(b) = r.base_radius_m {
         positive(ctx, "robot.base_radius_m", b)?;
+        within(ctx, None, "robot.base_radius_m", &[b], (0.0, 1.0))?;
         robot.base_radius = b;
     }
     robot.mount = camera_mount(focal);
@@ -1207,6 +1330,41 @@ fn validate_params(
             ));
         }
     }
+    for (k, v, r) in [
+        ("planner.range", p.range, (0.0, 100.0)),
+        ("planner.w_t", p.w_t, (0.0, 1e3)),
+        ("planner.w_r", p.w_r, (0.0, 1e3)),
+        ("planner.fov_margin_px", p.fov_margin_px, (0.0, 1e4)),
+        (
+            "planner.occlusion_margin_px",
+            p.occlusion_margin_px,
+            (0.0, 1e4),
+        ),
+        ("control.gain", c.gain, (0.0, 1e4)),
+        ("control.terminal_gain", c.terminal_gain, (0.0, 1e4)),
+        ("control.converge_px", c.converge_px, (0.0, 1e4)),
+        (
+            "plant.servo_bandwidth_hz",
+            pl.servo_bandwidth_hz,
+            (0.0, 200.0),
+        ),
+        ("plant.servo_damping", pl.servo_damping, (0.0, 100.0)),
+        (
+            "plant.encoder_counts_per_rev",
+            pl.encoder_counts_per_rev,
+            (1.0, 4.294_967_296e9),
+        ),
+        ("plant.watchdog_ms", pl.watchdog_ms, (0.0, 60_000.0)),
+    ] {
+        within(ctx, None, k, &[v], r)?;
+    }
+    within(
+        ctx,
+        None,
+        "planner.joint_weights",
+        &p.joint_weights,
+        (0.0, 1e3),
+    )?;
     for (k, v) in [
         ("planner.range", p.range),
         ("control.gain", c.gain),

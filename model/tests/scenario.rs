@@ -324,3 +324,89 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
     joints("max_velocity_deg_s", s::JOINT_SPEED_DEG_S_RANGE);
     joints("max_acceleration_deg_s2", s::JOINT_ACCEL_DEG_S2_RANGE);
 }
+
+/// Every number of the file has a range (issue: hardening): 1e300, finite, is refused in each
+/// table with the key and the range named, where it once overflowed the maths or the memory.
+#[test]
+fn every_number_has_a_range_and_1e300_is_refused_with_its_key() {
+    let set = |table: &str, key: &str, value: &str| -> String {
+        let line = format!("{key} = {value}\n");
+        match table {
+            "camera" => match GOOD.find(&format!("\n{key} = ")) {
+                Some(_) => GOOD
+                    .lines()
+                    .map(|l| {
+                        if l.starts_with(&format!("{key} = ")) {
+                            line.trim_end().to_string()
+                        } else {
+                            l.to_string()
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n"),
+                None => GOOD.replace("[camera]\n", &format!("[camera]\n{line}")),
+            },
+            _ => format!("{GOOD}\n[{table}]\n{line}"),
+        }
+    };
+    for (table, key, value) in [
+        ("camera", "fx_px", "1e300"),
+        ("camera", "cx_px", "1e300"),
+        ("camera", "noise_px", "1e300"),
+        ("camera", "rate_hz", "1e300"),
+        ("camera", "focal_length_m", "1e300"),
+        ("camera", "latency_frames", "100000"),
+        ("estimate", "intrinsics_error", "1e300"),
+        ("estimate", "d_star_error", "1e300"),
+        ("estimate", "fx_px", "1e300"),
+        ("estimate", "d_star_m", "1e-300"),
+        ("scene", "floor_z_m", "1e300"),
+        ("robot", "base_radius_m", "1e300"),
+        ("robot", "link_radii_m", "[1e300, 0.03, 0.03]"),
+        (
+            "robot",
+            "joint_limits_deg",
+            "[[-1e300, 10.0], [0.0, 10.0], [0.0, 10.0], [0.0, 10.0], [0.0, 10.0]]",
+        ),
+        ("planner", "range", "1e300"),
+        ("planner", "w_t", "1e300"),
+        ("planner", "fov_margin_px", "1e300"),
+        ("planner", "joint_weights", "[1e300, 1.0, 1.0, 1.0, 1.0]"),
+        ("control", "gain", "1e300"),
+        ("control", "terminal_gain", "1e300"),
+        ("control", "converge_px", "1e300"),
+        ("plant", "servo_bandwidth_hz", "1e300"),
+        ("plant", "servo_damping", "1e300"),
+        ("plant", "encoder_counts_per_rev", "1e300"),
+        ("plant", "watchdog_ms", "1e300"),
+    ] {
+        let e = err(&set(table, key, value)).to_string();
+        assert!(
+            e.contains(&format!("{table}.{key}")),
+            "{table}.{key} = {value}: {e}"
+        );
+        assert!(
+            e.contains("expected numbers in ["),
+            "{table}.{key} = {value}: {e}"
+        );
+    }
+    let box_at = |field: &str| {
+        let mut o = vec![
+            "center_m = [0.5, 0.0, 0.1]",
+            "half_extents_m = [0.05, 0.05, 0.05]",
+        ];
+        o.push(field);
+        format!("{GOOD}\n[[obstacles]]\n{}\n", o.join("\n"))
+            .replace("center_m = [0.5, 0.0, 0.1]\ncenter_m", "center_m")
+    };
+    let e = err(&box_at("rpy_deg = [1e300, 0.0, 0.0]")).to_string();
+    assert!(
+        e.contains("obstacles[0].rpy_deg") && e.contains("[-720, 720]"),
+        "{e}"
+    );
+    let many = (0..=model::scenario::MAX_OBSTACLES)
+        .map(|i| format!("[[obstacles]]\ncenter_m = [{}, 5.0, 0.1]\nhalf_extents_m = [0.001, 0.001, 0.001]\n", i as f64 * 0.01))
+        .collect::<String>();
+    let e = err(&format!("{GOOD}\n{many}")).to_string();
+    assert!(e.contains("at most 1000 obstacles, found 1001"), "{e}");
+}
