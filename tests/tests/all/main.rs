@@ -14,6 +14,7 @@ mod fuzz_replay;
 mod kin_cli;
 mod planner_cli;
 mod plant_e2e;
+mod python_client;
 mod tools_bounds;
 mod tools_demo;
 mod tools_eval;

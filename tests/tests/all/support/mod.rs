@@ -1,11 +1,13 @@
 //! Shared by every end-to-end test: the workspace's binaries, temporary directories, and the
 //! helpers of the daemon tests ([`daemon`]: processes, the test reference, the in-process loop),
-//! of the tools tests ([`tools`]: running `vservo`, logs written with the daemon's own writer)
-//! and of the live view's ([`view`]: `vservo view` and a Foxglove WebSocket client).
+//! of the tools tests ([`tools`]: running `vservo`, logs written with the daemon's own writer),
+//! of the live view's ([`view`]: `vservo view` and a Foxglove WebSocket client) and of the
+//! Python client's ([`python`]: the venv's interpreter).
 
 #![allow(dead_code)]
 
 pub mod daemon;
+pub mod python;
 pub mod tools;
 pub mod view;
 
