@@ -163,6 +163,103 @@ fn cleanup_impl(filter: Option<&Prefix>) -> Result<CleanupReport, IpcError> {
     Ok(r)
 }
 
+/// Where iceoryx2's POSIX shared memory lives on Linux (`shm_open` names).
+const SHM_DIR: &str = "/dev/shm";
+
+/// A kind of iceoryx2 file whose creation a SIGKILL can leave unfinished forever.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Unfinished {
+    /// A service's dynamic config (`/dev/shm/<prefix>*.dynamic`): size 0 and not readable yet.
+    /// iceoryx2 0.10 waits forever to open one (`posix_shared_memory.rs`: `MappingSizeIsZero`
+    /// has no time-out), and every node creation on the machine cleans every dead node, opening
+    /// its services: one process killed while it created a service made every later start hang,
+    /// on any prefix.
+    DynamicConfig,
+    /// A service's static config (`<root>/services/<prefix>*.service`) still in its creation mode
+    /// (0600; a finished one is read-only). Opening the service fails with `HangsInCreation`
+    /// forever, so the next daemon or plant on that prefix could not start.
+    StaticConfig,
+}
+
+impl Unfinished {
+    fn suffix(self) -> &'static str {
+        match self {
+            Unfinished::DynamicConfig => ".dynamic",
+            Unfinished::StaticConfig => ".service",
+        }
+    }
+
+    fn matches(self, m: &std::fs::Metadata) -> bool {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = m.permissions().mode() & 0o777;
+        m.is_file()
+            && match self {
+                Unfinished::DynamicConfig => m.len() == 0 && mode & 0o400 == 0,
+                Unfinished::StaticConfig => mode == 0o600,
+            }
+    }
+}
+
+/// Removes the iceoryx2 files whose creator died before finishing them ([`Unfinished`]), older
+/// than iceoryx2's creation time-out (after it, iceoryx2 itself treats them as hung); returns how
+/// many. One younger than the time-out is waited for (at most that long; a live creator finishes
+/// in microseconds) and removed if still unfinished.
+pub(crate) fn remove_unfinished(cfg: &Config) -> usize {
+    let prefix = cfg.global.prefix.to_string();
+    let timeout = cfg.global.creation_timeout;
+    let services = std::path::PathBuf::from(cfg.global.service_dir().to_string());
+    remove_unfinished_in(
+        std::path::Path::new(SHM_DIR),
+        Unfinished::DynamicConfig,
+        &prefix,
+        timeout,
+    ) + remove_unfinished_in(&services, Unfinished::StaticConfig, &prefix, timeout)
+}
+
+pub(crate) fn remove_unfinished_in(
+    dir: &std::path::Path,
+    kind: Unfinished,
+    prefix: &str,
+    timeout: Duration,
+) -> usize {
+    // Some(age) of an unfinished file, None for anything else
+    let unfinished = |p: &std::path::Path| -> Option<Duration> {
+        let m = std::fs::metadata(p).ok()?;
+        kind.matches(&m)
+            .then(|| m.modified().ok()?.elapsed().ok())
+            .flatten()
+    };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let candidates: Vec<(std::path::PathBuf, Duration)> = rd
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let n = e.file_name();
+            let n = n.to_string_lossy();
+            n.starts_with(prefix) && n.ends_with(kind.suffix())
+        })
+        .filter_map(|e| unfinished(&e.path()).map(|age| (e.path(), age)))
+        .collect();
+    if let Some(youngest) = candidates.iter().map(|c| c.1).min() {
+        if youngest < timeout {
+            std::thread::sleep(timeout - youngest);
+        }
+    }
+    let mut removed = 0;
+    for (p, _) in candidates {
+        if unfinished(&p).is_some_and(|age| age >= timeout) && std::fs::remove_file(&p).is_ok() {
+            eprintln!(
+                "note: removed {}: its creator died before finishing it (iceoryx2 would wait \
+                 for it, or refuse the service, forever)",
+                p.display()
+            );
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Removes the resources of dead nodes of this prefix (a process killed by SIGKILL leaves its
 /// node, ports and shared memory behind). Safe to call while other runs are alive.
 pub fn cleanup_stale(prefix: &Prefix) -> Result<CleanupReport, IpcError> {
@@ -190,18 +287,33 @@ fn start_lock(cfg: &Config) -> Result<crate::supervise::FileLock, IpcError> {
     crate::supervise::FileLock::wait(&path).map_err(fail)
 }
 
-/// The live node named `name`, if any, as [`IpcError::Busy`].
-fn live_owner(cfg: &Config, name: &str, role: &str, prefix: &Prefix) -> Result<(), IpcError> {
-    let mut busy = None;
+/// A live process holding a node `<role>@<prefix>`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Owner {
+    /// Its process id.
+    pub pid: i32,
+    /// The node's name, `<role>@<prefix>`.
+    pub node: String,
+    /// Its executable's file name.
+    pub executable: String,
+}
+
+/// The live process, if any, with a node of `role` on `prefix` (the first one found): who
+/// [`IpcBuilder::exclusive`] refuses to start next to.
+pub fn live_owner(prefix: &Prefix, role: &str) -> Result<Option<Owner>, IpcError> {
+    live_owner_in(&config(), prefix, role)
+}
+
+fn live_owner_in(cfg: &Config, prefix: &Prefix, role: &str) -> Result<Option<Owner>, IpcError> {
+    let name = format!("{role}@{prefix}");
+    let mut owner = None;
     Node::<Svc>::list(cfg, |state| {
         if let NodeState::Alive(view) = state {
             if let Some(d) = view.details() {
                 if d.name().as_str() == name {
-                    busy = Some(IpcError::Busy {
-                        role: role.to_string(),
-                        prefix: prefix.to_string(),
-                        node: name.to_string(),
+                    owner = Some(Owner {
                         pid: d.process_id().value(),
+                        node: name.clone(),
                         executable: d.executable().to_string(),
                     });
                     return CallbackProgression::Stop;
@@ -211,7 +323,7 @@ fn live_owner(cfg: &Config, name: &str, role: &str, prefix: &Prefix) -> Result<(
         CallbackProgression::Continue
     })
     .map_err(|e| ice("list nodes of", prefix.as_str(), e))?;
-    busy.map_or(Ok(()), Err)
+    Ok(owner)
 }
 
 /// Builder of an [`Ipc`].
@@ -260,6 +372,8 @@ impl IpcBuilder {
     /// Creates the node.
     pub fn create(self) -> Result<Ipc, IpcError> {
         let cfg = config();
+        // before anything that lists or cleans nodes (iceoryx2's node creation does)
+        remove_unfinished(&cfg);
         // held until the node exists (dropped at the end of this function)
         let _start = if self.exclusive {
             Some(start_lock(&cfg)?)
@@ -274,7 +388,15 @@ impl IpcBuilder {
         let name = format!("{}@{}", self.role, self.prefix);
         let node_name = NodeName::new(&name).map_err(|e| ice("name node", &name, e))?;
         if self.exclusive {
-            live_owner(&cfg, &name, &self.role, &self.prefix)?;
+            if let Some(o) = live_owner_in(&cfg, &self.prefix, &self.role)? {
+                return Err(IpcError::Busy {
+                    role: self.role,
+                    prefix: self.prefix.to_string(),
+                    node: o.node,
+                    pid: o.pid,
+                    executable: o.executable,
+                });
+            }
         }
         let node = NodeBuilder::new()
             .name(&node_name)

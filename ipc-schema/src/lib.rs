@@ -89,7 +89,9 @@ pub mod reference;
 pub mod request_response;
 pub mod supervise;
 
-pub use conn::{cleanup_all_stale, cleanup_stale, CleanupReport, Ipc, IpcBuilder, IpcError};
+pub use conn::{
+    cleanup_all_stale, cleanup_stale, live_owner, CleanupReport, Ipc, IpcBuilder, IpcError, Owner,
+};
 pub use control::{
     ControlError, ControlKind, ControlRequest, ControlResponse, ControlResult, FaultInjection,
     FaultKind, PlantControlKind, PlantControlRequest, PlantControlResponse, Response,

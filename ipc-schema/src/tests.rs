@@ -447,6 +447,11 @@ fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
         msg.contains(&format!("pid {}", std::process::id())) && msg.contains("owner@"),
         "{msg}"
     );
+    let o = live_owner(&p, "owner")
+        .unwrap()
+        .expect("the first is alive");
+    assert_eq!(o.pid, std::process::id() as i32);
+    assert!(live_owner(&p, "nobody").unwrap().is_none());
     // another role, a non-exclusive node of the same role and another prefix are not refused
     let _other_role = Ipc::builder(&p, "tool").exclusive().create().unwrap();
     let _shared = Ipc::builder(&p, "owner").create().unwrap();
@@ -512,4 +517,59 @@ fn of_eight_exclusive_nodes_started_at_once_exactly_one_is_created() {
     }
     assert_eq!(made.load(Ordering::SeqCst), 1);
     assert_eq!(busy.load(Ordering::SeqCst), n - 1);
+}
+
+#[test]
+fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!(
+        "vservo-shm-{}-{}",
+        std::process::id(),
+        clock::monotonic_ns()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let old = std::time::SystemTime::now() - Duration::from_secs(10);
+    let make = |name: &str, mode: u32, bytes: &[u8], modified: std::time::SystemTime| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let f = std::fs::File::options().write(true).open(&p).unwrap();
+        f.set_modified(modified).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p
+    };
+    // what a process killed between shm_open and the set-up leaves: empty, write-only
+    let dead = make("iox2_abc_1.dynamic", 0o200, b"", old);
+    let ready = make("iox2_abc_2.dynamic", 0o600, b"", old);
+    let full = make("iox2_abc_3.dynamic", 0o200, b"data", old);
+    let data = make("iox2_abc_4.data", 0o200, b"", old);
+    let other = make("other_5.dynamic", 0o200, b"", old);
+    let dynamic = conn::Unfinished::DynamicConfig;
+    let removed = conn::remove_unfinished_in(&dir, dynamic, "iox2_", Duration::from_millis(100));
+    assert_eq!(removed, 1);
+    assert!(!dead.exists());
+    for kept in [&ready, &full, &data, &other] {
+        assert!(kept.exists(), "{}", kept.display());
+    }
+    // a young one is waited for (the time-out), then removed if still unfinished
+    let young = make(
+        "iox2_abc_6.dynamic",
+        0o200,
+        b"",
+        std::time::SystemTime::now(),
+    );
+    assert_eq!(
+        conn::remove_unfinished_in(&dir, dynamic, "iox2_", Duration::from_millis(100)),
+        1
+    );
+    assert!(!young.exists());
+    // a static config left in its creation mode (0600), not a finished one (0400)
+    let hung = make("iox2_def.service", 0o600, b"{}", old);
+    let done = make("iox2_fed.service", 0o400, b"{}", old);
+    let stat = conn::Unfinished::StaticConfig;
+    assert_eq!(
+        conn::remove_unfinished_in(&dir, stat, "iox2_", Duration::from_millis(100)),
+        1
+    );
+    assert!(!hung.exists() && done.exists());
+    let _ = std::fs::remove_dir_all(&dir);
 }
