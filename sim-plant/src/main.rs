@@ -130,7 +130,7 @@ struct Args {
     #[arg(long, value_name = "US", default_value_t = 0)]
     lockstep_spin_us: u64,
 
-    /// Stop after this many ticks (default: run until SIGTERM or SIGINT).
+    /// Stop after this many ticks (default: run until SIGTERM, SIGINT or SIGHUP).
     #[arg(long, value_name = "N")]
     max_ticks: Option<u64>,
 }
@@ -231,7 +231,13 @@ fn real_main(args: Args) -> anyhow::Result<()> {
     let sc = Scenario::resolve(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
     let params = params(&args, &sc)?;
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+    // SIGHUP stops the plant like SIGTERM: it has nothing to re-read (its parameters come from
+    // the command line and the scenario at start), and a hang-up must not kill it uncleanly
+    for sig in [
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGHUP,
+    ] {
         signal_hook::flag::register(sig, stop.clone()).context("signal handler")?;
     }
     let cfg = RunConfig {

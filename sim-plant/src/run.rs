@@ -267,7 +267,9 @@ impl Process {
 pub fn run(cfg: RunConfig, stop: &AtomicBool) -> Result<RunSummary, RunError> {
     let seed = cfg.params.seed;
     let plant = Plant::new(cfg.params.clone()).map_err(RunError::Params)?;
+    // one plant per prefix: a live one is named and this one refused
     let ipc = Ipc::builder(&cfg.prefix, "vservo-plant")
+        .exclusive()
         .create()
         .map_err(RunError::Node)?;
     let cleanup = ipc.cleanup_report();
