@@ -63,8 +63,8 @@ pub struct Args {
     /// by itself held for --settle-s, or a timeout (exit 2).
     #[arg(long)]
     pub exit_after_run: bool,
-    /// How long a run stays converged (or in a lasting fault) before --exit-after-run ends it.
-    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    /// How long a run stays converged (or in a lasting fault) before --exit-after-run ends it. In [0, 3600].
+    #[arg(long, value_name = "S", default_value_t = 0.5, value_parser = |v: &str| model::text::number_in(v, (0.0, 3600.0)))]
     pub settle_s: f64,
     /// Directory of the MCAP logs (one file per run, `<run_id>_NNN.mcap`).
     #[arg(long, value_name = "DIR", default_value = "vservo-logs")]
@@ -72,40 +72,52 @@ pub struct Args {
     /// Do not log.
     #[arg(long)]
     pub no_log: bool,
-    /// Size cap of one log file (MiB); a full file is finished and the run goes on in a new one.
-    #[arg(long, value_name = "MIB", default_value_t = 512)]
+    /// Size cap of one log file (MiB); a full file is finished and the run goes on in a new one. In [1, 1048576].
+    #[arg(long, value_name = "MIB", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1 << 20))]
     pub log_max_mib: u64,
-    /// Interval at which the log's chunk is finished and flushed (ms, at most 1000).
-    #[arg(long, value_name = "MS", default_value_t = 500)]
+    /// Interval at which the log's chunk is finished and flushed (ms, in [10, 1000]).
+    #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..=1000))]
     pub log_flush_ms: u64,
-    /// Capacity of the channel to the log writer (records).
-    #[arg(long, value_name = "N", default_value_t = 8192)]
+    /// Capacity of the channel to the log writer (records). In [16, 1048576].
+    #[arg(long, value_name = "N", default_value_t = 8192, value_parser = |v: &str| count_in(v, 16, 1 << 20))]
     pub log_capacity: usize,
     /// Run identifier (file-name stem of the log); default `<scenario>-<unix s>-<pid>-<run>`.
     #[arg(long, value_name = "ID")]
     pub run_id: Option<String>,
-    /// SCHED_FIFO priority of the loop thread in realtime (0 = do not ask).
-    #[arg(long, value_name = "PRIO", default_value_t = 50)]
+    /// SCHED_FIFO priority of the loop thread in realtime (0 = do not ask). In [0, 99].
+    #[arg(long, value_name = "PRIO", default_value_t = 50, value_parser = clap::value_parser!(i32).range(0..=99))]
     pub rt_priority: i32,
-    /// Pin the loop thread to this CPU.
-    #[arg(long, value_name = "CPU")]
+    /// Pin the loop thread to this CPU. In [0, 1023].
+    #[arg(long, value_name = "CPU", value_parser = |v: &str| count_in(v, 0, 1023))]
     pub cpu: Option<usize>,
     /// Do not lock memory (mlockall).
     #[arg(long)]
     pub no_mlock: bool,
     /// Measure a bare 1 kHz absolute-deadline loop for this many seconds, print its lateness as
-    /// JSON and exit (the machine's lateness, beside the daemon's).
-    #[arg(long, value_name = "S")]
+    /// JSON and exit (the machine's lateness, beside the daemon's). In [0.001, 3600].
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.001, 3600.0)))]
     pub bench_loop: Option<f64>,
     /// Write the timing and log statistics as JSON to this file at exit.
     #[arg(long, value_name = "FILE")]
     pub stats_json: Option<PathBuf>,
-    /// Exit after this many seconds (for benchmarks).
-    #[arg(long, value_name = "S")]
+    /// Exit after this many seconds (for benchmarks). In [0.001, 1e6].
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.001, 1e6)))]
     pub duration_s: Option<f64>,
     /// Test hook: spin forever on entering this stage (the hang monitor's test).
     #[arg(long, value_enum, value_name = "STAGE", hide = true)]
     pub test_spin_in: Option<Stage>,
+}
+
+/// A count flag in `[lo, hi]`.
+fn count_in(s: &str, lo: usize, hi: usize) -> Result<usize, String> {
+    let v: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a count"))?;
+    if !(lo..=hi).contains(&v) {
+        return Err(format!("{v} is outside [{lo}, {hi}]"));
+    }
+    Ok(v)
 }
 
 /// Entry point; returns the exit code.
@@ -744,7 +756,7 @@ impl App {
             let cfg = LogConfig {
                 dir: self.args.log_dir.clone(),
                 max_bytes: self.args.log_max_mib * 1024 * 1024,
-                flush_interval: Duration::from_millis(self.args.log_flush_ms.clamp(10, 1000)),
+                flush_interval: Duration::from_millis(self.args.log_flush_ms),
                 capacity: self.args.log_capacity,
                 zstd_level: 3,
             };

@@ -340,6 +340,21 @@ pub const ANGLE_DEG_RANGE: (f64, f64) = (-720.0, 720.0);
 pub const MAX_IMAGE_PX: f64 = 100_000.0;
 /// Most `[[obstacles]]`.
 pub const MAX_OBSTACLES: usize = 1000;
+/// Valid `[camera] rate_hz` (frames/s).
+pub const CAMERA_RATE_HZ_RANGE: (f64, f64) = (0.1, 10_000.0);
+/// Valid `[camera] noise_px` (px).
+pub const NOISE_PX_RANGE: (f64, f64) = (0.0, 100.0);
+/// Valid `[camera] latency_frames`.
+pub const LATENCY_FRAMES_RANGE: (f64, f64) = (0.0, 1000.0);
+/// Valid `[plant] servo_bandwidth_hz` (Hz; the 1 ms plant step resolves it).
+pub const SERVO_BANDWIDTH_HZ_RANGE: (f64, f64) = (0.0, 200.0);
+/// Valid `[plant] servo_damping`.
+pub const SERVO_DAMPING_RANGE: (f64, f64) = (0.0, 100.0);
+/// Valid encoder counts per revolution (the plant's `--encoder-counts` also takes 0: no
+/// quantisation).
+pub const ENCODER_COUNTS_RANGE: (f64, f64) = (0.0, 4_294_967_296.0);
+/// Valid `[plant] watchdog_ms` (ms).
+pub const WATCHDOG_MS_RANGE: (f64, f64) = (0.0, 60_000.0);
 
 /// The plant simulator's parameters (`[plant]`).
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
@@ -939,8 +954,8 @@ impl Scenario {
             ("camera.cx_px", c.cx_px, PIXEL_RANGE),
             ("camera.cy_px", c.cy_px, PIXEL_RANGE),
             ("camera.focal_length_m", c.focal_length_m, (1e-4, 1.0)),
-            ("camera.rate_hz", c.rate_hz, (0.1, 10_000.0)),
-            ("camera.noise_px", c.noise_px, (0.0, 100.0)),
+            ("camera.rate_hz", c.rate_hz, CAMERA_RATE_HZ_RANGE),
+            ("camera.noise_px", c.noise_px, NOISE_PX_RANGE),
             (
                 "camera.width_px",
                 f64::from(c.width_px),
@@ -954,7 +969,7 @@ impl Scenario {
             (
                 "camera.latency_frames",
                 f64::from(c.latency_frames),
-                (0.0, 1000.0),
+                LATENCY_FRAMES_RANGE,
             ),
             (
                 "estimate.intrinsics_error",
@@ -1346,15 +1361,15 @@ fn validate_params(
         (
             "plant.servo_bandwidth_hz",
             pl.servo_bandwidth_hz,
-            (0.0, 200.0),
+            SERVO_BANDWIDTH_HZ_RANGE,
         ),
-        ("plant.servo_damping", pl.servo_damping, (0.0, 100.0)),
+        ("plant.servo_damping", pl.servo_damping, SERVO_DAMPING_RANGE),
         (
             "plant.encoder_counts_per_rev",
             pl.encoder_counts_per_rev,
-            (1.0, 4.294_967_296e9),
+            (1.0, ENCODER_COUNTS_RANGE.1),
         ),
-        ("plant.watchdog_ms", pl.watchdog_ms, (0.0, 60_000.0)),
+        ("plant.watchdog_ms", pl.watchdog_ms, WATCHDOG_MS_RANGE),
     ] {
         within(ctx, None, k, &[v], r)?;
     }

@@ -12,3 +12,16 @@ pub fn name<T: Serialize + ?Sized>(v: &T) -> String {
         Err(_) => String::new(),
     }
 }
+
+/// A command-line number: finite and in `[lo, hi]`, else a message with the value and the range
+/// (for clap's `value_parser`, e.g. `value_parser = |s: &str| number_in(s, (0.0, 100.0))`).
+pub fn number_in(s: &str, (lo, hi): (f64, f64)) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number"))?;
+    if !(v.is_finite() && (lo..=hi).contains(&v)) {
+        return Err(format!("{v} is outside [{lo}, {hi}]"));
+    }
+    Ok(v)
+}

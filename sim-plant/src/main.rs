@@ -48,16 +48,16 @@ struct Args {
     #[arg(long)]
     seed: Option<u64>,
 
-    /// Standard deviation of the pixel noise in px (overrides [camera] noise_px).
-    #[arg(long, value_name = "PX")]
+    /// Standard deviation of the pixel noise in px (overrides [camera] noise_px). In [0, 100].
+    #[arg(long, value_name = "PX", value_parser = |v: &str| model::text::number_in(v, model::scenario::NOISE_PX_RANGE))]
     noise_px: Option<f64>,
 
-    /// Camera frame rate in Hz (overrides [camera] rate_hz; 15 is the real A102fc).
-    #[arg(long, value_name = "HZ")]
+    /// Camera frame rate in Hz (overrides [camera] rate_hz; 15 is the real A102fc). In [0.1, 10000].
+    #[arg(long, value_name = "HZ", value_parser = |v: &str| model::text::number_in(v, model::scenario::CAMERA_RATE_HZ_RANGE))]
     camera_rate_hz: Option<f64>,
 
-    /// Camera latency in frames (overrides [camera] latency_frames).
-    #[arg(long, value_name = "N")]
+    /// Camera latency in frames (overrides [camera] latency_frames). In [0, 1000].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(0..=1000))]
     camera_latency_frames: Option<u32>,
 
     /// Shorthand for the real A102fc: --camera-rate-hz 15 --camera-latency-frames 1.
@@ -65,50 +65,50 @@ struct Args {
     a102fc: bool,
 
     /// Encoder counts per joint revolution (overrides [plant] encoder_counts_per_rev; 0 = no
-    /// quantisation).
-    #[arg(long, value_name = "N")]
+    /// quantisation; in [0, 2^32]).
+    #[arg(long, value_name = "N", value_parser = |v: &str| model::text::number_in(v, model::scenario::ENCODER_COUNTS_RANGE))]
     encoder_counts: Option<f64>,
 
-    /// Servo natural frequency in Hz (overrides [plant] servo_bandwidth_hz).
-    #[arg(long, value_name = "HZ")]
+    /// Servo natural frequency in Hz (overrides [plant] servo_bandwidth_hz). In [0, 200].
+    #[arg(long, value_name = "HZ", value_parser = |v: &str| model::text::number_in(v, model::scenario::SERVO_BANDWIDTH_HZ_RANGE))]
     servo_bandwidth_hz: Option<f64>,
 
-    /// Servo damping ratio (overrides [plant] servo_damping).
-    #[arg(long, value_name = "ZETA")]
+    /// Servo damping ratio (overrides [plant] servo_damping). In [0, 100].
+    #[arg(long, value_name = "ZETA", value_parser = |v: &str| model::text::number_in(v, model::scenario::SERVO_DAMPING_RANGE))]
     servo_damping: Option<f64>,
 
     /// Hold the arm after this long without a valid command, in ms (overrides [plant]
-    /// watchdog_ms; counted in 1 ms ticks in lockstep).
-    #[arg(long, value_name = "MS")]
+    /// watchdog_ms; counted in 1 ms ticks in lockstep). In [0, 60000].
+    #[arg(long, value_name = "MS", value_parser = |v: &str| model::text::number_in(v, model::scenario::WATCHDOG_MS_RANGE))]
     watchdog_ms: Option<f64>,
 
     /// Fault: freeze the camera at this plant time (s); the last frame repeats with its old
-    /// capture time.
-    #[arg(long, value_name = "S")]
+    /// capture time. In [0, 1e6].
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.0, 1e6)))]
     freeze_camera_at: Option<f64>,
 
     /// Duration of the camera freeze in ticks (0 = until the plant stops).
     #[arg(long, value_name = "N", default_value_t = 0)]
     freeze_camera_ticks: u64,
 
-    /// Fault: publish no feature messages from this plant time (s).
-    #[arg(long, value_name = "S")]
+    /// Fault: publish no feature messages from this plant time (s). In [0, 1e6].
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.0, 1e6)))]
     drop_features_at: Option<f64>,
 
     /// Number of ticks without feature messages (0 = until the plant stops).
     #[arg(long, value_name = "N", default_value_t = 100)]
     drop_features_ticks: u64,
 
-    /// Fault: visible features carry NaN from this plant time (s).
-    #[arg(long, value_name = "S")]
+    /// Fault: visible features carry NaN from this plant time (s). In [0, 1e6].
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.0, 1e6)))]
     nan_features_at: Option<f64>,
 
     /// Number of ticks with NaN features (0 = until the plant stops).
     #[arg(long, value_name = "N", default_value_t = 100)]
     nan_features_ticks: u64,
 
-    /// Fault: an unplanned box appears at this plant time (s); give it with --unplanned-box.
-    #[arg(long, value_name = "S", requires = "unplanned_box")]
+    /// Fault: an unplanned box appears at this plant time (s); give it with --unplanned-box. In [0, 1e6].
+    #[arg(long, value_name = "S", requires = "unplanned_box", value_parser = |v: &str| model::text::number_in(v, (0.0, 1e6)))]
     unplanned_box_at: Option<f64>,
 
     /// The unplanned box: "cx,cy,cz,hx,hy,hz[,roll,pitch,yaw]" in m (centre, half extents, base
@@ -121,8 +121,8 @@ struct Args {
     unplanned_box: Option<String>,
 
     /// Lockstep: repeat an unanswered tick after this many ms of wall time (the start-up
-    /// handshake and the recovery of a lost message).
-    #[arg(long, value_name = "MS", default_value_t = 20.0)]
+    /// handshake and the recovery of a lost message). In [0.1, 60000].
+    #[arg(long, value_name = "MS", default_value_t = 20.0, value_parser = |v: &str| model::text::number_in(v, (0.1, 60_000.0)))]
     lockstep_repeat_ms: f64,
 
     /// Lockstep: poll for the next command this many us before sleeping on the event (0 = never

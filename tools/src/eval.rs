@@ -118,14 +118,7 @@ fn parse_camera(s: &str) -> Result<harness::random_scene::CameraModel, String> {
 }
 
 fn parse_in(s: &str, lo: f64, hi: f64) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a number"))?;
-    if !(v.is_finite() && (lo..=hi).contains(&v)) {
-        return Err(format!("{v} is outside [{lo}, {hi}]"));
-    }
-    Ok(v)
+    model::text::number_in(s, (lo, hi))
 }
 
 fn parse_error(s: &str) -> Result<f64, String> {

@@ -284,3 +284,35 @@ fn a_restarted_daemon_refuses_to_start_the_same_reference_from_mid_path() {
         "{log}"
     );
 }
+
+#[test]
+fn out_of_range_flags_of_the_daemon_and_the_plant_are_refused_with_the_range() {
+    for (bin_name, args) in [
+        ("vservo-daemon", vec!["--log-capacity", "1000000000000"]),
+        ("vservo-daemon", vec!["--settle-s", "nan"]),
+        ("vservo-daemon", vec!["--log-max-mib", "0"]),
+        ("vservo-daemon", vec!["--log-flush-ms", "5000"]),
+        ("vservo-daemon", vec!["--cpu", "5000"]),
+        ("vservo-daemon", vec!["--duration-s=-1"]),
+        ("vservo-daemon", vec!["--bench-loop", "1e300"]),
+        ("vservo-daemon", vec!["--rt-priority", "1000"]),
+        ("vservo-plant", vec!["--servo-bandwidth-hz", "1e300"]),
+        ("vservo-plant", vec!["--noise-px=-1"]),
+        ("vservo-plant", vec!["--watchdog-ms", "inf"]),
+        ("vservo-plant", vec!["--camera-rate-hz", "0"]),
+        ("vservo-plant", vec!["--lockstep-repeat-ms", "0"]),
+        ("vservo-plant", vec!["--camera-latency-frames", "5000"]),
+    ] {
+        let o = std::process::Command::new(bin(bin_name))
+            .args(&args)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bin_name} {args:?}: {err}");
+        assert!(
+            err.contains(&format!("for '{}", args[0].split('=').next().unwrap()))
+                && (err.contains("is outside [") || err.contains("is not in ")),
+            "{bin_name} {args:?}: {err}"
+        );
+    }
+}
