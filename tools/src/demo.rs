@@ -14,21 +14,31 @@
 //!    `reference.json`, `scenario.toml`, `plots/`, `summary.json` (what `vservo inspect --json`
 //!    prints) and the daemon's `daemon-stats.json`; the summary is printed.
 //!
-//! Ctrl-C (SIGINT) or SIGTERM stops both children with SIGTERM (the daemon holds the arm and
-//! finishes its log) and still writes what exists. A child that fails is reported with its exit
-//! status and the last lines of its log, and the other one is stopped: nothing is left running.
+//! Supervision:
+//! - SIGINT (Ctrl-C), SIGTERM and SIGHUP alike stop both children with SIGTERM (the daemon holds
+//!   the arm and finishes its log), still write what exists (`run.mcap`, `summary.json`), and exit
+//!   with 128 + the signal's number (130, 143, 129) and "interrupted by SIG...".
+//! - The children are started with [`die_with_parent`] (SIGTERM when the demo dies, even by
+//!   SIGKILL), so none is ever orphaned. A child that fails is reported with its exit status and
+//!   the last lines of its log, and the other one is stopped: nothing is left running.
+//! - The run folder is locked ([`LOCK_FILE`], `flock`): a second demo with the same `--out` is
+//!   refused, naming the first's pid; the kernel drops the lock when the demo dies.
+//! - The default folder's name is the scenario's name through
+//!   [`folder_name`](crate::shared::folder::folder_name): never outside `runs/`.
 
 use crate::shared::figures::plot;
 use crate::shared::flags::CacheFlags;
+use crate::shared::folder::folder_name;
 use crate::shared::reference::prepare_reference;
 use crate::shared::table::table;
 use anyhow::Context;
+use ipc_schema::supervise::{die_with_parent, read_note, FileLock};
 use ipc_schema::{ControlClient, ControllerState, DaemonControl, Ipc, Prefix};
 use model::Scenario;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -97,7 +107,10 @@ impl Proc {
     ) -> anyhow::Result<Proc> {
         let err = std::fs::File::create(&log)
             .with_context(|| format!("cannot create {}", log.display()))?;
-        let child = Command::new(bin)
+        let mut cmd = Command::new(bin);
+        // SIGTERM when the demo dies: the daemon holds the arm and finishes its log
+        die_with_parent(&mut cmd, libc::SIGTERM);
+        let child = cmd
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -201,12 +214,72 @@ fn utc_stamp() -> String {
     )
 }
 
+/// The lock file in the run folder: held (`flock`) while a demo writes there.
+pub const LOCK_FILE: &str = ".vservo-demo.lock";
+
+/// The demo was stopped by a signal (`signal`): the exit code is 128 + its number.
+#[derive(Debug)]
+pub struct Interrupted {
+    pub signal: i32,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "interrupted by {}; the run folder holds what was logged",
+            signal_name(self.signal)
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGINT => "SIGINT",
+        libc::SIGTERM => "SIGTERM",
+        _ => "a signal",
+    }
+}
+
+/// The signal that asked the demo to stop, if one did.
+fn stopped_by(stop: &AtomicUsize) -> Option<i32> {
+    match stop.load(Ordering::Relaxed) {
+        0 => None,
+        s => Some(s as i32),
+    }
+}
+
+/// Locks the run folder `dir`, or says which demo holds it.
+fn lock_folder(dir: &Path) -> anyhow::Result<FileLock> {
+    let path = dir.join(LOCK_FILE);
+    let lock =
+        FileLock::try_take(&path).with_context(|| format!("cannot lock {}", path.display()))?;
+    let Some(lock) = lock else {
+        let note = read_note(&path);
+        anyhow::bail!(
+            "the run folder {} is in use by another vservo demo ({}); choose another --out",
+            dir.display(),
+            if note.is_empty() {
+                "pid unknown"
+            } else {
+                note.as_str()
+            }
+        );
+    };
+    lock.write_note(&format!("pid {}", std::process::id()))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(lock)
+}
+
 /// Sends the reference and the start request, retrying while the daemon comes up.
 fn hand_over(
     client: &mut ControlClient<DaemonControl>,
     wire: &ipc_schema::OwnedReference,
     deadline: Instant,
-    stop: &AtomicBool,
+    stop: &AtomicUsize,
     procs: &mut [&mut Proc],
 ) -> anyhow::Result<String> {
     let t = Duration::from_millis(500);
@@ -216,8 +289,8 @@ fn hand_over(
                 anyhow::bail!("{}", p.report());
             }
         }
-        if stop.load(Ordering::Relaxed) {
-            anyhow::bail!("interrupted");
+        if let Some(signal) = stopped_by(stop) {
+            return Err(Interrupted { signal }.into());
         }
         if Instant::now() > deadline {
             anyhow::bail!("the daemon did not answer its control service in time");
@@ -243,17 +316,24 @@ fn hand_over(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone())
+    // which signal asked to stop (0: none); SIGHUP too, so a closed terminal stops the run
+    // cleanly instead of killing the demo and orphaning its children
+    let stop = Arc::new(AtomicUsize::new(0));
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register_usize(sig, stop.clone(), sig as usize)
             .context("cannot install the signal handlers")?;
     }
     let sc = Scenario::resolve(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}", sc.name, utc_stamp())));
+    let dir = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!("{}-{}", folder_name(&sc.name), utc_stamp()))
+    });
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // held until the demo returns (or dies): a second demo on this folder is refused
+    let _lock = lock_folder(&dir)?;
     let tty = std::io::stderr().is_terminal();
     let say = |m: &str| {
         if !args.json {
@@ -283,6 +363,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::write(dir.join("reference.json"), reference.to_json())?;
     std::fs::write(dir.join("scenario.toml"), &sc.text)?;
     let wire = daemon::reference::to_wire(&reference).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(signal) = stopped_by(&stop) {
+        return Err(Interrupted { signal }.into());
+    }
 
     // 2. the processes
     let prefix = format!("vservo-demo-{}", std::process::id());
@@ -329,6 +412,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ]),
         dir.join("daemon.log"),
     )?;
+    say(&format!(
+        "vservo demo: vservo-plant pid {}, vservo-daemon pid {}, prefix {prefix}",
+        plant.child.id(),
+        daemon.child.id()
+    ));
 
     // 3. the hand-over
     let prefix_p = Prefix::new(&prefix).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -342,7 +430,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(c) => break c,
             Err(e) => {
                 if Instant::now() > deadline
-                    || stop.load(Ordering::Relaxed)
+                    || stopped_by(&stop).is_some()
                     || daemon.poll().is_some()
                 {
                     let why = if daemon.poll().is_some() {
@@ -386,7 +474,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         b
     });
     let mut last_poll = Instant::now();
-    let mut interrupted = false;
+    let mut interrupted = None;
     let mut failure: Option<String> = None;
     loop {
         if let Some(s) = daemon.poll() {
@@ -399,8 +487,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             failure = Some(plant.report());
             break;
         }
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
+        if let Some(signal) = stopped_by(&stop) {
+            interrupted = Some(signal);
             break;
         }
         if t0.elapsed() > limit {
@@ -477,8 +565,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("run folder: {}", dir.display());
     }
     let _ = (d_status, p_status);
-    if interrupted {
-        anyhow::bail!("interrupted; the run folder holds what was logged");
+    if let Some(signal) = interrupted {
+        return Err(Interrupted { signal }.into());
     }
     if let Some(f) = failure {
         anyhow::bail!("{f}");

@@ -21,6 +21,7 @@
 
 use crate::shared::figures::plot;
 use crate::shared::flags::CacheFlags;
+use crate::shared::folder::folder_name;
 use crate::shared::reference::{prepare_reference, PlanInfo};
 use anyhow::Context;
 use control::{Controller, ControllerConfig};
@@ -408,7 +409,7 @@ pub fn eval_one(
         });
         let writer = match out {
             Some(dir) => {
-                let d = dir.join(&sc.name);
+                let d = dir.join(folder_name(&sc.name));
                 std::fs::create_dir_all(&d)?;
                 std::fs::write(d.join("reference.json"), r.to_json())?;
                 let cfg = LogConfig {
@@ -428,7 +429,7 @@ pub fn eval_one(
             b.finish_and_clear();
         }
         if let (Some(w), Some(dir)) = (writer, out) {
-            let d = dir.join(&sc.name);
+            let d = dir.join(folder_name(&sc.name));
             let stats = w.finish()?;
             if let Some(f) = stats.files.first() {
                 let _ = std::fs::rename(f, d.join("run.mcap"));
@@ -442,7 +443,7 @@ pub fn eval_one(
         res.outcome = s.outcome.clone();
         if let Some(dir) = out {
             std::fs::write(
-                dir.join(&sc.name).join("summary.json"),
+                dir.join(folder_name(&sc.name)).join("summary.json"),
                 serde_json::to_string_pretty(&s)?,
             )?;
         }

@@ -72,7 +72,11 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("vservo: error: {e:#}");
-            std::process::ExitCode::FAILURE
+            // a demo stopped by a signal says so in its code (128 + the signal), as a shell does
+            match e.downcast_ref::<demo::Interrupted>() {
+                Some(i) => std::process::ExitCode::from((128 + i.signal) as u8),
+                None => std::process::ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -7,9 +7,11 @@
 //!   law), as `vservo eval` and `vservo demo` make it; the one regulation-only call.
 //! - [`figures`]: a run's figures from its log (`vservo plot`, `demo`, `eval --out`).
 //! - [`table`]: the human table of a run's summary (`vservo inspect`, `demo`).
+//! - [`folder`]: a scenario's name as a folder name (`demo`, `eval --out`), never outside it.
 
 pub mod figures;
 pub mod flags;
+pub mod folder;
 pub mod reference;
 pub mod roadmap;
 pub mod table;
