@@ -15,6 +15,7 @@ mod kin_cli;
 mod planner_cli;
 mod plant_e2e;
 mod python_client;
+mod supervision;
 mod tools_bounds;
 mod tools_demo;
 mod tools_eval;

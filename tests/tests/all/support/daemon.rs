@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-/// A child process, killed (by its pid) when dropped.
+/// A child process, killed (by its pid) when dropped, and SIGKILLed by the kernel if the test
+/// process dies first (`ipc_schema::supervise::die_with_parent`): no test leaves an orphan.
 pub struct Proc {
     pub child: Child,
     pub log: PathBuf,
@@ -20,12 +21,17 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(bin_name: &str, args: &[String], envs: &[(&str, String)], dir: &Path) -> Proc {
-        Proc::spawn_with(bin_name, args, envs, dir, Stdio::null())
+        Proc::spawn_with(bin_name, args, envs, dir, Stdio::null(), None)
     }
 
     /// As [`Proc::spawn`], with stdout piped (`child.stdout`).
     pub fn spawn_piped(bin_name: &str, args: &[String], dir: &Path) -> Proc {
-        Proc::spawn_with(bin_name, args, &[], dir, Stdio::piped())
+        Proc::spawn_with(bin_name, args, &[], dir, Stdio::piped(), None)
+    }
+
+    /// As [`Proc::spawn`], in the working directory `cwd`.
+    pub fn spawn_in(bin_name: &str, args: &[String], cwd: &Path, dir: &Path) -> Proc {
+        Proc::spawn_with(bin_name, args, &[], dir, Stdio::null(), Some(cwd))
     }
 
     fn spawn_with(
@@ -34,6 +40,7 @@ impl Proc {
         envs: &[(&str, String)],
         dir: &Path,
         stdout: Stdio,
+        cwd: Option<&Path>,
     ) -> Proc {
         let log = dir.join(format!(
             "{bin_name}-{}.log",
@@ -42,6 +49,10 @@ impl Proc {
         let err = std::fs::File::create(&log).expect("log file");
         let mut cmd = std::process::Command::new(bin(bin_name));
         cmd.args(args).stdout(stdout).stderr(err);
+        ipc_schema::supervise::die_with_parent(&mut cmd, libc::SIGKILL);
+        if let Some(d) = cwd {
+            cmd.current_dir(d);
+        }
         for (k, v) in envs {
             cmd.env(k, v);
         }
@@ -81,6 +92,11 @@ impl Proc {
 
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// Its pid.
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
     }
 
     pub fn signal(&self, sig: i32) {
@@ -149,6 +165,19 @@ pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
         .unwrap_or_default();
     v.sort();
     v
+}
+
+/// Whether process `pid` exists and is not a zombie (a dead child of a parent that has not
+/// reaped it, e.g. of PID 1 in a container, counts as gone).
+pub fn pid_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // "pid (comm) S ...": the state follows the last ')'
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.trim_start().chars().next())
+            .is_some_and(|state| state != 'Z' && state != 'X'),
+        Err(_) => false,
+    }
 }
 
 /// Waits until `f` is true (panics after `timeout`).
