@@ -60,8 +60,8 @@ pub struct Args {
     #[arg(long)]
     no_plots: bool,
     /// Give up on the run after this many seconds of wall time (default: the scenario's
-    /// `[control] max_duration_s` plus 30 s).
-    #[arg(long, value_name = "S")]
+    /// `[control] max_duration_s` plus 30 s; in [0.001, 1e6]).
+    #[arg(long, value_name = "S", value_parser = |v: &str| model::text::number_in(v, (0.001, 1e6)))]
     timeout_s: Option<f64>,
     /// Print the summary as JSON.
     #[arg(long)]

@@ -50,8 +50,8 @@ pub struct Args {
     /// Also write each run's log, reference and figures into DIR/<scenario>/.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// How long a run stays converged (or in a fault) before it ends (s).
-    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    /// How long a run stays converged (or in a fault) before it ends (s, in [0, 3600]).
+    #[arg(long, value_name = "S", default_value_t = 0.5, value_parser = |v: &str| model::text::number_in(v, (0.0, 3600.0)))]
     settle_s: f64,
     #[command(flatten)]
     cache: CacheFlags,
@@ -61,8 +61,8 @@ pub struct Args {
     stall: Vec<StallSpec>,
     /// Run the random-scene benchmark instead: N generated scenes per kind, each planned and run
     /// once per row (error x noise [x plan with true intrinsics] [x classical]); one JSON line per
-    /// run on stdout, the table on stderr, failing scenes as TOML files in --out.
-    #[arg(long, value_name = "N", conflicts_with_all = ["scenarios", "stall"])]
+    /// run on stdout, the table on stderr, failing scenes as TOML files in --out. N in [1, 100000].
+    #[arg(long, value_name = "N", conflicts_with_all = ["scenarios", "stall"], value_parser = clap::value_parser!(u64).range(1..=100_000))]
     random: Option<u64>,
     /// Seed of the random scenes.
     #[arg(long, default_value_t = 1, requires = "random")]

@@ -29,8 +29,8 @@ pub struct Args {
     /// iceoryx2 service-name prefix of the daemon (default: $VSERVO_PREFIX, else `vservo`).
     #[arg(long, requires = "publish")]
     prefix: Option<String>,
-    /// How long to wait for the daemon's answer (s).
-    #[arg(long, value_name = "S", default_value_t = 5.0, requires = "publish")]
+    /// How long to wait for the daemon's answer (s, in [0.001, 3600]).
+    #[arg(long, value_name = "S", default_value_t = 5.0, requires = "publish", value_parser = |v: &str| model::text::number_in(v, (0.001, 3600.0)))]
     publish_timeout_s: f64,
 }
 

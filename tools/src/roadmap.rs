@@ -27,8 +27,8 @@ pub struct BuildArgs {
     /// Where to write the roadmap file.
     #[arg(long)]
     out: PathBuf,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads (default: all cores; in [1, 1024]).
+    #[arg(long, value_parser = |v: &str| v.parse::<usize>().ok().filter(|n| (1..=1024).contains(n)).ok_or_else(|| format!("`{v}` is not a count in [1, 1024]")))]
     threads: Option<usize>,
 }
 

@@ -60,7 +60,7 @@ pub struct Args {
     port: u16,
     /// At most this many /vservo/cycle and /vservo/camera_pose messages per second of run time
     /// (Hz, above 0 and at most 10000). Events are all passed.
-    #[arg(long, value_name = "R", default_value_t = 100.0)]
+    #[arg(long, value_name = "R", default_value_t = 100.0, value_parser = |v: &str| model::text::number_in(v, (1e-3, 10_000.0)))]
     rate_hz: f64,
 }
 

@@ -490,3 +490,65 @@ fn roadmap_sizes_past_their_caps_are_refused_with_the_range() {
         assert!(!out.0.exists(), "{flag} {value}: nothing written");
     }
 }
+
+/// The number flags of the other subcommands are refused outside their ranges, with the flag, the
+/// value and the range, before anything runs (issue: hardening).
+#[test]
+fn number_flags_of_every_subcommand_are_refused_outside_their_ranges() {
+    let cases: [(&[&str], &str, &str, &str); 6] = [
+        (
+            &["demo", "--timeout-s", "inf"],
+            "--timeout-s",
+            "inf",
+            "[0.001, 1000000]",
+        ),
+        (&["eval", "--random", "0"], "--random", "0", "1..=100000"),
+        (
+            &["eval", "--settle-s", "1e9", "scenarios"],
+            "--settle-s",
+            "1e9",
+            "[0, 3600]",
+        ),
+        (
+            &[
+                "plan",
+                "--publish",
+                "--publish-timeout-s",
+                "nan",
+                "--out",
+                "/nonexistent/x.json",
+            ],
+            "--publish-timeout-s",
+            "nan",
+            "[0.001, 3600]",
+        ),
+        (
+            &[
+                "roadmap",
+                "build",
+                "--threads",
+                "0",
+                "--out",
+                "/nonexistent/x",
+            ],
+            "--threads",
+            "0",
+            "[1, 1024]",
+        ),
+        (
+            &["view", "--rate-hz", "0"],
+            "--rate-hz",
+            "0",
+            "[0.001, 10000]",
+        ),
+    ];
+    for (args, flag, value, range) in cases {
+        let o = run(args);
+        let err = stderr(&o);
+        // clap's usage error: exit 2, the flag, the value and the range
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for s in [flag, value, range] {
+            assert!(err.contains(s), "{args:?} does not say {s:?}: {err}");
+        }
+    }
+}
