@@ -302,7 +302,19 @@ where
             // into a buffer reused per thread, no CRC (the framing below checks every length)
             let g = guard.insert(ZSTD.with(|z| z.take()));
             let (dec, buf) = g;
-            let want = h.uncompressed_size as usize;
+            // the header's size is only a claim: refused past what the bytes can expand to,
+            // before anything is allocated (a fuzzed header asked for more than 2^63 bytes)
+            let Some(want) = usize::try_from(h.uncompressed_size)
+                .ok()
+                .filter(|w| *w <= data.len().saturating_mul(ZSTD_MAX_RATIO))
+            else {
+                return ChunkResult::Damaged(format!(
+                    "the chunk header claims {} bytes uncompressed from {} bytes of zstd data \
+                     (at most {ZSTD_MAX_RATIO} times as many)",
+                    h.uncompressed_size,
+                    data.len()
+                ));
+            };
             buf.clear();
             buf.reserve(want);
             let dec = match dec {
@@ -372,6 +384,10 @@ where
     }
     ChunkResult::Done(out, local)
 }
+
+/// Most bytes one byte of zstd data decompresses to: a block holds at most 128 KiB and takes at
+/// least 4 bytes (an RLE block, a 3-byte header and the repeated byte).
+const ZSTD_MAX_RATIO: usize = 32 * 1024;
 
 type ZstdState = (Option<zstd::bulk::Decompressor<'static>>, Vec<u8>);
 

@@ -82,6 +82,23 @@ fn the_fuzz_seeds_are_accepted_by_their_readers() {
     log.reference().unwrap();
 }
 
+#[test]
+fn a_zstd_chunk_claiming_more_than_2e63_bytes_is_read_as_damaged_without_allocating() {
+    // found by the mcap target: the reader reserved the header's uncompressed size and panicked
+    // with "capacity overflow"
+    let f = fuzz_dir().join("regressions/mcap/zstd-chunk-claims-2e63-bytes.mcap");
+    let log =
+        runlog::reader::read_log_bytes(&std::fs::read(f).unwrap(), runlog::reader::Topics::ALL)
+            .unwrap();
+    let why = log.truncated.expect("flagged");
+    assert!(
+        why.contains("claims 10088063165309919618 bytes uncompressed"),
+        "{why}"
+    );
+    assert!(!log.complete);
+    assert!(!log.cycles.is_empty(), "the chunks before it are read");
+}
+
 /// Writes the MCAP seeds: 20 records in two chunks with the daemon's writer, the same file cut
 /// inside its second chunk, and 3 records unchunked and uncompressed (mcap's writer).
 /// `cargo test -p tests -- --ignored fuzz_replay::write_the_mcap_seeds`.
