@@ -215,12 +215,34 @@ pub fn reference(data: &[u8]) {
     }
 }
 
-/// An MCAP run log: the tools' reader never panics, and the scenario and reference it stores
-/// read as files do.
+/// An MCAP run log: the tools' reader never panics, every record it returns is within the
+/// schema's limits (`runlog::record::MAX_FEATURES`, `MAX_TEXT_BYTES`), and the scenario and
+/// reference it stores read as files do.
 pub fn mcap(data: &[u8]) {
+    use runlog::record::{MAX_FEATURES, MAX_TEXT_BYTES};
     let Ok(log) = runlog::reader::read_log_bytes(data, runlog::reader::Topics::ALL) else {
         return;
     };
+    for c in &log.cycles {
+        let lens = [
+            c.fs.len(),
+            c.s_px.len(),
+            c.s_star_px.len(),
+            c.s_star_dot_px_s.len(),
+            c.e_px.len(),
+        ];
+        assert!(
+            lens.iter().all(|n| *n <= MAX_FEATURES),
+            "cycle {} over the feature limit: {lens:?}",
+            c.cycle
+        );
+    }
+    for e in &log.events {
+        assert!(e.detail.len() <= MAX_TEXT_BYTES, "event detail");
+    }
+    for (_, p) in &log.poses {
+        assert!(p.frame_id.len() <= MAX_TEXT_BYTES, "pose frame_id");
+    }
     if log.complete {
         assert!(log.truncated.is_none());
     }
