@@ -59,13 +59,7 @@ fn step_norm(a: &[f64; 5], b: &[f64; 5]) -> f64 {
 #[test]
 fn a_late_cycle_integrates_the_measured_dt_and_a_stall_never_bursts() {
     let (sc, ctrl, _) = setup(100.0);
-    let q0 = [
-        sc.q_init[0],
-        sc.q_init[1],
-        sc.q_init[2],
-        sc.q_init[3],
-        sc.q_init[4],
-    ];
+    let q0: [f64; 5] = sc.q_init.into();
     let mut st = ctrl.start(q0);
     // run 2 s on the reference so the feed-forward is well under way
     let mut now = 0.0;
@@ -140,13 +134,7 @@ fn no_command_exceeds_the_speed_or_position_limits() {
 #[test]
 fn staleness_follows_the_camera_period() {
     let (sc, ctrl, _) = setup(30.0);
-    let q0 = [
-        sc.q_init[0],
-        sc.q_init[1],
-        sc.q_init[2],
-        sc.q_init[3],
-        sc.q_init[4],
-    ];
+    let q0: [f64; 5] = sc.q_init.into();
     // 1 kHz camera: stale after max(3 ms, 20 ms) = 20 ms
     let mut st = ctrl.start(q0);
     let mut inp = on_reference(&ctrl, 1.0, 0.0, q0);
@@ -183,13 +171,7 @@ fn staleness_follows_the_camera_period() {
 #[test]
 fn nan_joints_fault_and_the_run_resumes_when_valid() {
     let (sc, ctrl, _) = setup(30.0);
-    let q0 = [
-        sc.q_init[0],
-        sc.q_init[1],
-        sc.q_init[2],
-        sc.q_init[3],
-        sc.q_init[4],
-    ];
+    let q0: [f64; 5] = sc.q_init.into();
     let mut st = ctrl.start(q0);
     let mut inp = on_reference(&ctrl, 0.001, 0.001, q0);
     assert_eq!(ctrl.update(&inp, &mut st).mode, Mode::Tracking);
@@ -217,13 +199,7 @@ fn a_failed_svd_faults_as_numerical_and_sends_no_command() {
     // matrix holds infinities); this hung nalgebra's uncapped SVD before
     let (sc, mut ctrl, _) = setup(30.0);
     ctrl.reference.d_star_m = 1e-308;
-    let q0 = [
-        sc.q_init[0],
-        sc.q_init[1],
-        sc.q_init[2],
-        sc.q_init[3],
-        sc.q_init[4],
-    ];
+    let q0: [f64; 5] = sc.q_init.into();
     let mut st = ctrl.start(q0);
     let inp = on_reference(&ctrl, 0.001, 0.001, q0);
     let o = ctrl.update(&inp, &mut st);
