@@ -346,7 +346,7 @@ fn start_monitor(
     prefix: &Prefix,
     hb: Arc<Heartbeat>,
     stop: Arc<AtomicBool>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
     let timeout_ms = sc.control.hang_timeout_ms;
     let timeout = Duration::from_secs_f64(timeout_ms * 1e-3);
     let prefix = prefix.clone();
@@ -377,8 +377,7 @@ fn start_monitor(
             std::process::exit(HANG_EXIT_CODE);
         }
     })
-    .context("cannot start the hang monitor thread")?;
-    Ok(())
+    .context("cannot start the hang monitor thread")
 }
 
 fn run(args: Args) -> anyhow::Result<i32> {
@@ -406,7 +405,6 @@ fn run(args: Args) -> anyhow::Result<i32> {
     };
     let hb = Arc::new(Heartbeat::default());
     let monitor_stop = Arc::new(AtomicBool::new(false));
-    start_monitor(&scenario, &prefix, hb.clone(), monitor_stop.clone())?;
     let reference = match &args.reference {
         Some(p) => {
             let r = load_reference_file(p)?;
@@ -460,6 +458,7 @@ fn run(args: Args) -> anyhow::Result<i32> {
         ipc_schema::notify::NotifyState::Ready,
         ipc_schema::notify::NotifyState::Status("ready"),
     ]);
+    let monitor = start_monitor(&app.scenario, &prefix, app.hb.clone(), monitor_stop.clone())?;
     let result = match args.clock {
         Clock::Realtime => app.realtime(&term, &hup, until),
         Clock::Lockstep => app.lockstep(&term, &hup, until),
@@ -467,6 +466,10 @@ fn run(args: Args) -> anyhow::Result<i32> {
     // the loop has returned: what follows (finishing the log) is not the loop's to time
     app.hb.enter(Stage::Waiting);
     monitor_stop.store(true, Ordering::Relaxed);
+    // joined, so its iceoryx2 node is dropped (removed) before the process exits
+    if monitor.join().is_err() {
+        tracing::warn!("the hang monitor thread panicked");
+    }
     app.stats.stage_longest_ms = app.hb.longest_ms();
     app.notify
         .send(&[ipc_schema::notify::NotifyState::Stopping]);

@@ -132,6 +132,9 @@ fn sigterm_time(state: &str) -> Duration {
         assert_eq!(st.code(), Some(daemon::monitor::HANG_EXIT_CODE), "{log}");
     } else {
         assert_eq!(st.code(), Some(0), "{state}: {log}");
+        // a clean exit leaves no dead node behind (the monitor's included)
+        let report = ipc_schema::conn::cleanup_stale(&prefix).expect("cleanup");
+        assert_eq!(report.dead, 0, "{state}: {report:?}");
     }
     took
 }
