@@ -284,8 +284,31 @@ fn start_lock(cfg: &Config) -> Result<crate::supervise::FileLock, IpcError> {
         detail: e.to_string(),
     };
     std::fs::create_dir_all(&dir).map_err(fail)?;
-    crate::supervise::FileLock::wait(&path).map_err(fail)
+    let Some(lock) =
+        crate::supervise::FileLock::wait_at_most(&path, START_LOCK_TIMEOUT).map_err(fail)?
+    else {
+        let holder = crate::supervise::read_note(&path);
+        return Err(IpcError::StartLock {
+            path: path.display().to_string(),
+            detail: format!(
+                "held for more than {} s by another vservo start ({}); if that process is stuck, \
+                 stop it",
+                START_LOCK_TIMEOUT.as_secs(),
+                if holder.is_empty() {
+                    "unknown"
+                } else {
+                    &holder
+                }
+            ),
+        });
+    };
+    // who holds it, for the message of one that times out
+    let _ = lock.write_note(&format!("pid {}", std::process::id()));
+    Ok(lock)
 }
+
+/// How long a start waits for the machine-wide start lock (a start holds it for milliseconds).
+pub const START_LOCK_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// A live process holding a node `<role>@<prefix>`.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -40,16 +40,12 @@ fn open_lock_file(path: &Path) -> io::Result<File> {
 }
 
 impl FileLock {
-    fn take(path: &Path, wait: bool) -> io::Result<Option<FileLock>> {
+    /// Takes the lock if it is free (`LOCK_EX | LOCK_NB`, retried on EINTR).
+    fn take(path: &Path) -> io::Result<Option<FileLock>> {
         let file = open_lock_file(path)?;
-        let op = if wait {
-            libc::LOCK_EX
-        } else {
-            libc::LOCK_EX | libc::LOCK_NB
-        };
         loop {
             // SAFETY: flock(2) on a descriptor this function owns.
-            if unsafe { libc::flock(file.as_raw_fd(), op) } == 0 {
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
                 return Ok(Some(FileLock {
                     file,
                     path: path.to_path_buf(),
@@ -58,21 +54,32 @@ impl FileLock {
             let e = io::Error::last_os_error();
             match e.raw_os_error() {
                 Some(libc::EINTR) => continue,
-                Some(libc::EWOULDBLOCK) if !wait => return Ok(None),
+                Some(libc::EWOULDBLOCK) => return Ok(None),
                 _ => return Err(e),
             }
         }
     }
 
-    /// Takes the lock on `path` (created if missing), waiting while another process holds it.
-    pub fn wait(path: &Path) -> io::Result<FileLock> {
-        FileLock::take(path, true).map(|l| l.expect("a blocking flock returns the lock"))
+    /// Takes the lock on `path` (created if missing), waiting at most `timeout` while another
+    /// process holds it (polled every 5 ms); `Ok(None)` when it was still held then. A holder
+    /// that is stuck never blocks the caller for longer.
+    pub fn wait_at_most(path: &Path, timeout: std::time::Duration) -> io::Result<Option<FileLock>> {
+        let until = std::time::Instant::now() + timeout;
+        loop {
+            if let Some(l) = FileLock::take(path)? {
+                return Ok(Some(l));
+            }
+            if std::time::Instant::now() >= until {
+                return Ok(None);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
     }
 
     /// Takes the lock on `path` (created if missing) if it is free; `Ok(None)` when another
     /// process (or another open of the file in this one) holds it.
     pub fn try_take(path: &Path) -> io::Result<Option<FileLock>> {
-        FileLock::take(path, false)
+        FileLock::take(path)
     }
 
     /// Replaces the lock file's text with `note` (who holds it), for [`read_note`].

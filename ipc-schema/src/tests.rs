@@ -486,6 +486,30 @@ fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
 }
 
 #[test]
+fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
+    let dir = std::env::temp_dir().join(format!(
+        "vservo-lockwait-{}-{}",
+        std::process::id(),
+        clock::monotonic_ns()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("x.lock");
+    let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
+    // a stuck holder: the wait gives up (it blocked forever before)
+    let t = std::time::Duration::from_millis(50);
+    assert!(supervise::FileLock::wait_at_most(&path, t).unwrap().is_none());
+    // a holder that lets go: the waiter gets it
+    let releaser = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        drop(held);
+    });
+    let got = supervise::FileLock::wait_at_most(&path, std::time::Duration::from_secs(60));
+    assert!(got.unwrap().is_some());
+    releaser.join().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn of_eight_exclusive_nodes_started_at_once_exactly_one_is_created() {
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::{Arc, Barrier};
