@@ -72,6 +72,20 @@ pub enum IpcError {
         ours: u32,
         theirs: String,
     },
+    /// The service exists without the `vservo.schema_version` attribute: a foreign client (an
+    /// iceoryx2 Python or C program, `iox2`) created it first with a plain `open_or_create()`.
+    #[error(
+        "service \"{service}\" was created without the attribute {attribute} = {ours}, so not by \
+         vservo: a foreign client (e.g. iceoryx2's Python open_or_create()) created it first. Start \
+         vservo-plant and vservo-daemon before such clients, or have the client create it with \
+         the attribute (ipc-schema/README.md), then stop every process on this prefix and start \
+         again"
+    )]
+    ForeignService {
+        service: String,
+        attribute: &'static str,
+        ours: u32,
+    },
     /// An iceoryx2 call failed.
     #[error("iceoryx2: cannot {what} \"{service}\": {detail}")]
     Iceoryx {
@@ -511,10 +525,10 @@ impl Ipc {
                     }
                 }
                 None => {
-                    return IpcError::SchemaMismatch {
+                    return IpcError::ForeignService {
                         service: service.to_string(),
+                        attribute: SCHEMA_ATTRIBUTE,
                         ours: SCHEMA_VERSION,
-                        theirs: "no vservo schema version".to_string(),
                     }
                 }
                 Some(_) if detail.contains("IncompatibleTypes") => {

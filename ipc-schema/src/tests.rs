@@ -261,6 +261,24 @@ fn schema_mismatch_is_a_clear_error() {
     let ours2 = Ipc::builder(&p2, "reader").create().unwrap();
     let err = ours2.subscriber::<JointState>().unwrap_err();
     assert!(matches!(err, IpcError::SchemaMismatch { .. }), "{err}");
+
+    // a foreign client's plain open_or_create(): no attribute at all
+    let p3 = Prefix::unique("ipc-foreign");
+    let name3 = ServiceName::new(&p3.service(service::JOINT_STATE)).unwrap();
+    let _foreign = node
+        .service_builder(&name3)
+        .publish_subscribe::<JointState>()
+        .open_or_create()
+        .unwrap();
+    let ours3 = Ipc::builder(&p3, "reader").create().unwrap();
+    let err = ours3.subscriber::<JointState>().unwrap_err();
+    assert!(matches!(err, IpcError::ForeignService { .. }), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("created without the attribute vservo.schema_version")
+            && text.contains("foreign client"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -497,7 +515,9 @@ fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     // a stuck holder: the wait gives up (it blocked forever before)
     let t = std::time::Duration::from_millis(50);
-    assert!(supervise::FileLock::wait_at_most(&path, t).unwrap().is_none());
+    assert!(supervise::FileLock::wait_at_most(&path, t)
+        .unwrap()
+        .is_none());
     // a holder that lets go: the waiter gets it
     let releaser = std::thread::spawn(move || {
         std::thread::sleep(std::time::Duration::from_millis(20));
