@@ -158,6 +158,25 @@ impl Scan<'_> {
     }
 }
 
+/// Whether an attachment record's body holds its header, data length and CRC. The mcap crate's
+/// `parse_record` (0.26) slices `body[header_len..body.len() - 4]` unchecked and panics when it
+/// does not (found by the mcap fuzz target).
+fn attachment_fits(body: &[u8]) -> bool {
+    // a string's length, a u32 at `at`
+    let len_at = |at: usize| -> Option<usize> {
+        let b: [u8; 4] = body.get(at..at.checked_add(4)?)?.try_into().ok()?;
+        usize::try_from(u32::from_le_bytes(b)).ok()
+    };
+    // log_time and create_time (u64), name and media_type (u32 length + bytes), data_len (u64)
+    let header_len = len_at(16)
+        .and_then(|n| n.checked_add(20))
+        .and_then(|at| len_at(at)?.checked_add(at + 4))
+        .and_then(|at| at.checked_add(8));
+    header_len
+        .and_then(|h| h.checked_add(4))
+        .is_some_and(|need| need <= body.len())
+}
+
 /// Scans an MCAP file in memory (see the module docs).
 pub fn scan(buf: &[u8]) -> Result<Scan<'_>, ReadError> {
     if !buf.starts_with(mcap::MAGIC) {
@@ -207,6 +226,13 @@ pub fn scan(buf: &[u8]) -> Result<Scan<'_>, ReadError> {
         match opcode {
             op::CHANNEL | op::MESSAGE | op::CHUNK | op::ATTACHMENT | op::METADATA => {}
             _ => continue, // headers, schemas, indexes: skipped unparsed
+        }
+        if opcode == op::ATTACHMENT && !attachment_fits(body) {
+            s.truncated = Some(format!(
+                "a damaged record (opcode {opcode:#04x}): the attachment is shorter than its \
+                 header, data length and CRC"
+            ));
+            break;
         }
         match mcap::parse_record(opcode, body) {
             Ok(Record::Channel(c)) => {

@@ -99,6 +99,21 @@ fn a_zstd_chunk_claiming_more_than_2e63_bytes_is_read_as_damaged_without_allocat
     assert!(!log.cycles.is_empty(), "the chunks before it are read");
 }
 
+#[test]
+fn an_attachment_shorter_than_its_header_is_read_as_damaged() {
+    // found by the mcap target: mcap 0.26's parse_record sliced past the record and panicked
+    let f = fuzz_dir().join("regressions/mcap/attachment-shorter-than-its-header.mcap");
+    let log =
+        runlog::reader::read_log_bytes(&std::fs::read(f).unwrap(), runlog::reader::Topics::ALL)
+            .unwrap();
+    let why = log.truncated.expect("flagged");
+    assert!(
+        why.contains("the attachment is shorter than its header"),
+        "{why}"
+    );
+    assert!(!log.complete);
+}
+
 /// Writes the MCAP seeds: 20 records in two chunks with the daemon's writer, the same file cut
 /// inside its second chunk, and 3 records unchunked and uncompressed (mcap's writer).
 /// `cargo test -p tests -- --ignored fuzz_replay::write_the_mcap_seeds`.
