@@ -133,6 +133,23 @@ pub fn scenario(data: &[u8]) {
             let size = (sc.camera.width_px, sc.camera.height_px);
             let _ =
                 planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input);
+            // `vservo plan` itself, on a roadmap of the scenario's own robot and scene kept tiny
+            // (PLAN_NODES nodes) so that an input costs milliseconds: the build, the query, the
+            // post-processing and the reference (the class of "mutated scenarios panic plan")
+            let mut small = sc.clone();
+            small.planner.nodes = PLAN_NODES;
+            small.planner.neighbors_build = small.planner.neighbors_build.min(PLAN_NODES);
+            small.planner.neighbors_query = small.planner.neighbors_query.min(PLAN_NODES);
+            let params = RoadmapParams::from_config(&small.planner);
+            if let Ok(map) = planner::build(&small.robot, &small.scene, &params, None) {
+                if let Ok(plan) =
+                    planner::inputs::scenario_planner(&small, &map).plan(&small.name, &input)
+                {
+                    plan.reference
+                        .validate()
+                        .expect("a planned reference validates");
+                }
+            }
         }
     }
     if let Ok(r) = harness::regulation_reference(&sc, &sc.q_goal) {
@@ -154,6 +171,9 @@ pub fn roadmap_context() -> &'static (Scenario, RoadmapParams, RoadmapKey) {
         (sc, p, key)
     })
 }
+
+/// Nodes of the scenario entry's roadmap (its `plan`).
+pub const PLAN_NODES: usize = 12;
 
 /// Nodes of the roadmap entry's context.
 pub const ROADMAP_NODES: usize = 16;
