@@ -1,6 +1,6 @@
 //! `vservo-daemon` as a process: SIGTERM and SIGKILL leave readable logs, SIGHUP re-reads the
-//! reference, sd_notify reaches a NOTIFY_SOCKET, the unit files verify. Every test uses its own
-//! iceoryx2 prefix.
+//! reference, sd_notify reaches a NOTIFY_SOCKET (the unit files: deploy.rs). Every test uses its
+//! own iceoryx2 prefix.
 
 use crate::support::daemon::*;
 use ipc_schema::{Ipc, Prefix};
@@ -215,56 +215,6 @@ fn notify_round_trip(bin: &str, args: &[&str]) {
     assert!(all.matches("WATCHDOG=1").count() >= 3, "{all}");
     assert!(all.contains("STOPPING=1"), "{all}");
     assert_eq!(d.expect_exit(Duration::from_secs(10)).code(), Some(0));
-}
-
-#[test]
-fn unit_files_pass_systemd_analyze_verify() {
-    let Ok(out) = std::process::Command::new("systemd-analyze")
-        .arg("--version")
-        .output()
-    else {
-        eprintln!("systemd-analyze is not installed: skipped");
-        return;
-    };
-    if !out.status.success() {
-        eprintln!("systemd-analyze does not run here: skipped");
-        return;
-    }
-    let dir = tmpdir("units");
-    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/systemd");
-    let mut paths = Vec::new();
-    for name in ["vservo-daemon.service", "vservo-plant.service"] {
-        let text = std::fs::read_to_string(src.join(name)).unwrap();
-        // verify needs the executables to exist: point at the built ones
-        let text = text
-            .replace(
-                "/usr/local/bin/vservo-daemon",
-                &bin("vservo-daemon").display().to_string(),
-            )
-            .replace(
-                "/usr/local/bin/vservo-plant",
-                &bin("vservo-plant").display().to_string(),
-            );
-        for required in ["Type=notify", "WatchdogSec=", "User=vservo"] {
-            assert!(text.contains(required), "{name} lacks {required}");
-        }
-        for forbidden in ["DynamicUser=yes", "PrivateTmp=yes"] {
-            assert!(!text.contains(forbidden), "{name} has {forbidden}");
-        }
-        let p = dir.join(name);
-        std::fs::write(&p, text).unwrap();
-        paths.push(p);
-    }
-    let out = std::process::Command::new("systemd-analyze")
-        .arg("verify")
-        .args(&paths)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success() && out.stderr.is_empty(),
-        "systemd-analyze verify: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 /// `vservo plan --publish` hands the reference to a running daemon, which acknowledges it; with

@@ -9,6 +9,7 @@ mod daemon_hardening;
 mod daemon_live;
 mod daemon_lockstep;
 mod daemon_process;
+mod deploy;
 mod foxglove_log;
 mod fuzz_replay;
 mod kin_cli;
