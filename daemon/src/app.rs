@@ -106,6 +106,10 @@ pub struct Args {
     /// Test hook: spin forever on entering this stage (the hang monitor's test).
     #[arg(long, value_enum, value_name = "STAGE", hide = true)]
     pub test_spin_in: Option<Stage>,
+    /// iceoryx2 config file [env: VSERVO_ICEORYX2_CONFIG; default: iceoryx2's lookup,
+    /// config/iceoryx2.toml, ~/.config/iceoryx2/iceoryx2.toml, /etc/iceoryx2/iceoryx2.toml].
+    #[arg(long, value_name = "FILE")]
+    pub iceoryx2_config: Option<PathBuf>,
 }
 
 /// A count flag in `[lo, hi]`.
@@ -130,6 +134,10 @@ pub fn main() -> i32 {
         )
         .with_writer(std::io::stderr)
         .try_init();
+    if let Err(e) = ipc_schema::conn::init_config(args.iceoryx2_config.as_deref()) {
+        eprintln!("vservo-daemon: {e}");
+        return 1;
+    }
     if let Some(s) = args.bench_loop {
         let _ = rt_setup(&args);
         let sum = rt::bench_loop(1000.0, s);

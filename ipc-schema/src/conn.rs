@@ -41,8 +41,37 @@ pub mod qos {
     pub const SUBSCRIBER_BUFFER: usize = 16;
     /// Publishers per topic (one writer, room for a restart overlap or a test).
     pub const MAX_PUBLISHERS: usize = 4;
-    /// Subscribers per topic (daemon, tools, loggers, tests).
+    /// Subscribers per topic (daemon, tools, loggers, tests), unless [`SUBSCRIBERS_ENV`] says
+    /// otherwise.
     pub const MAX_SUBSCRIBERS: usize = 16;
+    /// The environment variable that sets the subscribers per topic, in
+    /// `1..=`[`SUBSCRIBERS_LIMIT`]; every process of a prefix must see the same value (the first
+    /// to open a service creates it with its value, and a later one asking for more is refused).
+    pub const SUBSCRIBERS_ENV: &str = "VSERVO_MAX_SUBSCRIBERS";
+    /// Largest [`SUBSCRIBERS_ENV`].
+    pub const SUBSCRIBERS_LIMIT: usize = 256;
+
+    /// The subscribers per topic: [`SUBSCRIBERS_ENV`] if set (checked), else [`MAX_SUBSCRIBERS`].
+    pub fn subscribers() -> Result<usize, super::IpcError> {
+        match std::env::var(SUBSCRIBERS_ENV) {
+            Err(_) => Ok(MAX_SUBSCRIBERS),
+            Ok(v) => v
+                .trim()
+                .parse::<usize>()
+                .ok()
+                .filter(|n| (1..=SUBSCRIBERS_LIMIT).contains(n))
+                .ok_or_else(|| {
+                    super::IpcError::Config(format!(
+                        "{SUBSCRIBERS_ENV}={v:?}: expected a count in [1, {SUBSCRIBERS_LIMIT}]"
+                    ))
+                }),
+        }
+    }
+
+    /// Nodes per service for `subscribers` subscribers (room for the publishers and tools).
+    pub fn nodes(subscribers: usize) -> usize {
+        MAX_NODES.max(subscribers + 16)
+    }
     /// Nodes per service.
     pub const MAX_NODES: usize = 32;
     /// Notifiers and listeners per event.
@@ -111,6 +140,9 @@ pub enum IpcError {
         pid: i32,
         executable: String,
     },
+    /// A setting of the iceoryx2 connection is invalid (an environment variable, a config file).
+    #[error("{0}")]
+    Config(String),
     /// The start lock of [`IpcBuilder::exclusive`] could not be taken.
     #[error("cannot take the start lock {path}: {detail}")]
     StartLock { path: String, detail: String },
@@ -124,9 +156,45 @@ pub(crate) fn ice(what: &'static str, service: &str, e: impl std::fmt::Debug) ->
     }
 }
 
-/// The iceoryx2 config every vservo process uses (the crate defaults, made explicit).
+/// The iceoryx2 config every vservo process uses: iceoryx2's own global config, so vservo,
+/// `iox2` and the Python bindings see the same services. It is the file given to
+/// [`use_config_file`] (`--iceoryx2-config FILE`), else the first of iceoryx2's standard lookup:
+/// `config/iceoryx2.toml` (relative to the working directory), the user's
+/// `~/.config/iceoryx2/iceoryx2.toml`, `/etc/iceoryx2/iceoryx2.toml`, else its defaults.
 pub fn config() -> Config {
-    Config::default()
+    Config::global_config().clone()
+}
+
+/// The environment variable naming the iceoryx2 config file ([`init_config`]); a process that
+/// was given `--iceoryx2-config` sets it, so the children it starts use the same file.
+pub const CONFIG_ENV: &str = "VSERVO_ICEORYX2_CONFIG";
+
+/// Chooses this process's iceoryx2 config, first thing in `main`: the file `flag`
+/// (`--iceoryx2-config FILE`), else the file [`CONFIG_ENV`] names, else iceoryx2's standard
+/// lookup ([`config`]). A given file that cannot be read is an error naming it.
+pub fn init_config(flag: Option<&std::path::Path>) -> Result<(), IpcError> {
+    let from_env = std::env::var_os(CONFIG_ENV).map(std::path::PathBuf::from);
+    let Some(path) = flag.map(std::path::Path::to_path_buf).or(from_env) else {
+        return Ok(());
+    };
+    use_config_file(&path)?;
+    // children inherit it (set while the process is still single-threaded, at the top of main)
+    std::env::set_var(CONFIG_ENV, &path);
+    Ok(())
+}
+
+/// Makes `path` the iceoryx2 config of this process. Call it before any other iceoryx2 use; an
+/// error names the file and the cause.
+pub fn use_config_file(path: &std::path::Path) -> Result<(), IpcError> {
+    use std::os::unix::ffi::OsStrExt;
+    let fail = |m: String| IpcError::Config(format!("iceoryx2 config {}: {m}", path.display()));
+    if !path.is_file() {
+        return Err(fail("no such file".into()));
+    }
+    let fp = iceoryx2::prelude::FilePath::new(path.as_os_str().as_bytes())
+        .map_err(|e| fail(format!("not a usable path ({e:?})")))?;
+    Config::setup_global_config_from_file(&fp).map_err(|e| fail(format!("{e:?}")))?;
+    Ok(())
 }
 
 /// Result of a stale-resource cleanup.
@@ -408,6 +476,7 @@ impl IpcBuilder {
 
     /// Creates the node.
     pub fn create(self) -> Result<Ipc, IpcError> {
+        let subscribers = qos::subscribers()?;
         let cfg = config();
         // before anything that lists or cleans nodes (iceoryx2's node creation does)
         remove_unfinished(&cfg);
@@ -446,6 +515,7 @@ impl IpcBuilder {
             prefix: self.prefix,
             config: cfg,
             cleanup,
+            subscribers,
         })
     }
 }
@@ -457,6 +527,8 @@ pub struct Ipc {
     prefix: Prefix,
     config: Config,
     cleanup: Option<CleanupReport>,
+    /// Subscribers per topic ([`qos::subscribers`]).
+    subscribers: usize,
 }
 
 impl Ipc {
@@ -569,8 +641,8 @@ impl Ipc {
             .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
             .enable_safe_overflow(true)
             .max_publishers(qos::MAX_PUBLISHERS)
-            .max_subscribers(qos::MAX_SUBSCRIBERS)
-            .max_nodes(qos::MAX_NODES)
+            .max_subscribers(self.subscribers)
+            .max_nodes(qos::nodes(self.subscribers))
             .open_or_create_with_attributes(&self.verifier(&s)?)
             .map_err(|e| self.open_failure(&s, &name, MessagingPattern::PublishSubscribe, e))?;
         Ok((s, factory))

@@ -133,6 +133,10 @@ struct Args {
     /// Stop after this many ticks (default: run until SIGTERM, SIGINT or SIGHUP).
     #[arg(long, value_name = "N")]
     max_ticks: Option<u64>,
+    /// iceoryx2 config file [env: VSERVO_ICEORYX2_CONFIG; default: iceoryx2's lookup,
+    /// config/iceoryx2.toml, ~/.config/iceoryx2/iceoryx2.toml, /etc/iceoryx2/iceoryx2.toml].
+    #[arg(long, value_name = "FILE")]
+    iceoryx2_config: Option<std::path::PathBuf>,
 }
 
 fn parse_box(s: &str) -> anyhow::Result<Obstacle> {
@@ -226,6 +230,7 @@ fn main() {
 }
 
 fn real_main(args: Args) -> anyhow::Result<()> {
+    ipc_schema::conn::init_config(args.iceoryx2_config.as_deref())?;
     Ipc::init_logging();
     let prefix = Prefix::resolve(args.prefix.as_deref())?;
     let sc = Scenario::resolve(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -275,3 +275,100 @@ fn plan_publish_hands_the_reference_to_the_daemon() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no answer from a vservo-daemon"), "{err}");
 }
+
+/// `--iceoryx2-config` (issue 16): a plant and a daemon given one iceoryx2 config with a site
+/// root path and resource prefix find each other there and run; a missing file and a bad
+/// `VSERVO_MAX_SUBSCRIBERS` are refused with what is wrong.
+#[test]
+fn an_iceoryx2_config_file_is_honoured_and_bad_settings_are_refused() {
+    let dir = tmpdir("iox2cfg");
+    let root = dir.join("iox2-root");
+    let cfg = dir.join("iceoryx2.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[global]\nroot-path = \"{}/\"\nprefix = \"site_\"\n",
+            root.display()
+        ),
+    )
+    .unwrap();
+    let prefix = Prefix::unique("iox2cfg");
+    let sc = scenario();
+    let (rpath, _) = write_reference(&sc, &dir);
+    let c = cfg.display().to_string();
+    let _plant = Proc::plant(&prefix, "lockstep", &["--iceoryx2-config", &c], &dir);
+    let mut args = one_run(&rpath, "0.2", &dir.join("logs"));
+    args.extend(["--iceoryx2-config".to_string(), c.clone()]);
+    let mut d = Proc::daemon(&prefix, "lockstep", &args, &dir);
+    // the services live under the site root while the run goes on
+    wait_until(
+        Duration::from_secs(30),
+        "services under the site root",
+        || {
+            std::fs::read_dir(root.join("services"))
+                .map(|rd| {
+                    rd.flatten()
+                        .any(|e| e.file_name().to_string_lossy().starts_with("site_"))
+                })
+                .unwrap_or(false)
+        },
+    );
+    let st = d.expect_exit(Duration::from_secs(120));
+    assert_eq!(st.code(), Some(0), "{}", d.log_text());
+
+    let o = std::process::Command::new(bin("vservo-daemon"))
+        .args(["--iceoryx2-config", "/no/such/iceoryx2.toml"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("iceoryx2 config /no/such/iceoryx2.toml: no such file"),
+        "{err}"
+    );
+
+    // the subscriber limit: a plant run with VSERVO_MAX_SUBSCRIBERS=32 makes services that take
+    // 20 subscribers (at the default 16, the 17th fails with
+    // DoesNotSupportRequestedAmountOfSubscribers)
+    let p32 = Prefix::unique("subs32");
+    let wide = Proc::spawn(
+        "vservo-plant",
+        &[
+            "--prefix".into(),
+            p32.to_string(),
+            "--clock".into(),
+            "lockstep".into(),
+        ],
+        &[("VSERVO_MAX_SUBSCRIBERS", "32".into())],
+        &dir,
+    );
+    // its ports exist once it has logged its start line
+    wait_until(Duration::from_secs(30), "the plant's ports", || {
+        wide.log_text().contains("vservo-plant: scenario")
+    });
+    let ipc = Ipc::builder(&p32, "subscribers").create().unwrap();
+    let subs: Vec<_> = (0..20)
+        .map(|i| {
+            ipc.subscriber::<ipc_schema::JointState>()
+                .unwrap_or_else(|e| panic!("subscriber {i}: {e}"))
+        })
+        .collect();
+    assert_eq!(subs.len(), 20);
+
+    let o = std::process::Command::new(bin("vservo-plant"))
+        .args([
+            "--prefix",
+            &Prefix::unique("subs").to_string(),
+            "--clock",
+            "lockstep",
+        ])
+        .env("VSERVO_MAX_SUBSCRIBERS", "100000")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("VSERVO_MAX_SUBSCRIBERS=\"100000\": expected a count in [1, 256]"),
+        "{err}"
+    );
+}
