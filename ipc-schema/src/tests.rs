@@ -483,14 +483,20 @@ fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
     Ipc::builder(&p, "owner").exclusive().create().unwrap();
 }
 
-#[test]
-fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
+/// A new folder for a lock file.
+fn lock_dir(tag: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!(
-        "vservo-lock-{}-{}",
+        "{tag}-{}-{}",
         std::process::id(),
         clock::monotonic_ns()
     ));
     std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
+    let dir = lock_dir("vservo-lock");
     let path = dir.join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     held.write_note("pid 42").unwrap();
@@ -505,12 +511,7 @@ fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
 
 #[test]
 fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
-    let dir = std::env::temp_dir().join(format!(
-        "vservo-lockwait-{}-{}",
-        std::process::id(),
-        clock::monotonic_ns()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = lock_dir("vservo-lockwait");
     let path = dir.join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     // a stuck holder: the wait gives up (it blocked forever before)
