@@ -618,3 +618,35 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
     assert!(!hung.exists() && done.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The reference id's test vector, as `ipc-schema/README.md` documents it for foreign clients.
+#[test]
+fn the_reference_id_test_vector_of_the_readme() {
+    use crate::{OwnedReference, ReferenceHeader, ReferenceSegment};
+    let mut h = ReferenceHeader {
+        n_features: 1,
+        intrinsics_px: [800.0, 800.0, 320.0, 240.0],
+        d_star_m: 0.5,
+        ..ReferenceHeader::default()
+    };
+    h.s_initial_px[..2].copy_from_slice(&[300.0, 200.0]);
+    h.s_desired_px[..2].copy_from_slice(&[320.0, 240.0]);
+    h.rho_desired[0] = 1.0;
+    h.set_scenario_name("vector");
+    let mut seg = ReferenceSegment {
+        t0_s: 0.0,
+        t1_s: 2.0,
+        ..ReferenceSegment::default()
+    };
+    // u(t) = 300 + 10 t, v(t) = 200 + 20 t, rho = 1: [A, B, C, D]
+    seg.s[0] = [0.0, 0.0, 10.0, 300.0];
+    seg.s[1] = [0.0, 0.0, 20.0, 200.0];
+    seg.rho[0] = [0.0, 0.0, 0.0, 1.0];
+    let r = OwnedReference::new(h, vec![seg]).unwrap();
+    assert_eq!(r.header.n_segments, 1);
+    assert_eq!(r.header.duration_s, 2.0);
+    assert_eq!(r.header.reference_id, REFERENCE_ID_TEST_VECTOR);
+}
+
+/// Computed independently by a 30-line Python FNV-1a over the README's byte list.
+const REFERENCE_ID_TEST_VECTOR: u64 = 0xf0d9_63bb_091e_adc7;
