@@ -45,6 +45,8 @@ use std::time::{Duration, Instant};
 /// Arguments of `vservo demo`.
 #[derive(clap::Args)]
 pub struct Args {
+    #[command(flatten)]
+    iceoryx2: crate::shared::flags::Iceoryx2Flags,
     /// Scenario file or built-in name.
     #[arg(default_value = "thesis-visibility")]
     scenario: String,
@@ -316,6 +318,7 @@ fn hand_over(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    args.iceoryx2.init()?;
     // which signal asked to stop (0: none); SIGHUP too, so a closed terminal stops the run
     // cleanly instead of killing the demo and orphaning its children
     let stop = Arc::new(AtomicUsize::new(0));

@@ -29,11 +29,6 @@ thesis-visibility, thesis-occlusion."
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// iceoryx2 config file, for every subcommand that talks iceoryx2 and the processes demo
-    /// starts [env: VSERVO_ICEORYX2_CONFIG; default: iceoryx2's lookup, config/iceoryx2.toml,
-    /// ~/.config/iceoryx2/iceoryx2.toml, /etc/iceoryx2/iceoryx2.toml].
-    #[arg(long, global = true, value_name = "FILE")]
-    iceoryx2_config: Option<std::path::PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -62,10 +57,6 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    if let Err(e) = ipc_schema::conn::init_config(cli.iceoryx2_config.as_deref()) {
-        eprintln!("vservo: error: {e}");
-        return std::process::ExitCode::FAILURE;
-    }
     let result = match cli.command {
         Command::Kin(a) => kin::run(a),
         Command::Roadmap(a) => roadmap::run(a),

@@ -13,6 +13,8 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
+    iceoryx2: crate::shared::flags::Iceoryx2Flags,
+    #[command(flatten)]
     flags: ScenarioFlags,
     /// Roadmap file built for this scenario (`vservo roadmap build`); without it one is built.
     #[arg(long)]
@@ -75,6 +77,7 @@ fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    args.iceoryx2.init()?;
     let sc = args.flags.resolve()?;
     let input = inputs::scenario_query(&sc)?;
 

@@ -48,6 +48,8 @@ const MAX_RATE_HZ: f64 = 10_000.0;
 /// Arguments of `vservo view`.
 #[derive(clap::Args)]
 pub struct Args {
+    #[command(flatten)]
+    iceoryx2: crate::shared::flags::Iceoryx2Flags,
     /// The daemon's iceoryx2 prefix [env: VSERVO_PREFIX; default: vservo].
     #[arg(long, value_name = "P")]
     prefix: Option<String>,
@@ -272,6 +274,7 @@ fn drain<T: ipc_schema::Topic>(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    args.iceoryx2.init()?;
     anyhow::ensure!(
         args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= MAX_RATE_HZ,
         "--rate-hz must be above 0 and at most {MAX_RATE_HZ} Hz, got {}",

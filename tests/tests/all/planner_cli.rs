@@ -402,6 +402,7 @@ fn help_mentions_every_flag() {
                 "--publish",
                 "--prefix",
                 "--publish-timeout-s",
+                "--iceoryx2-config",
             ],
         ),
     ];

@@ -72,3 +72,22 @@ impl CacheFlags {
         cache_dir(self.cache_dir.as_deref())
     }
 }
+
+/// `--iceoryx2-config`, for the subcommands that talk iceoryx2 (`plan --publish`, `demo` and the
+/// processes it starts, `view`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct Iceoryx2Flags {
+    /// iceoryx2 config file [env: VSERVO_ICEORYX2_CONFIG; default: iceoryx2's lookup,
+    /// config/iceoryx2.toml, ~/.config/iceoryx2/iceoryx2.toml, /etc/iceoryx2/iceoryx2.toml].
+    #[arg(long, value_name = "FILE")]
+    pub iceoryx2_config: Option<PathBuf>,
+}
+
+impl Iceoryx2Flags {
+    /// Chooses the process's iceoryx2 config (`ipc_schema::conn::init_config`); first thing in
+    /// the subcommand.
+    pub fn init(&self) -> anyhow::Result<()> {
+        ipc_schema::conn::init_config(self.iceoryx2_config.as_deref())?;
+        Ok(())
+    }
+}
