@@ -1,0 +1,446 @@
+//! The C header `include/vservo_ipc.h`: cbindgen's output from the message sources, checked in, and
+//! compiled by the system C compiler to compare every struct's size, alignment and field offsets with
+//! Rust's. The field list comes from one table ([`layouts`]) whose every entry is checked exhaustive
+//! by the compiler (a destructuring pattern without `..`), so a field missing from the table does not
+//! build, and a field missing from the header does not compile in C.
+//!
+//! Regenerate the header: `VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use ipc_schema::{
+    CameraFeatures, ControlRequest, ControlResponse, ControllerStatus, CycleMessage, EventMessage,
+    FaultInjection, Feature, Header, JointCommand, JointState, ObstacleBox, PlantControlRequest,
+    PlantControlResponse, PlantCounters, PlantStatus, ReferenceHeader, ReferenceSegment,
+    RunMessage,
+};
+
+/// The sources cbindgen reads: the constants (`lib.rs`) and the four message modules.
+const SOURCES: [&str; 5] = [
+    "src/lib.rs",
+    "src/msg.rs",
+    "src/live.rs",
+    "src/control.rs",
+    "src/reference.rs",
+];
+
+/// One struct's layout on the Rust side.
+#[derive(Clone)]
+struct Layout {
+    name: &'static str,
+    size: usize,
+    align: usize,
+    fields: Vec<(&'static str, usize)>,
+}
+
+/// `layout!(A { a, b, c })`: the layout of `A`; `layout!([A, B] { a, b, c })`: of `A` and `B`, with
+/// the same field names. The pattern `A { a: _, b: _, c: _ }` makes the compiler refuse a list that
+/// misses a field.
+macro_rules! layout {
+    ([$($t:ident),+] $fields:tt) => {
+        [$(layout!($t $fields)),+].concat()
+    };
+    ($t:ident { $($f:ident),+ $(,)? }) => {{
+        #[allow(dead_code)]
+        fn exhaustive(v: &$t) {
+            let $t { $($f: _),+ } = v;
+        }
+        vec![Layout {
+            name: stringify!($t),
+            size: core::mem::size_of::<$t>(),
+            align: core::mem::align_of::<$t>(),
+            fields: vec![$((stringify!($f), core::mem::offset_of!($t, $f))),+],
+        }]
+    }};
+}
+
+/// Every `#[repr(C)]` wire struct, with every field; the C names are the Rust names (the two
+/// responses are cbindgen's typedefs of `Response_ControllerStatus` and `Response_PlantStatus`).
+fn layouts() -> Vec<Layout> {
+    [
+        layout!(Header {
+            schema_version,
+            reserved,
+            seq,
+            tick,
+            time_ns,
+            sent_ns
+        }),
+        layout!(JointState {
+            header,
+            q,
+            qdot,
+            flags,
+            at_stop
+        }),
+        layout!(Feature {
+            u,
+            v,
+            state,
+            reserved
+        }),
+        layout!(CameraFeatures {
+            header,
+            frame,
+            capture_ns,
+            n,
+            reserved,
+            features
+        }),
+        layout!(JointCommand {
+            header,
+            mode,
+            reserved,
+            q,
+            qdot
+        }),
+        layout!(PlantCounters {
+            ticks,
+            commands_received,
+            commands_applied,
+            rejected_nan,
+            rejected_limits,
+            rejected_invalid,
+            stale_commands,
+            seq_gaps,
+            watchdog_trips,
+            collisions,
+            frames,
+            late_ticks,
+            retransmits,
+        }),
+        layout!(PlantStatus {
+            header,
+            state,
+            fault,
+            clock,
+            flags,
+            active_faults,
+            contact_link,
+            contact_obstacle,
+            reserved,
+            seed,
+            counters,
+        }),
+        layout!(ControllerStatus {
+            header,
+            state,
+            fault,
+            reference_id,
+            runs,
+            cycles,
+            deadline_misses,
+            faults,
+            stale_features,
+            lost_features,
+            nan_inputs,
+            log_dropped,
+            t_ref_s,
+            error_norm_px,
+            last_compute_ns,
+            max_lateness_ns,
+        }),
+        layout!(ControlRequest {
+            schema_version,
+            kind,
+            request_id,
+            reference
+        }),
+        layout!(FaultInjection {
+            kind,
+            reserved,
+            at_s,
+            ticks,
+            box_center_m,
+            box_half_extents_m,
+            box_rpy_rad,
+        }),
+        layout!(PlantControlRequest {
+            schema_version,
+            kind,
+            request_id,
+            fault
+        }),
+        layout!([ControlResponse, PlantControlResponse] {
+                    schema_version,
+                    result,
+                    error,
+                    reserved,
+                    request_id,
+                    message,
+                    status,
+                }
+        ),
+        layout!(ReferenceHeader {
+            reference_id,
+            n_features,
+            n_segments,
+            flags,
+            reserved,
+            duration_s,
+            intrinsics_px,
+            d_star_m,
+            s_initial_px,
+            s_desired_px,
+            rho_desired,
+            scenario,
+        }),
+        layout!(ReferenceSegment {
+            t0_s,
+            t1_s,
+            s,
+            rho,
+            q
+        }),
+        layout!(CycleMessage {
+            header,
+            log_time_ns,
+            run,
+            frame,
+            t_s,
+            t_ref_s,
+            dt_s,
+            age_s,
+            mode,
+            fault,
+            law,
+            cmd,
+            limited,
+            plant_state,
+            plant_flags,
+            n,
+            fs,
+            s_px,
+            s_star_px,
+            s_star_dot_px_s,
+            e_px,
+            err_max_px,
+            err_norm_px,
+            twist,
+            twist_unrealised,
+            q,
+            q_rel,
+            q_cmd,
+            qdot_cmd,
+            clearance_m,
+            timing_valid,
+            miss,
+            late_ns,
+            period_ns,
+            compute_ns,
+            pose_valid,
+            reserved,
+            position,
+            orientation,
+        }),
+        layout!(EventMessage {
+            header,
+            log_time_ns,
+            run,
+            cycle,
+            t_s,
+            kind,
+            reserved,
+            detail
+        }),
+        layout!(ObstacleBox {
+            center,
+            orientation,
+            half_extents
+        }),
+        layout!(RunMessage {
+            header,
+            start_unix_ns,
+            reference_id,
+            rate_hz,
+            joint_lower_rad,
+            joint_upper_rad,
+            n_obstacles,
+            n_obstacles_total,
+            obstacles,
+            n_target,
+            reserved,
+            target_m,
+            run_id,
+            scenario,
+        }),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+fn crate_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn header_path() -> PathBuf {
+    crate_dir().join("include/vservo_ipc.h")
+}
+
+/// cbindgen's header of the current sources, with `cbindgen.toml`.
+fn generate() -> String {
+    let dir = crate_dir();
+    let config = cbindgen::Config::from_file(dir.join("cbindgen.toml"))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.join("cbindgen.toml").display()));
+    let mut builder = cbindgen::Builder::new().with_config(config);
+    for src in SOURCES {
+        builder = builder.with_src(dir.join(src));
+    }
+    let mut out = Vec::new();
+    builder
+        .generate()
+        .unwrap_or_else(|e| panic!("cbindgen on {SOURCES:?}: {e}"))
+        .write(&mut out);
+    String::from_utf8(out).expect("cbindgen writes UTF-8")
+}
+
+/// The C program that prints `name size align` for every struct and `name.field offset` for every
+/// field of [`layouts`].
+fn c_program(header: &Path) -> String {
+    let mut c = format!(
+        "#include <stdio.h>\n#include <stddef.h>\n#include \"{}\"\nint main(void) {{\n",
+        header.display()
+    );
+    for l in layouts() {
+        c += &format!(
+            "  printf(\"{0} %zu %zu\\n\", sizeof({0}), (size_t)_Alignof({0}));\n",
+            l.name
+        );
+        for (f, _) in &l.fields {
+            c += &format!(
+                "  printf(\"{0}.{1} %zu\\n\", offsetof({0}, {1}));\n",
+                l.name, f
+            );
+        }
+    }
+    c + "  return 0;\n}\n"
+}
+
+/// Compiles [`c_program`] against `header` with `cc -std=c11` in `dir` and returns every
+/// difference from Rust's layout, one line each (`Err` when the program does not compile or run).
+fn compare_with_c(header: &Path, dir: &Path) -> Result<Vec<String>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let src = dir.join("layout.c");
+    let exe = dir.join("layout");
+    std::fs::write(&src, c_program(header)).map_err(|e| format!("{}: {e}", src.display()))?;
+    let cc = Command::new("cc")
+        .args(["-std=c11", "-Wall", "-Werror", "-o"])
+        .arg(&exe)
+        .arg(&src)
+        .output()
+        .map_err(|e| format!("running cc: {e}"))?;
+    if !cc.status.success() {
+        return Err(format!(
+            "cc {} failed:\n{}",
+            src.display(),
+            String::from_utf8_lossy(&cc.stderr)
+        ));
+    }
+    let run = Command::new(&exe)
+        .output()
+        .map_err(|e| format!("{}: {e}", exe.display()))?;
+    let out = String::from_utf8_lossy(&run.stdout);
+    let mut c: std::collections::HashMap<&str, Vec<usize>> = Default::default();
+    for line in out.lines() {
+        let mut words = line.split(' ');
+        let key = words.next().unwrap_or_default();
+        c.insert(key, words.filter_map(|w| w.parse().ok()).collect());
+    }
+    let mut diffs = Vec::new();
+    for l in layouts() {
+        let rust = vec![l.size, l.align];
+        if c.get(l.name) != Some(&rust) {
+            diffs.push(format!(
+                "{}: size, align in C {:?}, in Rust {rust:?}",
+                l.name,
+                c.get(l.name)
+            ));
+        }
+        for (f, off) in &l.fields {
+            let key = format!("{}.{f}", l.name);
+            if c.get(key.as_str()) != Some(&vec![*off]) {
+                diffs.push(format!(
+                    "{key}: offset in C {:?}, in Rust {off}",
+                    c.get(key.as_str())
+                ));
+            }
+        }
+    }
+    Ok(diffs)
+}
+
+fn scratch(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("c_header-{name}"))
+}
+
+#[test]
+fn the_checked_in_header_is_what_cbindgen_generates() {
+    let generated = generate();
+    let path = header_path();
+    if std::env::var_os("VSERVO_BLESS").is_some() {
+        std::fs::write(&path, &generated).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+    let checked_in =
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        checked_in == generated,
+        "{} is not what cbindgen generates from {SOURCES:?}; regenerate it with \
+         `VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header` and commit it",
+        path.display()
+    );
+}
+
+#[test]
+fn every_struct_of_the_header_has_rusts_size_alignment_and_field_offsets_in_c() {
+    let diffs = compare_with_c(&header_path(), &scratch("checked-in")).unwrap();
+    assert!(
+        diffs.is_empty(),
+        "C and Rust layouts differ:\n{}",
+        diffs.join("\n")
+    );
+}
+
+/// `header` with the first occurrence of `from` (inside struct `within`) replaced by `to`.
+fn altered(header: &str, within: &str, from: &str, to: &str) -> String {
+    let start = header
+        .find(&format!("typedef struct {within} {{"))
+        .unwrap_or_else(|| panic!("no struct {within} in the header"));
+    let at = start + header[start..].find(from).expect("field in struct");
+    format!("{}{to}{}", &header[..at], &header[at + from.len()..])
+}
+
+#[test]
+fn a_header_that_drops_a_trailing_u32_hidden_by_padding_is_refused() {
+    // Feature { f64 u, f64 v, u32 state, u32 reserved }: without `reserved` C still pads it to 24.
+    let header = std::fs::read_to_string(header_path()).unwrap();
+    let dropped = altered(&header, "Feature", "uint32_t reserved;", "");
+    let dir = scratch("dropped");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("vservo_ipc.h");
+    std::fs::write(&path, dropped).unwrap();
+    let err = compare_with_c(&path, &dir).expect_err("a header without Feature.reserved compiled");
+    assert!(err.contains("reserved"), "{err}");
+}
+
+#[test]
+fn a_header_with_two_fields_swapped_fails_the_offset_comparison() {
+    // Same size, same alignment, same field names: only the offsets tell.
+    let header = std::fs::read_to_string(header_path()).unwrap();
+    let swapped = altered(&header, "Feature", "uint32_t state;", "uint32_t tmp_;");
+    let swapped = altered(&swapped, "Feature", "uint32_t reserved;", "uint32_t state;");
+    let swapped = altered(&swapped, "Feature", "uint32_t tmp_;", "uint32_t reserved;");
+    let dir = scratch("swapped");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("vservo_ipc.h");
+    std::fs::write(&path, swapped).unwrap();
+    let diffs = compare_with_c(&path, &dir).unwrap();
+    assert_eq!(
+        diffs,
+        [
+            "Feature.state: offset in C Some([20]), in Rust 16",
+            "Feature.reserved: offset in C Some([16]), in Rust 20",
+        ]
+    );
+}
