@@ -20,16 +20,6 @@
 // The lockstep tick (ns).
 #define TICK_NS 1000000
 
-// Obstacles a [`RunMessage`] carries (the first ones of the scenario; `n_obstacles_total`
-// tells how many there are).
-#define MAX_OBSTACLES 32
-
-// Bytes of an event's detail text (UTF-8, NUL-padded, truncated on a char boundary).
-#define EVENT_DETAIL_LEN 160
-
-// Bytes of the run id and the scenario name in a [`RunMessage`].
-#define RUN_TEXT_LEN 96
-
 // No valid command received yet.
 #define PLANT_FLAGS_WAITING (1 << 0)
 
@@ -65,6 +55,16 @@
 // The unplanned box is in the scene.
 #define INJECTED_UNPLANNED_BOX (1 << 3)
 
+// Obstacles a [`RunMessage`] carries (the first ones of the scenario; `n_obstacles_total`
+// tells how many there are).
+#define MAX_OBSTACLES 32
+
+// Bytes of an event's detail text (UTF-8, NUL-padded, truncated on a char boundary).
+#define EVENT_DETAIL_LEN 160
+
+// Bytes of the run id and the scenario name in a [`RunMessage`].
+#define RUN_TEXT_LEN 96
+
 // Number of image-coordinate channels (`2 * MAX_FEATURES`).
 #define MAX_S_CHANNELS (2 * MAX_FEATURES)
 
@@ -77,6 +77,302 @@
 
 // No trajectory: regulate to `s_desired_px` (classical IBVS). `n_segments` may be 0.
 #define REFERENCE_FLAGS_REGULATION_ONLY (1 << 1)
+
+// State of one image feature in [`CameraFeatures`].
+enum FeatureState
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Seen by the camera: `u`, `v` are the (noisy) measurement.
+  FeatureState_Visible = 1,
+  // Projects outside the image rectangle. `u`, `v` hold the noise-free projection, for logs
+  // only; a real camera would not see it.
+  FeatureState_Outside = 2,
+  // Inside the image but hidden behind an obstacle. `u`, `v` hold the noise-free
+  // projection, for logs only.
+  FeatureState_Occluded = 3,
+  // At or behind the image plane (no projection). `u = v = 0`.
+  FeatureState_Behind = 4,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum FeatureState FeatureState;
+#else
+typedef uint32_t FeatureState;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// What a [`JointCommand`] asks for.
+enum CommandMode
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Track the setpoint `q` with velocity feed-forward `qdot`.
+  CommandMode_Track = 1,
+  // Hold the position the arm had when the hold began; `q`, `qdot` are ignored.
+  // A valid command: it feeds the watchdog.
+  CommandMode_Hold = 2,
+  // Lockstep only: advance one tick without a new setpoint (the previous one stays).
+  // Not a valid command for the watchdog: a controller that only ticks is a controller
+  // that has stopped commanding. Ignored in realtime.
+  CommandMode_Tick = 3,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum CommandMode CommandMode;
+#else
+typedef uint32_t CommandMode;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Who drives time (see the sim-plant README, "Two clocks").
+enum ClockMode
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // The plant integrates on its own absolute-deadline 1 kHz loop.
+  ClockMode_Realtime = 1,
+  // The plant advances exactly one 1 ms tick per command.
+  ClockMode_Lockstep = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum ClockMode ClockMode;
+#else
+typedef uint32_t ClockMode;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// State of the plant in [`PlantStatus`].
+enum PlantState
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // No valid command yet (lockstep: still repeating tick 0).
+  PlantState_Waiting = 1,
+  // Tracking the daemon's setpoints.
+  PlantState_Tracking = 2,
+  // Holding because the daemon sent [`CommandMode::Hold`].
+  PlantState_Holding = 3,
+  // Holding because the watchdog expired (no valid command for `watchdog_ms`).
+  PlantState_WatchdogHold = 4,
+  // A link touched an obstacle: the arm stopped and ignores commands until reset.
+  PlantState_CollisionStop = 5,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum PlantState PlantState;
+#else
+typedef uint32_t PlantState;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// State of the daemon's controller in [`ControllerStatus`].
+enum ControllerState
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // No reference loaded.
+  ControllerState_Idle = 1,
+  // A reference is loaded; not running.
+  ControllerState_Ready = 2,
+  // Tracking the reference s*(t).
+  ControllerState_Tracking = 3,
+  // The reference ended; regulating to the desired image.
+  ControllerState_Regulating = 4,
+  // The error fell under the convergence threshold.
+  ControllerState_Converged = 5,
+  // Stopped by request; the arm holds.
+  ControllerState_Stopped = 6,
+  // A fault made it hold; see the fault code.
+  ControllerState_Fault = 7,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum ControllerState ControllerState;
+#else
+typedef uint32_t ControllerState;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Why something faulted or was rejected. Shared by plant and controller.
+enum FaultCode
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // No fault.
+  FaultCode_None = 0,
+  // No valid command for the watchdog time.
+  FaultCode_Watchdog = 1,
+  // A link or the camera touched an obstacle or the floor.
+  FaultCode_Collision = 2,
+  // A command held NaN or infinity.
+  FaultCode_NanCommand = 3,
+  // A command lay outside the joint position or velocity limits.
+  FaultCode_CommandOutsideLimits = 4,
+  // A command with an unknown mode.
+  FaultCode_InvalidCommandMode = 5,
+  // Features held NaN or infinity.
+  FaultCode_NanFeatures = 6,
+  // The features' capture time is too old.
+  FaultCode_StaleFeatures = 7,
+  // No feature message, or fewer visible features than needed.
+  FaultCode_LostFeatures = 8,
+  // A feature left the image.
+  FaultCode_FeatureOutside = 9,
+  // A feature was occluded.
+  FaultCode_FeatureOccluded = 10,
+  // The joint state held NaN or infinity.
+  FaultCode_NanJointState = 11,
+  // The joint state is too old.
+  FaultCode_StaleJointState = 12,
+  // A joint reached its limit.
+  FaultCode_JointLimit = 13,
+  // The reference is invalid.
+  FaultCode_InvalidReference = 14,
+  // Anything else (see the message or the log).
+  FaultCode_Internal = 15,
+  // The daemon's execution guard refused a command that could collide (see the log).
+  FaultCode_WouldCollide = 16,
+  // A numerical kernel of the law failed (an SVD met a non-finite number or did not
+  // converge); the command was not sent.
+  FaultCode_Numerical = 17,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum FaultCode FaultCode;
+#else
+typedef uint32_t FaultCode;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// What a [`ControlRequest`] asks the daemon.
+enum ControlKind
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Answer with the status only.
+  ControlKind_Status = 1,
+  // Load the reference in the request (header + slice). Only between runs.
+  ControlKind_LoadReference = 2,
+  // Start a run on the loaded reference.
+  ControlKind_Start = 3,
+  // Stop the run; the arm holds.
+  ControlKind_Stop = 4,
+  // Leave FAULT (when the inputs are valid again).
+  ControlKind_ClearFault = 5,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum ControlKind ControlKind;
+#else
+typedef uint32_t ControlKind;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Outcome of a request.
+enum ControlResult
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Done.
+  ControlResult_Ok = 1,
+  // Refused; see `error` and `message`.
+  ControlResult_Error = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum ControlResult ControlResult;
+#else
+typedef uint32_t ControlResult;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Why a request was refused.
+enum ControlError
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // No error.
+  ControlError_None = 0,
+  // The request's `schema_version` differs from the server's.
+  ControlError_SchemaMismatch = 1,
+  // The reference failed validation (message says why).
+  ControlError_InvalidReference = 2,
+  // Not now (e.g. a reference cannot be replaced mid-run).
+  ControlError_Busy = 3,
+  // Start without a loaded reference.
+  ControlError_NoReference = 4,
+  // The server is in FAULT and cannot do this.
+  ControlError_InFault = 5,
+  // Unknown request kind.
+  ControlError_UnknownRequest = 6,
+  // Anything else.
+  ControlError_Internal = 7,
+  // Start refused: the measured image is not the reference's start image (or not all
+  // visible); the message gives the distance and the tolerance.
+  ControlError_NotAtStart = 8,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum ControlError ControlError;
+#else
+typedef uint32_t ControlError;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// A fault the plant can inject.
+enum FaultKind
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // The camera stops producing frames: the last frame repeats with its old capture time.
+  FaultKind_FreezeCamera = 1,
+  // No feature message is published.
+  FaultKind_DropFeatures = 2,
+  // Visible features carry NaN coordinates.
+  FaultKind_NanFeatures = 3,
+  // An obstacle box that the plan did not know appears in the scene.
+  FaultKind_UnplannedBox = 4,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum FaultKind FaultKind;
+#else
+typedef uint32_t FaultKind;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// What a [`PlantControlRequest`] asks the plant.
+enum PlantControlKind
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Answer with the status only.
+  PlantControlKind_Status = 1,
+  // Schedule the fault in the request.
+  PlantControlKind_InjectFault = 2,
+  // Clear a latched collision stop (the arm then holds where it stopped).
+  PlantControlKind_ResetCollision = 3,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum PlantControlKind PlantControlKind;
+#else
+typedef uint32_t PlantControlKind;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
 
 // Common header of every published message.
 //

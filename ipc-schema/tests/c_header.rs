@@ -2,7 +2,8 @@
 //! compiled by the system C compiler to compare every struct's size, alignment and field offsets with
 //! Rust's. The field list comes from one table ([`layouts`]) whose every entry is checked exhaustive
 //! by the compiler (a destructuring pattern without `..`), so a field missing from the table does not
-//! build, and a field missing from the header does not compile in C.
+//! build, and a field missing from the header does not compile in C. The wire enums' values are
+//! compared the same way.
 //!
 //! Regenerate the header: `VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header`.
 
@@ -279,14 +280,56 @@ fn header_path() -> PathBuf {
     crate_dir().join("include/vservo_ipc.h")
 }
 
+/// `src` with every `u32_enum! { Name { A = 1, .. } unknown U }` written as the `#[repr(u32)] pub
+/// enum Name { A = 1, .. }` it expands to, without the unknown variant (never sent, and `u32::MAX`
+/// is no C11 enumerator): cbindgen does not expand macros.
+fn expand_u32_enums(src: &str) -> String {
+    let mut out = String::new();
+    let mut inside = false;
+    for line in src.lines() {
+        let trimmed = line.trim_end();
+        if trimmed == "u32_enum! {" {
+            inside = true;
+            continue;
+        }
+        if inside {
+            if trimmed == "}" {
+                inside = false;
+                continue;
+            }
+            if let Some(name) = trimmed
+                .strip_prefix("    ")
+                .and_then(|l| l.strip_suffix(" {"))
+                .filter(|n| n.chars().all(|c| c.is_ascii_alphanumeric()))
+            {
+                out += &format!("    #[repr(u32)]\n    pub enum {name} {{\n");
+                continue;
+            }
+            if trimmed.starts_with("    }") && !trimmed.starts_with("     ") {
+                out += "    }\n";
+                continue;
+            }
+        }
+        out += line;
+        out += "\n";
+    }
+    out
+}
+
 /// cbindgen's header of the current sources, with `cbindgen.toml`.
 fn generate() -> String {
     let dir = crate_dir();
     let config = cbindgen::Config::from_file(dir.join("cbindgen.toml"))
         .unwrap_or_else(|e| panic!("{}: {e}", dir.join("cbindgen.toml").display()));
+    let expanded = scratch("expanded-src");
+    std::fs::create_dir_all(&expanded).unwrap();
     let mut builder = cbindgen::Builder::new().with_config(config);
     for src in SOURCES {
-        builder = builder.with_src(dir.join(src));
+        let text = std::fs::read_to_string(dir.join(src))
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.join(src).display()));
+        let path = expanded.join(src.replace('/', "_"));
+        std::fs::write(&path, expand_u32_enums(&text)).unwrap();
+        builder = builder.with_src(path);
     }
     let mut out = Vec::new();
     builder
@@ -294,6 +337,48 @@ fn generate() -> String {
         .unwrap_or_else(|e| panic!("cbindgen on {SOURCES:?}: {e}"))
         .write(&mut out);
     String::from_utf8(out).expect("cbindgen writes UTF-8")
+}
+
+/// Every wire enum: its name and its `from_u32(v).name()` (`None` for the unknown variant).
+type EnumNames = (&'static str, fn(u32) -> Option<&'static str>);
+
+macro_rules! enums {
+    ($($t:ident),+ $(,)?) => {
+        vec![$((stringify!($t), (|v| {
+            let e = ipc_schema::$t::from_u32(v);
+            (e.as_u32() == v).then(|| e.name())
+        }) as fn(u32) -> Option<&'static str>)),+]
+    };
+}
+
+fn enums() -> Vec<EnumNames> {
+    enums!(
+        FeatureState,
+        CommandMode,
+        ClockMode,
+        PlantState,
+        ControllerState,
+        FaultCode,
+        ControlKind,
+        ControlResult,
+        ControlError,
+        FaultKind,
+        PlantControlKind,
+    )
+}
+
+/// Every known value of every wire enum, `(Enum_Variant, value)`: the values 0..=1023 whose
+/// `from_u32` is not the unknown variant.
+fn enumerators() -> Vec<(String, u32)> {
+    let mut all = Vec::new();
+    for (name, of) in enums() {
+        for v in 0..1024 {
+            if let Some(var) = of(v) {
+                all.push((format!("{name}_{var}"), v));
+            }
+        }
+    }
+    all
 }
 
 /// The C program that prints `name size align` for every struct and `name.field offset` for every
@@ -314,6 +399,9 @@ fn c_program(header: &Path) -> String {
                 l.name, f
             );
         }
+    }
+    for (e, _) in enumerators() {
+        c += &format!("  printf(\"{e} %u\\n\", (unsigned){e});\n");
     }
     c + "  return 0;\n}\n"
 }
@@ -368,6 +456,14 @@ fn compare_with_c(header: &Path, dir: &Path) -> Result<Vec<String>, String> {
             }
         }
     }
+    for (e, v) in enumerators() {
+        if c.get(e.as_str())
+            .map(|x| x.iter().map(|&x| x as u32).collect())
+            != Some(vec![v])
+        {
+            diffs.push(format!("{e}: in C {:?}, in Rust {v}", c.get(e.as_str())));
+        }
+    }
     Ok(diffs)
 }
 
@@ -402,45 +498,60 @@ fn every_struct_of_the_header_has_rusts_size_alignment_and_field_offsets_in_c() 
     );
 }
 
-/// `header` with the first occurrence of `from` (inside struct `within`) replaced by `to`.
-fn altered(header: &str, within: &str, from: &str, to: &str) -> String {
-    let start = header
-        .find(&format!("typedef struct {within} {{"))
-        .unwrap_or_else(|| panic!("no struct {within} in the header"));
-    let at = start + header[start..].find(from).expect("field in struct");
-    format!("{}{to}{}", &header[..at], &header[at + from.len()..])
+/// [`compare_with_c`] on the checked-in header with `edits` made in turn, each to the first
+/// occurrence of its `from` after `anchor`.
+fn compare_altered(
+    name: &str,
+    anchor: &str,
+    edits: &[(&str, &str)],
+) -> Result<Vec<String>, String> {
+    let mut header = std::fs::read_to_string(header_path()).unwrap();
+    for (from, to) in edits {
+        let start = header
+            .find(anchor)
+            .unwrap_or_else(|| panic!("no {anchor:?} in the header"));
+        let at = start + header[start..].find(from).expect("the text to alter");
+        header = format!("{}{to}{}", &header[..at], &header[at + from.len()..]);
+    }
+    let dir = scratch(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("vservo_ipc.h");
+    std::fs::write(&path, header).unwrap();
+    compare_with_c(&path, &dir)
 }
 
 #[test]
 fn a_header_that_drops_a_trailing_u32_hidden_by_padding_is_refused() {
     // Feature { f64 u, f64 v, u32 state, u32 reserved }: without `reserved` C still pads it to 24.
-    let header = std::fs::read_to_string(header_path()).unwrap();
-    let dropped = altered(&header, "Feature", "uint32_t reserved;", "");
-    let dir = scratch("dropped");
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("vservo_ipc.h");
-    std::fs::write(&path, dropped).unwrap();
-    let err = compare_with_c(&path, &dir).expect_err("a header without Feature.reserved compiled");
+    let feature = "typedef struct Feature {";
+    let err = compare_altered("dropped", feature, &[("uint32_t reserved;", "")])
+        .expect_err("a header without Feature.reserved compiled");
     assert!(err.contains("reserved"), "{err}");
 }
 
 #[test]
 fn a_header_with_two_fields_swapped_fails_the_offset_comparison() {
     // Same size, same alignment, same field names: only the offsets tell.
-    let header = std::fs::read_to_string(header_path()).unwrap();
-    let swapped = altered(&header, "Feature", "uint32_t state;", "uint32_t tmp_;");
-    let swapped = altered(&swapped, "Feature", "uint32_t reserved;", "uint32_t state;");
-    let swapped = altered(&swapped, "Feature", "uint32_t tmp_;", "uint32_t reserved;");
-    let dir = scratch("swapped");
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("vservo_ipc.h");
-    std::fs::write(&path, swapped).unwrap();
-    let diffs = compare_with_c(&path, &dir).unwrap();
+    let feature = "typedef struct Feature {";
+    let swap = [
+        ("uint32_t state;", "uint32_t tmp_;"),
+        ("uint32_t reserved;", "uint32_t state;"),
+        ("uint32_t tmp_;", "uint32_t reserved;"),
+    ];
     assert_eq!(
-        diffs,
+        compare_altered("swapped", feature, &swap).unwrap(),
         [
             "Feature.state: offset in C Some([20]), in Rust 16",
             "Feature.reserved: offset in C Some([16]), in Rust 20",
         ]
+    );
+}
+
+#[test]
+fn a_header_with_a_wrong_enum_value_fails_the_comparison() {
+    let edit = [("FeatureState_Behind = 4", "FeatureState_Behind = 5")];
+    assert_eq!(
+        compare_altered("enum", "enum FeatureState", &edit).unwrap(),
+        ["FeatureState_Behind: in C Some([5]), in Rust 4"]
     );
 }
