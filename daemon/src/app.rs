@@ -79,7 +79,7 @@ pub struct Args {
     #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..=1000))]
     pub log_flush_ms: u64,
     /// Capacity of the channel to the log writer (records). In [16, 1048576].
-    #[arg(long, value_name = "N", default_value_t = 8192, value_parser = |v: &str| count_in(v, 16, 1 << 20))]
+    #[arg(long, value_name = "N", default_value_t = 8192, value_parser = |v: &str| model::text::count_in(v, (16, 1 << 20)))]
     pub log_capacity: usize,
     /// Run identifier (file-name stem of the log); default `<scenario>-<unix s>-<pid>-<run>`.
     #[arg(long, value_name = "ID")]
@@ -88,7 +88,7 @@ pub struct Args {
     #[arg(long, value_name = "PRIO", default_value_t = 50, value_parser = clap::value_parser!(i32).range(0..=99))]
     pub rt_priority: i32,
     /// Pin the loop thread to this CPU. In [0, 1023].
-    #[arg(long, value_name = "CPU", value_parser = |v: &str| count_in(v, 0, 1023))]
+    #[arg(long, value_name = "CPU", value_parser = |v: &str| model::text::count_in(v, (0, 1023)))]
     pub cpu: Option<usize>,
     /// Do not lock memory (mlockall).
     #[arg(long)]
@@ -110,18 +110,6 @@ pub struct Args {
     /// config/iceoryx2.toml, ~/.config/iceoryx2/iceoryx2.toml, /etc/iceoryx2/iceoryx2.toml].
     #[arg(long, value_name = "FILE")]
     pub iceoryx2_config: Option<PathBuf>,
-}
-
-/// A count flag in `[lo, hi]`.
-fn count_in(s: &str, lo: usize, hi: usize) -> Result<usize, String> {
-    let v: usize = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a count"))?;
-    if !(lo..=hi).contains(&v) {
-        return Err(format!("{v} is outside [{lo}, {hi}]"));
-    }
-    Ok(v)
 }
 
 /// Entry point; returns the exit code.

@@ -77,7 +77,7 @@ impl Stage {
 pub struct Heartbeat {
     stage: AtomicU32,
     since_ns: AtomicU64,
-    longest_ns: [AtomicU64; 7],
+    longest_ns: [AtomicU64; Stage::ALL.len()],
     seq: AtomicU64,
     tick: AtomicU64,
 }

@@ -157,14 +157,9 @@ impl Reference {
             if (lo..=hi).contains(&v) {
                 Ok(())
             } else {
-                // extreme values in exponent form, not 300 digits
-                let found = if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
-                    format!("{v:e}")
-                } else {
-                    format!("{v}")
-                };
                 Err(ReferenceError(format!(
-                    "{key} must be in [{lo}, {hi}], found {found}"
+                    "{key} must be in [{lo}, {hi}], found {}",
+                    crate::text::number(v)
                 )))
             }
         };

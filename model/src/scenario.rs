@@ -705,11 +705,7 @@ fn within(
         .iter()
         .find(|v| !(v.is_finite() && (lo..=hi).contains(*v)))
     {
-        let found = if *v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
-            format!("{v:e}")
-        } else {
-            format!("{v}")
-        };
+        let found = crate::text::number(*v);
         return Err(ctx.err(
             span,
             key,
@@ -1337,13 +1333,7 @@ fn validate_params(
             START_TOLERANCE_PX_RANGE,
         ),
     ] {
-        if !(v.is_finite() && (lo..=hi).contains(&v)) {
-            return Err(ctx.err(
-                None,
-                k,
-                format!("expected a number in [{lo}, {hi}], found {v}"),
-            ));
-        }
+        within(ctx, None, k, &[v], (lo, hi))?;
     }
     for (k, v, r) in [
         ("planner.range", p.range, (0.0, 100.0)),
@@ -1423,13 +1413,7 @@ fn validate_params(
         ("control.converge_window_s", c.converge_window_s, 0.0, 10.0),
         ("control.converge_hold_s", c.converge_hold_s, 0.0, 10.0),
     ] {
-        if !(v.is_finite() && (lo..=hi).contains(&v)) {
-            return Err(ctx.err(
-                None,
-                k,
-                format!("expected a number in [{lo}, {hi}], found {v}"),
-            ));
-        }
+        within(ctx, None, k, &[v], (lo, hi))?;
     }
     Ok(())
 }

@@ -13,6 +13,27 @@ pub fn name<T: Serialize + ?Sized>(v: &T) -> String {
     }
 }
 
+/// A number for an error message: extreme values in exponent form (`1e-308`), not 300 digits.
+pub fn number(v: f64) -> String {
+    if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// A command-line count in `[lo, hi]`, else a message with the value and the range.
+pub fn count_in(s: &str, (lo, hi): (usize, usize)) -> Result<usize, String> {
+    let v: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a count"))?;
+    if !(lo..=hi).contains(&v) {
+        return Err(format!("{v} is outside [{lo}, {hi}]"));
+    }
+    Ok(v)
+}
+
 /// A command-line number: finite and in `[lo, hi]`, else a message with the value and the range
 /// (for clap's `value_parser`, e.g. `value_parser = |s: &str| number_in(s, (0.0, 100.0))`).
 pub fn number_in(s: &str, (lo, hi): (f64, f64)) -> Result<f64, String> {

@@ -28,7 +28,7 @@ pub struct BuildArgs {
     #[arg(long)]
     out: PathBuf,
     /// Worker threads (default: all cores; in [1, 1024]).
-    #[arg(long, value_parser = |v: &str| v.parse::<usize>().ok().filter(|n| (1..=1024).contains(n)).ok_or_else(|| format!("`{v}` is not a count in [1, 1024]")))]
+    #[arg(long, value_parser = |v: &str| model::text::count_in(v, (1, 1024)))]
     threads: Option<usize>,
 }
 
