@@ -27,6 +27,7 @@ pub mod post;
 pub mod query;
 pub mod roadmap;
 pub mod search;
+pub mod smoothness;
 pub mod topp;
 pub mod uncertainty;
 pub mod view;

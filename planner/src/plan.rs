@@ -101,6 +101,8 @@ pub struct PlanReport {
     pub path_nodes: usize,
     /// Waypoints after smoothing, start and goal included.
     pub waypoints: usize,
+    /// When the reference passes each interior waypoint of the path (s).
+    pub waypoint_times_s: Vec<f64>,
     pub samples: usize,
     pub duration_s: f64,
     /// Smallest margin of s*(t) inside the image, evaluated every millisecond (px).

@@ -7,21 +7,50 @@
 //!   under **every** constraint (IK polyline, exact collision check, view check), and the
 //!   cheapest chain of waypoints is taken by a shortest-path pass over those links (the thesis
 //!   reruns A* on the returned path; this is that search on the path's waypoints).
-//! - `spline`: `shortcut`, then the break points are removed (Fig. 4.16): the joint path is
-//!   re-interpolated by a not-a-knot cubic spline in arc length through its vertices, leaving out
-//!   those within a blend distance of each interior waypoint (40 % of the shorter neighbouring
-//!   leg), and sampled densely (steps of at most 0.02 rad). The smoothed path is re-checked
-//!   against every constraint; if it fails the blend distances are halved (4 tries) and then the
-//!   smoothing is rejected: the shortcut path is kept and the report says so.
+//! - `spline`: `shortcut`, then the break points are removed (Fig. 4.16): the curve below leaves
+//!   out the vertices within a blend distance of each interior waypoint (40 % of the shorter
+//!   neighbouring leg). If the timed curve fails a check, the blend distances are halved (4
+//!   tries) and then the smoothing is rejected: the curve through every vertex of the shortcut
+//!   path is taken and the report says so.
 //!
-//! ## Re-discretisation (Eq. 3.21-3.22)
-//! Each segment of the path is cut into `max(D_W / zeta, |dq|_inf / 1 deg, motion / 2 px)`
-//! equal pieces (linear in joint space, so the samples stay on the checked polyline), and any
-//! piece still over 2 px of feature motion, 1 deg of joint motion or `zeta` of workspace distance
-//! is halved. `zeta` is a distance in the metric of Eq. 3.17 with `w_t` per metre and `w_r` per
-//! radian (the thesis never states a unit).
+//! ## The smooth curve
+//! No joint polyline is left in the reference: the path is the not-a-knot C2 cubic spline
+//! `q(sigma)` in joint-space arc length (the weighted metric of Eq. 3.16) through the vertices
+//! of the checked polyline (the IK states of the local paths, at most 0.1 rad apart), less those
+//! the spline smoothing leaves out. At a waypoint that is not blended the curve still passes
+//! through it, rounded within one vertex spacing.
 //!
 //! ## Timing
+//! The curve is timed by TOPP-RA ([`crate::topp`]) on a grid of its knots and steps of at most
+//! `grid_step_rad` (0.2 deg, any joint), under
+//! - each joint's speed limit and `accel_share` (50 %) of its acceleration limit (the
+//!   controller's feedback caps at 80 %);
+//! - the camera speeds `max_speed_m_s` and `max_rot_speed_deg_s` (at 99.8 %: the caps hold at the
+//!   grid points): with `J` the camera Jacobian, `|J_v q'(sigma)| sdot <= max_speed_m_s` and
+//!   `|J_w q'(sigma)| sdot <= max_rot_speed`, bounds on `sdot^2` per grid point;
+//! - the ramp: with `lambda` the cruise time (the time at the cruise rate, `d lambda / d sigma =
+//!   g = max(|J_v q'| / max_speed_m_s, |J_w q'| / max_rot_speed, max_i |q_i'| / qdot_max_i)`),
+//!   `|d^2 lambda / dt^2| <= 1 / min_ramp_s` (0.5 s from rest to the cruise rate, like the
+//!   controller's resume ramp), a further channel of TOPP-RA with `q' = g`, `q'' = g'`.
+//!
+//! It starts and ends at rest. The reference samples the timed curve at the grid points, and
+//! between them at the sampling rules below (in `sigma`, at the profile's times); the first and
+//! last sample are exactly `q_init` and the goal. The sampled joint polyline is then checked
+//! against every constraint (limits with their margin, exact collision check, view check), and
+//! its finite-difference joint speeds and accelerations against the limits. If a check fails at
+//! every blend, the fall-back is the old polyline timing: the checked polyline itself,
+//! re-discretised and timed vertex by vertex (below), and the report's smoothing says
+//! `polyline timing` and why.
+//!
+//! ## Re-discretisation (Eq. 3.21-3.22)
+//! A piece between two samples is split into `max(D_W / zeta, |dq|_inf / 1 deg, motion / 2 px,
+//! dt / max_sample_dt_s)` equal pieces (in `sigma` on the curve; linear in joint space in the
+//! fall-back, so that the samples stay on the checked polyline), and any piece still over 2 px
+//! of feature motion, 1 deg of joint motion, `zeta` of workspace distance or `max_sample_dt_s`
+//! (9 ms) is halved. `zeta` is a distance in the metric of Eq. 3.17 with `w_t` per metre and
+//! `w_r` per radian (the thesis never states a unit).
+//!
+//! ## Polyline timing (the fall-back)
 //! The path is walked at the cruise rate: each piece takes
 //! `tau = max(|dt| / max_speed_m_s, angle / max_rot_speed, max_i |dq_i| / qdot_max_i)`, so the
 //! camera moves at `max_speed_m_s` or `max_rot_speed_deg_s` unless a joint speed limit binds.
@@ -46,6 +75,7 @@
 use crate::checker::{Checker, PathFailure};
 use crate::local::LocalStats;
 use crate::plan::QueryInput;
+use crate::topp::{self, ToppError};
 use model::camera::border_margin;
 use model::reference::{ReferenceError, Sample, REFERENCE_VERSION};
 use model::scenario::{PlannerConfig, Smoothing};
@@ -58,10 +88,13 @@ use rayon::prelude::*;
 /// Options of the timing law and the sampling of the reference (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimingOptions {
-    /// Shortest time to reach the cruise rate from rest (s).
+    /// Shortest time to reach the cruise rate from rest (s): `d^2 lambda / dt^2 <= 1 / min_ramp_s`.
     pub min_ramp_s: f64,
-    /// Share of each joint's acceleration limit given to speeding up and slowing down.
+    /// Share of each joint's acceleration limit the timing plans with (the controller caps at
+    /// 80 %, `control::ACCEL_SHARE`).
     pub accel_share: f64,
+    /// Largest joint step between two grid points of the time parameterisation (rad).
+    pub grid_step_rad: f64,
     /// Longest time between two samples (s); below the reference's 10 ms.
     pub max_sample_dt_s: f64,
     /// Largest feature motion between two samples (px).
@@ -77,6 +110,7 @@ impl Default for TimingOptions {
         TimingOptions {
             min_ramp_s: 0.5,
             accel_share: 0.5,
+            grid_step_rad: 0.2f64.to_radians(),
             max_sample_dt_s: 0.009,
             max_feature_step_px: 2.0,
             max_joint_step_rad: 1f64.to_radians(),
@@ -85,15 +119,25 @@ impl Default for TimingOptions {
     }
 }
 
-/// Why spline smoothing was rejected (the shortcut path is kept; the report names the reason).
+/// Why a smooth, time-optimally timed curve was rejected (the report names the reason).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SmoothingRejected {
     /// The joint spline through the kept vertices could not be made.
     #[error("{0}")]
     Spline(ModelError),
-    /// The smoothed path fails a constraint at every blend distance tried.
+    /// The smoothed path fails a constraint.
     #[error("{0}")]
     Check(PathFailure),
+    /// The time parameterisation failed.
+    #[error("timing: {0}")]
+    Timing(ToppError),
+    /// The sampled joint path exceeds a joint's speed or acceleration limit.
+    #[error("the samples take joint {joint} to {ratio:.3} of its {what} limit")]
+    Limit {
+        joint: usize,
+        what: &'static str,
+        ratio: f64,
+    },
 }
 
 /// Why the reference could not be made from a checked path.
@@ -119,6 +163,8 @@ pub struct Processed {
     pub min_fov_margin_px: f64,
     /// Largest pixel difference blended in at the goal (module docs).
     pub goal_blend_px: f64,
+    /// When the reference passes each interior waypoint (s).
+    pub waypoint_times_s: Vec<f64>,
 }
 
 /// The post-processing of one query's path (module docs). Like OMPL's path simplifier, which
@@ -137,8 +183,10 @@ struct Pt {
     pose: Isometry3<f64>,
     px: Vec<Point2<f64>>,
     rho: Vec<f64>,
-    /// Extra factor on the speed cap at this vertex (timing).
+    /// Extra factor on the speed cap at this vertex (polyline timing).
     cap: f64,
+    /// Arc length along the smooth curve (its timing).
+    sigma: f64,
 }
 
 fn pt(checker: &Checker, q: Vec5) -> Pt {
@@ -150,6 +198,7 @@ fn pt(checker: &Checker, q: Vec5) -> Pt {
         px: pred.px,
         rho: pred.rho,
         cap: 1.0,
+        sigma: 0.0,
     }
 }
 
@@ -234,23 +283,22 @@ fn shortcut(checker: &Checker, config: &PlannerConfig, polys: Vec<Vec<Vec5>>) ->
     out
 }
 
-/// Spline smoothing of the break points (module docs).
-fn spline_smooth(
-    checker: &Checker,
-    config: &PlannerConfig,
-    polys: &[Vec<Vec5>],
-) -> Result<Vec<Vec5>, SmoothingRejected> {
-    let (dense, corners) = concat(polys);
-    if corners.is_empty() {
-        return Ok(dense);
-    }
-    let w: Vec5 = config.joint_weights.into();
+/// The path as a C2 curve in arc length (module docs): a not-a-knot cubic spline `q(sigma)`
+/// through the vertices of `dense`, leaving out those within `frac` of the shorter neighbouring
+/// leg of each interior waypoint (`corners`, indices into `dense`). Returns the spline and the
+/// waypoints' `sigma`.
+fn arc_spline(
+    dense: &[Vec5],
+    corners: &[usize],
+    w: &Vec5,
+    frac: f64,
+) -> Result<(CubicSpline, Vec<f64>), ModelError> {
     // strictly increasing arc length
     let mut sigma = vec![0.0];
     let mut pts = vec![dense[0]];
     let mut corner_sigma = Vec::new();
     for (k, q) in dense.iter().enumerate().skip(1) {
-        let d = se3::cspace_distance(q, pts.last().expect("non-empty"), &w);
+        let d = se3::cspace_distance(q, pts.last().expect("non-empty"), w);
         if d > 1e-12 {
             sigma.push(sigma.last().expect("non-empty") + d);
             pts.push(*q);
@@ -263,72 +311,234 @@ fn spline_smooth(
     let mut bounds = vec![0.0];
     bounds.extend(&corner_sigma);
     bounds.push(total);
-    let mut last_err = None;
-    for attempt in 0..4 {
-        let frac = 0.4 / f64::from(1 << attempt);
-        let blend: Vec<f64> = (1..bounds.len() - 1)
-            .map(|c| frac * (bounds[c] - bounds[c - 1]).min(bounds[c + 1] - bounds[c]))
-            .collect();
-        let keep: Vec<usize> = (0..pts.len())
-            .filter(|&k| {
-                k == 0
-                    || k == pts.len() - 1
-                    || corner_sigma
-                        .iter()
-                        .zip(&blend)
-                        .all(|(c, b)| (sigma[k] - c).abs() > *b)
-            })
-            .collect();
-        let t: Vec<f64> = keep.iter().map(|&k| sigma[k]).collect();
-        let y: Vec<Vec<f64>> = keep
-            .iter()
-            .map(|&k| pts[k].iter().copied().collect())
-            .collect();
-        let spline = CubicSpline::interpolate(&t, &y, EndCondition::NotAKnot)
-            .map_err(SmoothingRejected::Spline)?;
-        let at = |s: f64| -> Vec5 {
-            let v = spline.value(s);
-            Vec5::from_fn(|i, _| v[i])
-        };
-        let mut out = vec![at(t[0])];
-        for win in t.windows(2) {
-            let (a, b) = (win[0], win[1]);
-            let qa = at(a);
-            let qb = at(b);
-            // dense enough in the gaps, where the spline bends
-            let n =
-                (((qb - qa).amax() / 0.02).ceil() as usize).max(if b - a > 1e-6 { 4 } else { 1 });
-            for i in 1..=n {
-                out.push(at(a + (b - a) * i as f64 / n as f64));
-            }
-        }
-        *out.first_mut().expect("non-empty") = dense[0];
-        *out.last_mut().expect("non-empty") = *dense.last().expect("non-empty");
-        let mut st = LocalStats::default();
-        match checker.check_polyline(&out, &mut st) {
-            Ok(_) => return Ok(out),
-            Err(e) => last_err = Some(e),
-        }
-    }
-    Err(SmoothingRejected::Check(
-        last_err.expect("four attempts were checked"),
-    ))
+    let blend: Vec<f64> = (1..bounds.len() - 1)
+        .map(|c| frac * (bounds[c] - bounds[c - 1]).min(bounds[c + 1] - bounds[c]))
+        .collect();
+    let keep: Vec<usize> = (0..pts.len())
+        .filter(|&k| {
+            k == 0
+                || k == pts.len() - 1
+                || corner_sigma
+                    .iter()
+                    .zip(&blend)
+                    .all(|(c, b)| *b == 0.0 || (sigma[k] - c).abs() > *b)
+        })
+        .collect();
+    let t: Vec<f64> = keep.iter().map(|&k| sigma[k]).collect();
+    let y: Vec<Vec<f64>> = keep
+        .iter()
+        .map(|&k| pts[k].iter().copied().collect())
+        .collect();
+    let spline = CubicSpline::interpolate(&t, &y, EndCondition::NotAKnot)?;
+    Ok((spline, corner_sigma))
 }
 
-/// Splits `a..b` until every piece meets the sampling rules (module docs).
-fn refine(
+/// Share of `max_speed_m_s` and `max_rot_speed_deg_s` the curve's timing plans with: the caps
+/// hold at the grid points, and between them the camera went 0.06 % over at 100 % (measured on
+/// thesis-occlusion).
+const CAMERA_SPEED_SHARE: f64 = 0.998;
+
+/// A path sampled for the reference: its points, their times, the interior waypoints' times,
+/// and (set by the caller) the waypoints left after smoothing, start and goal included.
+struct Timed {
+    pts: Vec<Pt>,
+    t: Vec<f64>,
+    waypoint_times_s: Vec<f64>,
+    waypoints: usize,
+}
+
+/// Cruise time of a piece: `max(|dt| / max_speed_m_s, angle / max_rot_speed, max_i |dq_i| /
+/// qdot_max_i)` (module docs).
+fn cruise_time(robot: &model::Robot, config: &PlannerConfig, a: &Pt, b: &Pt) -> f64 {
+    let (p, ang) = se3::pose_residual(&a.pose, &b.pose);
+    let dq = b.q - a.q;
+    let mut t = (p / config.max_speed_m_s)
+        .max(ang / config.max_rot_speed_deg_s.to_radians())
+        .max(1e-9);
+    for j in 0..N_JOINTS {
+        t = t.max(dq[j].abs() / robot.max_velocity[j]);
+    }
+    t
+}
+
+/// The curve `spline` timed by TOPP-RA and sampled (module docs); `ends` are the exact first
+/// and last configurations.
+fn time_curve(
     checker: &Checker,
+    config: &PlannerConfig,
+    opts: &TimingOptions,
+    spline: &CubicSpline,
+    corner_sigma: &[f64],
+    ends: (Vec5, Vec5),
+) -> Result<Timed, SmoothingRejected> {
+    let robot = checker.lp.robot;
+    let q_of = |s: f64| -> Vec5 {
+        let v = spline.value(s);
+        Vec5::from_fn(|i, _| v[i])
+    };
+    // the grid: every knot, and steps of at most grid_step_rad between
+    let knots = spline.knots();
+    let mut grid = vec![knots[0]];
+    for w in knots.windows(2) {
+        let n = ((q_of(w[1]) - q_of(w[0])).amax() / opts.grid_step_rad)
+            .ceil()
+            .clamp(1.0, 1e6) as usize;
+        grid.extend((1..=n).map(|i| w[0] + (w[1] - w[0]) * i as f64 / n as f64));
+    }
+    if grid.len() > topp::MAX_GRID {
+        return Err(SmoothingRejected::Timing(ToppError::TooLarge(grid.len())));
+    }
+    // channels: the joints, then the cruise rate lambda (its acceleration is the ramp)
+    const M: usize = N_JOINTS + 1;
+    let (v_max, w_max) = (
+        config.max_speed_m_s,
+        config.max_rot_speed_deg_s.to_radians(),
+    );
+    let mut dq = Vec::with_capacity(grid.len() * M);
+    let mut ddq = Vec::with_capacity(grid.len() * M);
+    let mut x_max = Vec::with_capacity(grid.len());
+    let mut rate = Vec::with_capacity(grid.len());
+    for &s in &grid {
+        let q = q_of(s);
+        let d1 = Vec5::from_fn(|i, _| spline.derivative(s)[i]);
+        let d2 = spline.second_derivative(s);
+        let twist = robot.jacobian_base(&q) * d1;
+        let (lin, ang) = (
+            twist.fixed_rows::<3>(0).norm(),
+            twist.fixed_rows::<3>(3).norm(),
+        );
+        let mut g = (lin / v_max).max(ang / w_max);
+        for j in 0..N_JOINTS {
+            g = g.max(d1[j].abs() / robot.max_velocity[j]);
+        }
+        rate.push(g);
+        x_max.push((CAMERA_SPEED_SHARE / (lin / v_max).max(ang / w_max)).powi(2));
+        dq.extend(d1.iter().copied());
+        dq.push(g);
+        ddq.extend(d2.iter().take(N_JOINTS).copied());
+        ddq.push(0.0);
+    }
+    for i in 0..grid.len() {
+        let (a, b) = (i.saturating_sub(1), (i + 1).min(grid.len() - 1));
+        if b > a {
+            ddq[i * M + N_JOINTS] = (rate[b] - rate[a]) / (grid[b] - grid[a]);
+        }
+    }
+    let mut velocity = robot.max_velocity.iter().copied().collect::<Vec<f64>>();
+    velocity.push(f64::INFINITY);
+    let mut acceleration: Vec<f64> = robot
+        .max_acceleration
+        .iter()
+        .map(|a| a * opts.accel_share)
+        .collect();
+    acceleration.push(1.0 / opts.min_ramp_s);
+    let x_max: Vec<f64> = x_max
+        .into_iter()
+        .map(|x| if x.is_nan() { f64::INFINITY } else { x })
+        .collect();
+    let profile = topp::parameterize(
+        &topp::Path {
+            s: &grid,
+            dq: &dq,
+            ddq: &ddq,
+        },
+        &topp::Limits {
+            velocity: &velocity,
+            acceleration: &acceleration,
+            x_max: Some(&x_max),
+        },
+    )
+    .map_err(SmoothingRejected::Timing)?;
+
+    // the samples: the grid, split until every piece meets the sampling rules
+    let at = |s: f64| {
+        let mut p = pt(checker, q_of(s));
+        p.sigma = s;
+        p
+    };
+    let mut prev = at(grid[0]);
+    let mut pts = vec![prev.clone()];
+    let split = |a: &Pt, b: &Pt, f: f64| at(a.sigma + (b.sigma - a.sigma) * f);
+    let dt = |a: &Pt, b: &Pt| profile.time_at(b.sigma) - profile.time_at(a.sigma);
+    for &s in grid.iter().skip(1) {
+        let next = at(s);
+        refine(config, opts, &prev, &next, &mut pts, 0, &split, &dt);
+        prev = next;
+    }
+    let (q0, q1) = ends;
+    let last = pts.len() - 1;
+    pts[0] = Pt {
+        sigma: pts[0].sigma,
+        ..pt(checker, q0)
+    };
+    pts[last] = Pt {
+        sigma: pts[last].sigma,
+        ..pt(checker, q1)
+    };
+    let t: Vec<f64> = pts.iter().map(|p| profile.time_at(p.sigma)).collect();
+    if let Some(i) = (1..t.len()).find(|&i| !(t[i] > t[i - 1])) {
+        return Err(SmoothingRejected::Timing(ToppError::NotIncreasing {
+            index: i,
+            value: t[i],
+            prev: t[i - 1],
+        }));
+    }
+    // the sampled, piecewise linear q(t) within the joints' speed and acceleration limits
+    let vel: Vec<Vec5> = (0..pts.len() - 1)
+        .map(|i| (pts[i + 1].q - pts[i].q) / (t[i + 1] - t[i]))
+        .collect();
+    for j in 0..N_JOINTS {
+        let v = vel.iter().map(|v| v[j].abs()).fold(0.0, f64::max) / robot.max_velocity[j];
+        let a = (0..=vel.len())
+            .map(|i| {
+                let v0 = if i == 0 { 0.0 } else { vel[i - 1][j] };
+                let v1 = if i == vel.len() { 0.0 } else { vel[i][j] };
+                let d0 = if i == 0 { 0.0 } else { t[i] - t[i - 1] };
+                let d1 = if i == vel.len() { 0.0 } else { t[i + 1] - t[i] };
+                (v1 - v0).abs() / (0.5 * (d0 + d1))
+            })
+            .fold(0.0, f64::max)
+            / robot.max_acceleration[j];
+        for (what, ratio) in [("speed", v), ("acceleration", a)] {
+            if !(ratio <= 1.0) {
+                return Err(SmoothingRejected::Limit {
+                    joint: j + 1,
+                    what,
+                    ratio,
+                });
+            }
+        }
+    }
+    let waypoint_times_s = corner_sigma.iter().map(|s| profile.time_at(*s)).collect();
+    Ok(Timed {
+        pts,
+        t,
+        waypoint_times_s,
+        waypoints: 0,
+    })
+}
+
+/// A point at fraction `f` of the way from `a` to `b`.
+type Split<'s> = dyn Fn(&Pt, &Pt, f64) -> Pt + 's;
+
+/// Splits `a..b` until every piece meets the sampling rules (module docs); `split` makes the
+/// points between, `dt` is the time of a piece (0 when not yet timed).
+#[allow(clippy::too_many_arguments)]
+fn refine(
     cfg: &PlannerConfig,
     opts: &TimingOptions,
     a: &Pt,
     b: &Pt,
     out: &mut Vec<Pt>,
     depth: u32,
+    split: &Split,
+    dt: &dyn Fn(&Pt, &Pt) -> f64,
 ) {
     let dw = se3::workspace_distance(&a.pose, &b.pose, cfg.w_t, cfg.w_r);
     let need = (dw / cfg.zeta)
         .max((b.q - a.q).amax() / opts.max_joint_step_rad)
-        .max(motion(a, b) / opts.max_feature_step_px);
+        .max(motion(a, b) / opts.max_feature_step_px)
+        .max(dt(a, b) / opts.max_sample_dt_s);
     if need <= 1.0 || depth > 24 {
         out.push(b.clone());
         return;
@@ -339,42 +549,34 @@ fn refine(
         let next = if i == n {
             b.clone()
         } else {
-            pt(checker, a.q + (b.q - a.q) * (i as f64 / n as f64))
+            split(a, b, i as f64 / n as f64)
         };
-        refine(checker, cfg, opts, &prev, &next, out, depth + 1);
+        refine(cfg, opts, &prev, &next, out, depth + 1, split, dt);
         prev = next;
     }
 }
 
-/// The timing law (module docs): sample times for `pts`, splitting pieces longer than
-/// `max_sample_dt_s` (which inserts points).
+/// The polyline timing law (module docs, the fall-back): sample times for `pts`, splitting
+/// pieces longer than `max_sample_dt_s` (which inserts points).
 fn timing(
     checker: &Checker,
     config: &PlannerConfig,
     opts: &TimingOptions,
     pts: &mut Vec<Pt>,
-) -> (Vec<f64>, Vec<f64>) {
+) -> Vec<f64> {
     let robot = checker.lp.robot;
-    let v_max = config.max_speed_m_s;
-    let w_max = config.max_rot_speed_deg_s.to_radians();
     let a_max = robot.max_acceleration;
     for _outer in 0..200 {
         let k = pts.len();
         if k < 2 {
-            return (vec![0.0; k], vec![0.0; k]);
+            return vec![0.0; k];
         }
         // cruise time and joint rate of each piece
         let mut tau = vec![0.0; k - 1];
         let mut u = vec![Vec5::zeros(); k - 1];
         for i in 0..k - 1 {
-            let (p, a) = se3::pose_residual(&pts[i].pose, &pts[i + 1].pose);
-            let dq = pts[i + 1].q - pts[i].q;
-            let mut t = (p / v_max).max(a / w_max).max(1e-9);
-            for j in 0..N_JOINTS {
-                t = t.max(dq[j].abs() / robot.max_velocity[j]);
-            }
-            tau[i] = t;
-            u[i] = dq / t;
+            tau[i] = cruise_time(robot, config, &pts[i], &pts[i + 1]);
+            u[i] = (pts[i + 1].q - pts[i].q) / tau[i];
         }
         // speed caps (f^2) at the vertices
         let mut cap2 = vec![1.0f64; k];
@@ -472,16 +674,12 @@ fn timing(
         for i in 0..k - 1 {
             t[i + 1] = t[i] + dt[i];
         }
-        let mut lambda = vec![0.0; k];
-        for i in 0..k - 1 {
-            lambda[i + 1] = lambda[i] + tau[i];
-        }
-        return (t, lambda);
+        return t;
     }
     // did not settle (should not happen): uniform slow timing as a fallback
-    let k = pts.len();
-    let t: Vec<f64> = (0..k).map(|i| i as f64 * opts.max_sample_dt_s).collect();
-    (t.clone(), t)
+    (0..pts.len())
+        .map(|i| i as f64 * opts.max_sample_dt_s)
+        .collect()
 }
 
 fn smootherstep(x: f64) -> f64 {
@@ -490,27 +688,96 @@ fn smootherstep(x: f64) -> f64 {
 }
 
 impl PostProcessor<'_, '_> {
-    /// The smoothing of the scenario (module docs) over the path's local polylines; returns the
-    /// smoothed polylines and what was applied.
-    pub fn smooth(&self, polys: Vec<Vec<Vec5>>) -> (Vec<Vec<Vec5>>, String) {
-        let (checker, config) = (self.checker, self.config);
-        match config.smoothing {
-            Smoothing::None => (polys, "none".to_string()),
-            Smoothing::Shortcut => (shortcut(checker, config, polys), "shortcut".to_string()),
-            Smoothing::Spline => {
-                let short = shortcut(checker, config, polys);
-                match spline_smooth(checker, config, &short) {
-                    Ok(p) => (vec![p], "spline".to_string()),
-                    Err(e) => (short, format!("shortcut (spline rejected: {e})")),
+    /// The smoothed, sampled and timed path (module docs): the smooth curve timed by TOPP-RA at
+    /// the first blend that passes every check, else the polyline timing. Returns it and the
+    /// smoothing applied.
+    fn sample(&self, polys: Vec<Vec<Vec5>>) -> (Timed, String) {
+        let (checker, config, opts) = (self.checker, self.config, self.timing);
+        let (polys, label) = match config.smoothing {
+            Smoothing::None => (polys, "none"),
+            Smoothing::Shortcut => (shortcut(checker, config, polys), "shortcut"),
+            Smoothing::Spline => (shortcut(checker, config, polys), "spline"),
+        };
+        let (dense, corners) = concat(&polys);
+        let blends: &[f64] = match config.smoothing {
+            Smoothing::Spline => &[0.4, 0.2, 0.1, 0.05, 0.0],
+            _ => &[0.0],
+        };
+        let w: Vec5 = config.joint_weights.into();
+        let ends = (dense[0], *dense.last().expect("non-empty"));
+        let mut spline_err = None;
+        for &frac in blends {
+            let timed = arc_spline(&dense, &corners, &w, frac)
+                .map_err(SmoothingRejected::Spline)
+                .and_then(|(spline, corner_sigma)| {
+                    time_curve(checker, config, opts, &spline, &corner_sigma, ends)
+                })
+                .and_then(|timed| {
+                    let q: Vec<Vec5> = timed.pts.iter().map(|p| p.q).collect();
+                    let mut st = LocalStats::default();
+                    checker
+                        .check_polyline(&q, &mut st)
+                        .map_err(SmoothingRejected::Check)?;
+                    Ok(timed)
+                });
+            match timed {
+                // a blended curve has no waypoint left between its ends
+                Ok(timed) if frac > 0.0 => {
+                    return (
+                        Timed {
+                            waypoints: 2,
+                            ..timed
+                        },
+                        label.into(),
+                    )
                 }
+                Ok(timed) => {
+                    let timed = Timed {
+                        waypoints: polys.len() + 1,
+                        ..timed
+                    };
+                    return match spline_err {
+                        None => (timed, label.into()),
+                        Some(e) => (timed, format!("shortcut (spline rejected: {e})")),
+                    };
+                }
+                Err(e) => spline_err = Some(e),
             }
         }
+        // the fall-back: the checked polyline itself, re-discretised and timed vertex by vertex
+        let e = spline_err.expect("a curve failed");
+        let label = match config.smoothing {
+            Smoothing::Spline => "shortcut".to_string(),
+            _ => label.to_string(),
+        };
+        let mut pts = vec![pt(checker, dense[0])];
+        let linear = |a: &Pt, b: &Pt, f: f64| pt(checker, a.q + (b.q - a.q) * f);
+        for q in dense.iter().skip(1) {
+            let a = pts.last().expect("non-empty").clone();
+            let b = pt(checker, *q);
+            refine(config, opts, &a, &b, &mut pts, 0, &linear, &|_, _| 0.0);
+        }
+        let t = timing(checker, config, opts, &mut pts);
+        let waypoint_times_s = corners
+            .iter()
+            .filter_map(|&c| pts.iter().position(|p| p.q == dense[c]).map(|i| t[i]))
+            .collect();
+        let timed = Timed {
+            pts,
+            t,
+            waypoint_times_s,
+            waypoints: polys.len() + 1,
+        };
+        (
+            timed,
+            format!("{label} (polyline timing: smooth curve rejected: {e})"),
+        )
     }
 
     /// From the checked path (local polylines in travel order, joined end to start) to the
-    /// reference: smoothing, re-discretisation, timing, the goal blend towards the measured
-    /// desired image and `rho_desired` (`Z*/d*` of the goal's reconstruction), the spline.
-    /// `scenario` names the reference.
+    /// reference: smoothing, the smooth curve, its timing and sampling, the goal blend towards
+    /// the measured desired image and `rho_desired` (`Z*/d*` of the goal's reconstruction), the
+    /// spline. `scenario` names the reference.
     pub fn process(
         &self,
         polys: Vec<Vec<Vec5>>,
@@ -519,18 +786,20 @@ impl PostProcessor<'_, '_> {
         rho_desired: Vec<f64>,
     ) -> Result<Processed, PostError> {
         let (checker, opts) = (self.checker, self.timing);
-        let (polys, smoothing) = self.smooth(polys);
-        let waypoints = polys.len() + 1;
-        let (dense, _) = concat(&polys);
-
-        // re-discretisation
-        let mut pts = vec![pt(checker, dense[0])];
-        for q in dense.iter().skip(1) {
-            let a = pts.last().expect("non-empty").clone();
-            let b = pt(checker, *q);
-            refine(checker, self.config, opts, &a, &b, &mut pts, 0);
+        let (
+            Timed {
+                pts,
+                t,
+                waypoint_times_s,
+                waypoints,
+            },
+            smoothing,
+        ) = self.sample(polys);
+        let robot = checker.lp.robot;
+        let mut lambda = vec![0.0; pts.len()];
+        for i in 1..pts.len() {
+            lambda[i] = lambda[i - 1] + cruise_time(robot, self.config, &pts[i - 1], &pts[i]);
         }
-        let (t, lambda) = timing(checker, self.config, opts, &mut pts);
 
         // the goal blend
         let n = input.s_desired.len();
@@ -645,6 +914,7 @@ impl PostProcessor<'_, '_> {
             smoothing,
             min_fov_margin_px: min_margin,
             goal_blend_px,
+            waypoint_times_s,
         })
     }
 }

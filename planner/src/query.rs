@@ -749,6 +749,7 @@ impl<'a> Planner<'a> {
                 roadmap_nodes: self.roadmap.len(),
                 path_nodes: found.nodes.len(),
                 waypoints: out.waypoints,
+                waypoint_times_s: out.waypoint_times_s,
                 samples: out.reference.samples.len(),
                 duration_s: out.reference.duration_s,
                 min_fov_margin_px: out.min_fov_margin_px,
