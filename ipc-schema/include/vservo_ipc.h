@@ -3,7 +3,7 @@
 #ifndef VSERVO_IPC_H
 #define VSERVO_IPC_H
 
-/* Regenerate: VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header */
+/* Regenerate: VSERVO_BLESS=1 cargo test -p tests -- client_kit:: */
 
 #include <stdint.h>
 

@@ -5,6 +5,7 @@
 
 mod support;
 
+mod client_kit;
 mod daemon_hardening;
 mod daemon_live;
 mod daemon_lockstep;

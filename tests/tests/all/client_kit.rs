@@ -1,11 +1,12 @@
-//! The C header `include/vservo_ipc.h`: cbindgen's output from the message sources, checked in, and
-//! compiled by the system C compiler to compare every struct's size, alignment and field offsets with
-//! Rust's. The field list comes from one table ([`layouts`]) whose every entry is checked exhaustive
+//! The client kit against Rust's wire layout: the C header `ipc-schema/include/vservo_ipc.h`
+//! (cbindgen's output from the message sources, checked in, and compiled by the system C compiler)
+//! and the Python module `clients/python/vservo_ipc.py` (ctypes) must have every struct's size,
+//! alignment and field offsets of Rust's. The field list comes from one table ([`layouts`]) whose every entry is checked exhaustive
 //! by the compiler (a destructuring pattern without `..`), so a field missing from the table does not
 //! build, and a field missing from the header does not compile in C. The wire enums' values are
-//! compared the same way.
+//! compared the same way. The Python examples run against real processes in `python_client`.
 //!
-//! Regenerate the header: `VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header`.
+//! Regenerate the header: `VSERVO_BLESS=1 cargo test -p tests -- client_kit::`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -28,11 +29,11 @@ const SOURCES: [&str; 5] = [
 
 /// One struct's layout on the Rust side.
 #[derive(Clone)]
-struct Layout {
-    name: &'static str,
-    size: usize,
-    align: usize,
-    fields: Vec<(&'static str, usize)>,
+pub struct Layout {
+    pub name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<(&'static str, usize)>,
 }
 
 /// `layout!(A { a, b, c })`: the layout of `A`; `layout!([A, B] { a, b, c })`: of `A` and `B`, with
@@ -58,7 +59,7 @@ macro_rules! layout {
 
 /// Every `#[repr(C)]` wire struct, with every field; the C names are the Rust names (the two
 /// responses are cbindgen's typedefs of `Response_ControllerStatus` and `Response_PlantStatus`).
-fn layouts() -> Vec<Layout> {
+pub fn layouts() -> Vec<Layout> {
     [
         layout!(Header {
             schema_version,
@@ -272,8 +273,9 @@ fn layouts() -> Vec<Layout> {
     .collect()
 }
 
+/// `ipc-schema/`, whose sources cbindgen reads.
 fn crate_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    super::support::tools::root().join("ipc-schema")
 }
 
 fn header_path() -> PathBuf {
@@ -369,7 +371,7 @@ fn enums() -> Vec<EnumNames> {
 
 /// Every known value of every wire enum, `(Enum_Variant, value)`: the values 0..=1023 whose
 /// `from_u32` is not the unknown variant.
-fn enumerators() -> Vec<(String, u32)> {
+pub fn enumerators() -> Vec<(String, u32)> {
     let mut all = Vec::new();
     for (name, of) in enums() {
         for v in 0..1024 {
@@ -468,7 +470,7 @@ fn compare_with_c(header: &Path, dir: &Path) -> Result<Vec<String>, String> {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("c_header-{name}"))
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("client_kit-{name}"))
 }
 
 #[test]
@@ -483,7 +485,7 @@ fn the_checked_in_header_is_what_cbindgen_generates() {
     assert!(
         checked_in == generated,
         "{} is not what cbindgen generates from {SOURCES:?}; regenerate it with \
-         `VSERVO_BLESS=1 cargo test -p ipc-schema --test c_header` and commit it",
+         `VSERVO_BLESS=1 cargo test -p tests -- client_kit::` and commit it",
         path.display()
     );
 }
@@ -553,5 +555,171 @@ fn a_header_with_a_wrong_enum_value_fails_the_comparison() {
     assert_eq!(
         compare_altered("enum", "enum FeatureState", &edit).unwrap(),
         ["FeatureState_Behind: in C Some([5]), in Rust 4"]
+    );
+}
+
+/// What `clients/python/vservo_ipc.py` says of its ctypes structs and enums, as JSON:
+/// `{"structs": {name: {size, align, fields: {field: offset}}}, "enums": {Enum_Variant: value},
+/// "constants": {NAME: value}, "services": {Message or control: suffix}}`.
+fn python_layouts(py: &Path) -> serde_json::Value {
+    let code = "import json, sys; sys.path.insert(0, sys.argv[1]); import vservo_ipc as v; \
+                print(json.dumps({'structs': v.layouts(), 'enums': {f'{n}_{v.enum_name(x)}': \
+                int(x) for n, e in v.ENUMS.items() for x in e}, 'constants': v.CONSTANTS, 'services': \
+                {**{m.__name__: s for m, s in v.TOPICS.items()}, 'DaemonControl': \
+                v.DAEMON_CONTROL, 'PlantControl': v.PLANT_CONTROL}}))";
+    let o = Command::new(py)
+        .args(["-c", code])
+        .arg(super::support::python::script(""))
+        .output()
+        .expect("run python");
+    assert!(
+        o.status.success(),
+        "vservo_ipc.py: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).expect("one JSON line")
+}
+
+/// Every difference between the Python module's layouts and enums (`python_layouts`) and Rust's.
+fn compare_with_python(p: &serde_json::Value) -> Vec<String> {
+    let mut diffs = Vec::new();
+    let structs = p["structs"].as_object().cloned().unwrap_or_default();
+    for l in layouts() {
+        let s = &structs.get(l.name).cloned().unwrap_or_default();
+        let sa = (s["size"].as_u64(), s["align"].as_u64());
+        if sa != (Some(l.size as u64), Some(l.align as u64)) {
+            diffs.push(format!(
+                "{}: size, align in Python {sa:?}, in Rust {}, {}",
+                l.name, l.size, l.align
+            ));
+        }
+        let fields = s["fields"].as_object().cloned().unwrap_or_default();
+        for (f, off) in &l.fields {
+            let theirs = fields.get(*f).and_then(|x| x.as_u64());
+            if theirs != Some(*off as u64) {
+                diffs.push(format!(
+                    "{}.{f}: offset in Python {theirs:?}, in Rust {off}",
+                    l.name
+                ));
+            }
+        }
+        for f in fields.keys() {
+            if !l.fields.iter().any(|(r, _)| r == f) {
+                diffs.push(format!("{}.{f}: in Python only", l.name));
+            }
+        }
+    }
+    for name in structs.keys() {
+        if !layouts().iter().any(|l| l.name == name) {
+            diffs.push(format!("{name}: a struct in Python only"));
+        }
+    }
+    let enums = p["enums"].as_object().cloned().unwrap_or_default();
+    let rust = enumerators();
+    for (e, v) in &rust {
+        let theirs = enums.get(e).and_then(|x| x.as_u64());
+        if theirs != Some(u64::from(*v)) {
+            diffs.push(format!("{e}: in Python {theirs:?}, in Rust {v}"));
+        }
+    }
+    for e in enums.keys() {
+        if !rust.iter().any(|(r, _)| r == e) {
+            diffs.push(format!("{e}: in Python only"));
+        }
+    }
+    for (name, rust) in constants() {
+        let theirs = p["constants"][name].as_u64();
+        if theirs != Some(rust) {
+            diffs.push(format!("{name}: in Python {theirs:?}, in Rust {rust}"));
+        }
+    }
+    for (name, rust) in services() {
+        let theirs = p["services"][name].as_str();
+        if theirs != Some(rust) {
+            diffs.push(format!(
+                "service of {name}: in Python {theirs:?}, in Rust {rust:?}"
+            ));
+        }
+    }
+    diffs
+}
+
+/// The constants a client needs: sizes and the quality of service every process opens with.
+fn constants() -> Vec<(&'static str, u64)> {
+    use ipc_schema::conn::qos;
+    let c = [
+        ("SCHEMA_VERSION", ipc_schema::SCHEMA_VERSION as usize),
+        ("N_JOINTS", ipc_schema::N_JOINTS),
+        ("MAX_FEATURES", ipc_schema::MAX_FEATURES),
+        ("MAX_S_CHANNELS", ipc_schema::reference::MAX_S_CHANNELS),
+        ("MAX_OBSTACLES", ipc_schema::MAX_OBSTACLES),
+        ("EVENT_DETAIL_LEN", ipc_schema::live::EVENT_DETAIL_LEN),
+        ("RUN_TEXT_LEN", ipc_schema::live::RUN_TEXT_LEN),
+        ("MAX_SEGMENTS", ipc_schema::reference::MAX_SEGMENTS),
+        ("TICK_NS", ipc_schema::TICK_NS as usize),
+        ("HISTORY", qos::HISTORY),
+        ("SUBSCRIBER_BUFFER", qos::SUBSCRIBER_BUFFER),
+        ("MAX_PUBLISHERS", qos::MAX_PUBLISHERS),
+        ("MAX_SUBSCRIBERS", qos::MAX_SUBSCRIBERS),
+        ("SUBSCRIBERS_LIMIT", qos::SUBSCRIBERS_LIMIT),
+        ("MAX_NODES", qos::MAX_NODES),
+        ("MAX_CLIENTS", qos::MAX_CLIENTS),
+        ("MAX_SERVERS", qos::MAX_SERVERS),
+        ("INITIAL_SEGMENTS", qos::INITIAL_SEGMENTS),
+    ];
+    c.map(|(n, v)| (n, v as u64)).to_vec()
+}
+
+/// Every service a client opens: the message (or control service) and its suffix.
+fn services() -> Vec<(&'static str, &'static str)> {
+    use ipc_schema::request_response::ControlService;
+    use ipc_schema::Topic;
+    vec![
+        ("JointState", JointState::SERVICE),
+        ("CameraFeatures", CameraFeatures::SERVICE),
+        ("PlantStatus", PlantStatus::SERVICE),
+        ("JointCommand", JointCommand::SERVICE),
+        ("ControllerStatus", ControllerStatus::SERVICE),
+        ("CycleMessage", CycleMessage::SERVICE),
+        ("EventMessage", EventMessage::SERVICE),
+        ("RunMessage", RunMessage::SERVICE),
+        ("DaemonControl", ipc_schema::DaemonControl::SERVICE),
+        ("PlantControl", ipc_schema::PlantControl::SERVICE),
+    ]
+}
+
+#[test]
+fn every_struct_and_enum_of_the_python_module_has_rusts_layout_and_values() {
+    let test = "every_struct_and_enum_of_the_python_module_has_rusts_layout_and_values";
+    let Some(py) = super::support::python::python(test) else {
+        return;
+    };
+    let diffs = compare_with_python(&python_layouts(&py));
+    assert!(
+        diffs.is_empty(),
+        "Python and Rust layouts differ:\n{}",
+        diffs.join("\n")
+    );
+}
+
+#[test]
+fn a_python_struct_with_a_dropped_field_or_a_wrong_enum_value_fails_the_comparison() {
+    let test = "a_python_struct_with_a_dropped_field_or_a_wrong_enum_value_fails_the_comparison";
+    let Some(py) = super::support::python::python(test) else {
+        return;
+    };
+    // ctypes pads Feature without `reserved` to 24 bytes too: only the field list tells
+    let mut p = python_layouts(&py);
+    p["structs"]["Feature"]["fields"]
+        .as_object_mut()
+        .unwrap()
+        .remove("reserved");
+    p["enums"]["FaultCode_Numerical"] = 18.into();
+    assert_eq!(
+        compare_with_python(&p),
+        [
+            "Feature.reserved: offset in Python None, in Rust 20",
+            "FaultCode_Numerical: in Python Some(18), in Rust 17",
+        ]
     );
 }
