@@ -143,6 +143,17 @@ pub enum IpcError {
     /// A setting of the iceoryx2 connection is invalid (an environment variable, a config file).
     #[error("{0}")]
     Config(String),
+    /// iceoryx2's folders belong to another user than this process's (`crate::access`).
+    #[error("{}", crate::access::message(path, owner, *owner_uid, *mode, me, *me_uid, root))]
+    Access {
+        path: String,
+        owner: String,
+        owner_uid: u32,
+        mode: u32,
+        me: String,
+        me_uid: u32,
+        root: String,
+    },
     /// The start lock of [`IpcBuilder::exclusive`] could not be taken.
     #[error("cannot take the start lock {path}: {detail}")]
     StartLock { path: String, detail: String },
@@ -478,6 +489,8 @@ impl IpcBuilder {
     pub fn create(self) -> Result<Ipc, IpcError> {
         let subscribers = qos::subscribers()?;
         let cfg = config();
+        // before anything is created or removed: one user owns iceoryx2's files
+        crate::access::check(&cfg)?;
         // before anything that lists or cleans nodes (iceoryx2's node creation does)
         remove_unfinished(&cfg);
         // held until the node exists (dropped at the end of this function)

@@ -78,6 +78,7 @@ macro_rules! u32_enum {
     };
 }
 
+pub mod access;
 pub mod clock;
 pub mod conn;
 pub mod control;

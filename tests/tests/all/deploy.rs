@@ -249,3 +249,96 @@ fn the_install_steps_name_every_deploy_file() {
         assert!(readme.contains(f), "deploy/README.md does not name {f}");
     }
 }
+
+/// Root, or skipped (saying why): the access tests make files of another uid, or run a process
+/// as one, without creating a user (uid 65534 is `nobody`).
+fn as_root(test: &str) -> bool {
+    // SAFETY: geteuid cannot fail.
+    if unsafe { libc::geteuid() } == 0 {
+        return true;
+    }
+    eprintln!("{test}: skipped: needs root to chown a folder to uid 65534 or run as it");
+    false
+}
+
+/// An iceoryx2 config whose root folder is `dir/iox2` (made with owner `uid`), and its path.
+fn iceoryx2_root_owned_by(dir: &std::path::Path, uid: u32) -> (PathBuf, PathBuf) {
+    let root = dir.join("iox2");
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o750)).unwrap();
+    std::os::unix::fs::chown(&root, Some(uid), Some(uid)).unwrap();
+    let cfg = dir.join("iceoryx2.toml");
+    std::fs::write(
+        &cfg,
+        format!("[global]\nroot-path = \"{}/\"\n", root.display()),
+    )
+    .unwrap();
+    (root, cfg)
+}
+
+/// `vservo-plant` on the iceoryx2 config `cfg`, optionally as uid `uid`: its exit code and stderr.
+fn plant_start(cfg: &std::path::Path, uid: Option<u32>) -> (Option<i32>, String) {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(bin("vservo-plant"));
+    cmd.args([
+        "--clock",
+        "lockstep",
+        "--prefix",
+        "access",
+        "--iceoryx2-config",
+    ])
+    .arg(cfg);
+    if let Some(u) = uid {
+        cmd.uid(u).gid(u);
+    }
+    ipc_schema::supervise::die_with_parent(&mut cmd, libc::SIGKILL);
+    let o = run(&mut cmd);
+    (o.status.code(), stderr(&o))
+}
+
+#[test]
+fn a_root_run_beside_the_units_is_refused_naming_the_service_user() {
+    let test = "a_root_run_beside_the_units_is_refused_naming_the_service_user";
+    if !as_root(test) {
+        return;
+    }
+    // the units' folder, as tmpfiles.d makes it, owned by the service user
+    let dir = tmpdir("access-root");
+    let (root, cfg) = iceoryx2_root_owned_by(&dir, 65534);
+    let (code, err) = plant_start(&cfg, None);
+    assert_eq!(code, Some(1), "{err}");
+    let nobody = ipc_schema::access::user_name(65534);
+    for part in [
+        format!(
+            "{} belongs to user {nobody} (uid 65534, mode 750)",
+            root.display()
+        ),
+        format!("runs as root, beside the vservo processes of user {nobody}"),
+        format!("runuser -u {nobody} -- <command>"),
+    ] {
+        assert!(err.contains(&part), "no {part:?} in:\n{err}");
+    }
+    // nothing was created in it: the units' files stay theirs
+    assert_eq!(std::fs::read_dir(&root).unwrap().count(), 0);
+}
+
+#[test]
+fn a_process_of_another_user_is_refused_naming_the_owner_of_the_iceoryx2_files() {
+    let test = "a_process_of_another_user_is_refused_naming_the_owner_of_the_iceoryx2_files";
+    if !as_root(test) {
+        return;
+    }
+    // root's folder (root ran vservo here first); the service user's process is refused clearly
+    let dir = tmpdir("access-user");
+    let (root, cfg) = iceoryx2_root_owned_by(&dir, 0);
+    let (code, err) = plant_start(&cfg, Some(65534));
+    assert_eq!(code, Some(1), "{err}");
+    let nobody = ipc_schema::access::user_name(65534);
+    for part in [
+        format!("{} belongs to user root (uid 0, mode 750)", root.display()),
+        format!("runs as user {nobody} (uid 65534)"),
+        "could not open root's services".to_string(),
+    ] {
+        assert!(err.contains(&part), "no {part:?} in:\n{err}");
+    }
+}
