@@ -31,7 +31,16 @@
 //! - the ramp: with `lambda` the cruise time (the time at the cruise rate, `d lambda / d sigma =
 //!   g = max(|J_v q'| / max_speed_m_s, |J_w q'| / max_rot_speed, max_i |q_i'| / qdot_max_i)`),
 //!   `|d^2 lambda / dt^2| <= 1 / min_ramp_s` (0.5 s from rest to the cruise rate, like the
-//!   controller's resume ramp), a further channel of TOPP-RA with `q' = g`, `q'' = g'`.
+//!   controller's resume ramp) over the first and last `min_ramp_s` of `lambda`, a further
+//!   channel of TOPP-RA with `q' = g`, `q'' = g'` there (0 between). Over the whole path it
+//!   made the speed recover slowly after each waypoint: on thesis-occlusion the image speed
+//!   varied by 1.68x within a 0.25 s window beyond the quarter second after a waypoint;
+//! - the image: each coordinate of each predicted feature is a channel (its `d/dsigma` and
+//!   `d^2/dsigma^2` by finite differences on the grid) whose acceleration is at most
+//!   `max_image_accel_px_s2` (1500 px/s^2). Without it, a waypoint of thesis-occlusion near the
+//!   target was turned at about 4000 px/s^2 for 80 ms, and under image noise the tracking error
+//!   reached 11.7 px (noise 0.5 px) and 18.2 px (1 px; the scenarios' bound is 10 px; 2.8 and
+//!   5.8 px with the polyline timing); at 2500 px/s^2 still 10.5 px.
 //!
 //! It starts and ends at rest. The reference samples the timed curve at the grid points, and
 //! between them at the sampling rules below (in `sigma`, at the profile's times); the first and
@@ -95,6 +104,9 @@ pub struct TimingOptions {
     pub accel_share: f64,
     /// Largest joint step between two grid points of the time parameterisation (rad).
     pub grid_step_rad: f64,
+    /// Largest acceleration of each image coordinate of each feature the timing plans with
+    /// (px/s^2).
+    pub max_image_accel_px_s2: f64,
     /// Longest time between two samples (s); below the reference's 10 ms.
     pub max_sample_dt_s: f64,
     /// Largest feature motion between two samples (px).
@@ -111,6 +123,7 @@ impl Default for TimingOptions {
             min_ramp_s: 0.5,
             accel_share: 0.5,
             grid_step_rad: 0.2f64.to_radians(),
+            max_image_accel_px_s2: 1500.0,
             max_sample_dt_s: 0.009,
             max_feature_step_px: 2.0,
             max_joint_step_rad: 1f64.to_radians(),
@@ -333,6 +346,30 @@ fn arc_spline(
     Ok((spline, corner_sigma))
 }
 
+/// First and second derivatives of `y` over the increasing `grid` by finite differences (central
+/// inside, one-sided at the ends).
+fn grid_derivatives(grid: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let n = grid.len();
+    let mut d1 = vec![0.0; n];
+    let mut d2 = vec![0.0; n];
+    if n < 2 {
+        return (d1, d2);
+    }
+    for (i, d) in d1.iter_mut().enumerate() {
+        let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+        *d = (y[b] - y[a]) / (grid[b] - grid[a]);
+    }
+    if n >= 3 {
+        for i in 1..n - 1 {
+            let (h0, h1) = (grid[i] - grid[i - 1], grid[i + 1] - grid[i]);
+            d2[i] = 2.0 * ((y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0) / (h0 + h1);
+        }
+        d2[0] = d2[1];
+        d2[n - 1] = d2[n - 2];
+    }
+    (d1, d2)
+}
+
 /// Share of `max_speed_m_s` and `max_rot_speed_deg_s` the curve's timing plans with: the caps
 /// hold at the grid points, and between them the camera went 0.06 % over at 100 % (measured on
 /// thesis-occlusion).
@@ -388,20 +425,20 @@ fn time_curve(
     if grid.len() > topp::MAX_GRID {
         return Err(SmoothingRejected::Timing(ToppError::TooLarge(grid.len())));
     }
-    // channels: the joints, then the cruise rate lambda (its acceleration is the ramp)
-    const M: usize = N_JOINTS + 1;
+    // channels: the joints, the cruise rate lambda (its acceleration is the ramp), the image
+    // coordinates of the features (their accelerations)
     let (v_max, w_max) = (
         config.max_speed_m_s,
         config.max_rot_speed_deg_s.to_radians(),
     );
-    let mut dq = Vec::with_capacity(grid.len() * M);
-    let mut ddq = Vec::with_capacity(grid.len() * M);
+    let mut joints = Vec::with_capacity(grid.len());
     let mut x_max = Vec::with_capacity(grid.len());
     let mut rate = Vec::with_capacity(grid.len());
+    let mut image: Vec<Vec<f64>> = Vec::with_capacity(grid.len());
     for &s in &grid {
         let q = q_of(s);
         let d1 = Vec5::from_fn(|i, _| spline.derivative(s)[i]);
-        let d2 = spline.second_derivative(s);
+        let d2 = Vec5::from_fn(|i, _| spline.second_derivative(s)[i]);
         let twist = robot.jacobian_base(&q) * d1;
         let (lin, ang) = (
             twist.fixed_rows::<3>(0).norm(),
@@ -413,25 +450,51 @@ fn time_curve(
         }
         rate.push(g);
         x_max.push((CAMERA_SPEED_SHARE / (lin / v_max).max(ang / w_max)).powi(2));
-        dq.extend(d1.iter().copied());
-        dq.push(g);
-        ddq.extend(d2.iter().take(N_JOINTS).copied());
-        ddq.push(0.0);
+        joints.push((d1, d2));
+        let px = checker.view.predict(&robot.fk(&q)).px;
+        image.push(px.iter().flat_map(|p| [p.x, p.y]).collect());
     }
-    for i in 0..grid.len() {
-        let (a, b) = (i.saturating_sub(1), (i + 1).min(grid.len() - 1));
-        if b > a {
-            ddq[i * M + N_JOINTS] = (rate[b] - rate[a]) / (grid[b] - grid[a]);
+    let n_img = image[0].len();
+    let m = N_JOINTS + 1 + n_img;
+    // the ramp holds over the first and last min_ramp_s of cruise time
+    let mut lambda = vec![0.0; grid.len()];
+    for i in 1..grid.len() {
+        lambda[i] = lambda[i - 1] + 0.5 * (rate[i] + rate[i - 1]) * (grid[i] - grid[i - 1]);
+    }
+    let l_end = *lambda.last().expect("non-empty");
+    let ramp_on: Vec<bool> = lambda
+        .iter()
+        .map(|l| *l <= opts.min_ramp_s || *l >= l_end - opts.min_ramp_s)
+        .collect();
+    let (rate_d1, _) = grid_derivatives(&grid, &rate);
+    let mut dq = Vec::with_capacity(grid.len() * m);
+    let mut ddq = Vec::with_capacity(grid.len() * m);
+    for (i, (d1, d2)) in joints.iter().enumerate() {
+        dq.extend(d1.iter().copied());
+        let on = if ramp_on[i] { 1.0 } else { 0.0 };
+        dq.push(on * rate[i]);
+        ddq.extend(d2.iter().copied());
+        ddq.push(on * rate_d1[i]);
+        dq.extend(std::iter::repeat_n(0.0, n_img));
+        ddq.extend(std::iter::repeat_n(0.0, n_img));
+    }
+    for k in 0..n_img {
+        let y: Vec<f64> = image.iter().map(|v| v[k]).collect();
+        let (d1, d2) = grid_derivatives(&grid, &y);
+        for i in 0..grid.len() {
+            dq[i * m + N_JOINTS + 1 + k] = d1[i];
+            ddq[i * m + N_JOINTS + 1 + k] = d2[i];
         }
     }
     let mut velocity = robot.max_velocity.iter().copied().collect::<Vec<f64>>();
-    velocity.push(f64::INFINITY);
+    velocity.extend(std::iter::repeat_n(f64::INFINITY, 1 + n_img));
     let mut acceleration: Vec<f64> = robot
         .max_acceleration
         .iter()
         .map(|a| a * opts.accel_share)
         .collect();
     acceleration.push(1.0 / opts.min_ramp_s);
+    acceleration.extend(std::iter::repeat_n(opts.max_image_accel_px_s2, n_img));
     let x_max: Vec<f64> = x_max
         .into_iter()
         .map(|x| if x.is_nan() { f64::INFINITY } else { x })

@@ -37,6 +37,8 @@ pub struct ImageSpeedFigures {
     pub window_ratio: f64,
     /// How many windows were counted.
     pub windows: usize,
+    /// Start of the window of the largest ratio (s).
+    pub worst_window_s: f64,
 }
 
 /// The mean image speed of `r`'s features on the 1 ms grid (px/s).
@@ -120,6 +122,7 @@ pub fn image_speed_extrema(
             && nodes_s.iter().all(|n| (t - n).abs() > NODE_GUARD_S)
     };
     let mut window_ratio: f64 = 1.0;
+    let mut worst_window_s = 0.0;
     let mut windows = 0;
     for start in 0..m.len().saturating_sub(width) {
         let (a, b) = (start as f64 * STEP_S, (start + width) as f64 * STEP_S);
@@ -129,7 +132,11 @@ pub fn image_speed_extrema(
         let w = &m[start..=start + width];
         let hi = w.iter().copied().fold(0.0, f64::max);
         let lo = w.iter().copied().fold(f64::INFINITY, f64::min);
-        window_ratio = window_ratio.max(if lo > 0.0 { hi / lo } else { f64::INFINITY });
+        let ratio = if lo > 0.0 { hi / lo } else { f64::INFINITY };
+        if ratio > window_ratio {
+            window_ratio = ratio;
+            worst_window_s = a;
+        }
         windows += 1;
     }
     Ok(ImageSpeedFigures {
@@ -137,6 +144,7 @@ pub fn image_speed_extrema(
         extrema,
         window_ratio,
         windows,
+        worst_window_s,
     })
 }
 

@@ -478,6 +478,16 @@ mod tests {
         }
     }
 
+    /// The profile under speed and acceleration limits alone.
+    fn solve(s: &[f64], dq: &[f64], ddq: &[f64], v: &[f64], a: &[f64]) -> Profile {
+        let limits = Limits {
+            velocity: v,
+            acceleration: a,
+            x_max: None,
+        };
+        parameterize(&Path { s, dq, ddq }, &limits).unwrap()
+    }
+
     fn straight_line(length: f64, d: &[f64], n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let s: Vec<f64> = (0..n).map(|i| length * i as f64 / (n - 1) as f64).collect();
         let dq: Vec<f64> = s.iter().flat_map(|_| d.iter().copied()).collect();
@@ -492,17 +502,7 @@ mod tests {
         let (vs, as_) = (2.0f64.min(1.5), 8.0f64.min(1.0));
         for length in [0.3, 1.0, 4.0] {
             let (s, dq, ddq) = straight_line(length, &d, 2001);
-            let limits = Limits {
-                velocity: &v,
-                acceleration: &a,
-                x_max: None,
-            };
-            let path = Path {
-                s: &s,
-                dq: &dq,
-                ddq: &ddq,
-            };
-            let p = parameterize(&path, &limits).unwrap();
+            let p = solve(&s, &dq, &ddq, &v, &a);
             let exact = if length >= vs * vs / as_ {
                 length / vs + vs / as_
             } else {
@@ -538,17 +538,7 @@ mod tests {
             ddq.extend([-3.6 * (3.0 * si).sin(), -1.2 * (2.0 * si).cos()]);
         }
         let (v, a) = ([0.8, 0.5], [3.0, 1.0]);
-        let limits = Limits {
-            velocity: &v,
-            acceleration: &a,
-            x_max: None,
-        };
-        let path = Path {
-            s: &s,
-            dq: &dq,
-            ddq: &ddq,
-        };
-        let p = parameterize(&path, &limits).unwrap();
+        let p = solve(&s, &dq, &ddq, &v, &a);
         let dt = 1e-4;
         let steps = (p.duration() / dt).ceil() as usize;
         let qs: Vec<[f64; 2]> = (0..=steps)
