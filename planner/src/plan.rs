@@ -118,7 +118,8 @@ pub struct PlanReport {
     /// Post-processing and the reference, in ms.
     pub post_ms: f64,
     pub goal_blend_px: f64,
-    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`).
+    /// The smoothing applied (`none`, `shortcut`, `spline`, or `shortcut (spline rejected: ..)`),
+    /// with `(polyline timing: ..)` when the smooth curve was rejected (`post` module docs).
     pub smoothing: String,
     pub path_cost: f64,
     pub q_goal: Vec5,
