@@ -206,7 +206,30 @@ pub struct PlannerConfig {
     /// obstacles, the floor and the arm itself (m; not in the thesis). Larger than the guard's
     /// `[control] min_clearance_m`.
     pub min_clearance_m: f64,
+    /// Query-time view sampling (not in the thesis; the roadmap stays target-independent): at
+    /// most this many valid configurations whose camera views the reconstructed target are added
+    /// to a query's graph (0: never).
+    pub view_samples: usize,
+    /// Half-angle (deg) of the cone about the reconstructed target's normal, apex at its
+    /// centroid, in which the view samples' cameras are drawn.
+    pub view_cone_deg: f64,
+    /// Range `[min, max]` (m) of the view samples' distance to the target's centroid.
+    pub view_depth_m: [f64; 2],
+    /// The query samples views before its first search when fewer than this share of the roadmap
+    /// nodes near its ends see the target; otherwise only after a search on the roadmap failed.
+    pub view_below_share: f64,
 }
+
+/// Default `[planner] view_samples`, chosen by measurement (README).
+pub const VIEW_SAMPLES: usize = 100;
+/// Default `[planner] view_cone_deg` (deg), chosen by measurement (README).
+pub const VIEW_CONE_DEG: f64 = 85.0;
+/// Default `[planner] view_depth_m` (m), chosen by measurement (README).
+pub const VIEW_DEPTH_M: [f64; 2] = [0.1, 0.8];
+/// Default `[planner] view_below_share`, chosen by measurement (README).
+pub const VIEW_BELOW_SHARE: f64 = 0.0;
+/// Largest `[planner] view_samples`.
+pub const MAX_VIEW_SAMPLES: usize = 10_000;
 
 /// Default `[planner] joint_limit_margin_deg` (deg), chosen by measurement (README).
 pub const PLANNER_JOINT_LIMIT_MARGIN_DEG: f64 = 2.0;
@@ -233,6 +256,10 @@ impl Default for PlannerConfig {
             occlusion_margin_px: OCCLUSION_MARGIN_PX,
             joint_limit_margin_deg: PLANNER_JOINT_LIMIT_MARGIN_DEG,
             min_clearance_m: PLANNER_MIN_CLEARANCE_M,
+            view_samples: VIEW_SAMPLES,
+            view_cone_deg: VIEW_CONE_DEG,
+            view_depth_m: VIEW_DEPTH_M,
+            view_below_share: VIEW_BELOW_SHARE,
         }
     }
 }
@@ -1412,8 +1439,37 @@ fn validate_params(
         ),
         ("control.converge_window_s", c.converge_window_s, 0.0, 10.0),
         ("control.converge_hold_s", c.converge_hold_s, 0.0, 10.0),
+        ("planner.view_cone_deg", p.view_cone_deg, 0.0, 90.0),
+        ("planner.view_below_share", p.view_below_share, 0.0, 1.0),
     ] {
         within(ctx, None, k, &[v], (lo, hi))?;
+    }
+    if p.view_samples > MAX_VIEW_SAMPLES {
+        return Err(ctx.err(
+            None,
+            "planner.view_samples",
+            format!(
+                "expected an integer in [0, {MAX_VIEW_SAMPLES}], found {}",
+                p.view_samples
+            ),
+        ));
+    }
+    within(
+        ctx,
+        None,
+        "planner.view_depth_m",
+        &p.view_depth_m,
+        (1e-3, 10.0),
+    )?;
+    if !(p.view_depth_m[0] <= p.view_depth_m[1]) {
+        return Err(ctx.err(
+            None,
+            "planner.view_depth_m",
+            format!(
+                "expected [min, max] with min <= max, found [{}, {}]",
+                p.view_depth_m[0], p.view_depth_m[1]
+            ),
+        ));
     }
     Ok(())
 }

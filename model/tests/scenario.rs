@@ -325,6 +325,21 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
     joints("max_acceleration_deg_s2", s::JOINT_ACCEL_DEG_S2_RANGE);
 }
 
+/// The view samples' depth range must be `[min, max]` with `min <= max`, and their count is capped.
+#[test]
+fn a_reversed_view_depth_range_and_too_many_view_samples_are_refused_with_their_keys() {
+    let e = err(&format!("{GOOD}\n[planner]\nview_depth_m = [0.5, 0.2]\n")).to_string();
+    assert!(
+        e.contains("planner.view_depth_m") && e.contains("min <= max"),
+        "{e}"
+    );
+    let e = err(&format!("{GOOD}\n[planner]\nview_samples = 10001\n")).to_string();
+    assert!(
+        e.contains("planner.view_samples") && e.contains("[0, 10000]"),
+        "{e}"
+    );
+}
+
 /// Every number of the file has a range (issue: hardening): 1e300, finite, is refused in each
 /// table with the key and the range named, where it once overflowed the maths or the memory.
 #[test]
@@ -372,6 +387,9 @@ fn every_number_has_a_range_and_1e300_is_refused_with_its_key() {
         ("planner", "w_t", "1e300"),
         ("planner", "fov_margin_px", "1e300"),
         ("planner", "joint_weights", "[1e300, 1.0, 1.0, 1.0, 1.0]"),
+        ("planner", "view_cone_deg", "1e300"),
+        ("planner", "view_depth_m", "[0.1, 1e300]"),
+        ("planner", "view_below_share", "1e300"),
         ("control", "gain", "1e300"),
         ("control", "terminal_gain", "1e300"),
         ("control", "converge_px", "1e300"),

@@ -91,6 +91,41 @@ pub struct SearchStats {
     pub hypotheses: usize,
     /// Corners of the set no homography decomposition explains (not needed, module docs).
     pub hypotheses_dropped: usize,
+    /// The query's candidate nodes: the roadmap nodes its ends' link search may try (the `5k`
+    /// nearest within `2D` of `q_init` and of the goal), for the last goal tried.
+    pub candidate_nodes: usize,
+    /// Of those, the ones whose own state passes the view constraints (sees the target).
+    pub candidate_nodes_visible: usize,
+    /// Camera poses drawn for view samples ([`crate::query`], view sampling), all goals tried.
+    pub view_draws: usize,
+    /// Valid view samples added to the graph, all goals tried.
+    pub view_samples: usize,
+    /// View samples with at least one checked edge, all goals tried.
+    pub view_samples_connected: usize,
+    /// Checked edges at view samples, all goals tried.
+    pub view_edges: usize,
+}
+
+impl SearchStats {
+    /// The share of the candidate nodes that see the target (`NaN` without candidates).
+    pub fn visible_share(&self) -> f64 {
+        self.candidate_nodes_visible as f64 / self.candidate_nodes as f64
+    }
+
+    /// One line on the candidate nodes and the view samples, for reports and failures.
+    pub fn view_summary(&self) -> String {
+        format!(
+            "{} of {} candidate nodes see the target ({:.1} %); {} view samples from {} draws, {} \
+             connected by {} edges",
+            self.candidate_nodes_visible,
+            self.candidate_nodes,
+            100.0 * self.visible_share(),
+            self.view_samples,
+            self.view_draws,
+            self.view_samples_connected,
+            self.view_edges
+        )
+    }
 }
 
 /// The report of a plan (`vservo plan --json` prints it).

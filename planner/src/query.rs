@@ -33,7 +33,7 @@ use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
-use crate::search::{SearchGraph, Step};
+use crate::search::{SearchGraph, SearchResult, Step};
 use crate::uncertainty::Hypothesis;
 use crate::view::{View, ViewFailure};
 use model::camera::IntrinsicsBox;
@@ -41,9 +41,12 @@ use model::homography::{self, Reconstruction};
 use model::scenario::PlannerConfig;
 use model::scene::Contact;
 use model::{se3, Reference, Robot, Scene, Vec5};
-use nalgebra::{Isometry3, Point2, Vector3};
+use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::f64::consts::{PI, TAU};
 use std::time::Instant;
 
 /// Goal branches whose predicted image is within this of the best one (px) are equally good.
@@ -51,6 +54,27 @@ pub const GOAL_TIE_PX: f64 = 1.0;
 /// The query's nodes are linked to the roadmap by widening the neighbour search until this many
 /// links pass (or the widest search is done).
 pub const MIN_LINKS: usize = 5;
+/// View sampling draws at most this many camera poses per wanted sample.
+pub const VIEW_DRAWS_PER_SAMPLE: usize = 50;
+/// The share of view samples drawn with any roll; the others keep the image x axis of a camera
+/// between the query's ends within [`VIEW_ROLL_SPREAD_DEG`].
+pub const VIEW_ANY_ROLL: f64 = 0.25;
+/// See [`VIEW_ANY_ROLL`] (deg).
+pub const VIEW_ROLL_SPREAD_DEG: f64 = 30.0;
+/// The share of view samples drawn between the ends' views ([`VIEW_SPREAD_DEG`]); the others are
+/// uniform in the cone and the depth range.
+pub const VIEW_BETWEEN: f64 = 0.75;
+/// The directions of view samples between the ends' views are turned by up to this (deg).
+pub const VIEW_SPREAD_DEG: f64 = 45.0;
+/// ... and their depths scaled by up to `exp(+-VIEW_DEPTH_SPREAD)`.
+pub const VIEW_DEPTH_SPREAD: f64 = 0.3;
+/// View samples link to each other and to the query's ends within this many times `range`
+/// (the ends' own links widen to 3 `range`, [`Planner::links`]).
+pub const VIEW_REACH: f64 = 2.0;
+/// Camera poses drawn, then mapped by IK and checked in parallel, at a time.
+const VIEW_BATCH: usize = 256;
+/// The view samples' RNG stream of the roadmap seed (the roadmap draws from stream 0).
+pub const VIEW_STREAM: u64 = 1 << 32;
 
 fn fail(kind: FailureKind, message: impl Into<String>) -> PlanError {
     PlanError::new(kind, message)
@@ -299,12 +323,9 @@ pub fn goal_candidates(
             // the desired image was measured: it decides occlusion at the goal
             let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
-            let status = if let Some(c) = scene.first_contact(robot, &s.q) {
-                Err(GoalFault::Collides(c))
-            } else if let Err(f) = margins.check_state(robot, scene, &s.q) {
-                Err(GoalFault::Margin(f))
-            } else {
-                res.map_err(GoalFault::View)
+            let status = match state_fault(robot, scene, &margins, &s.q) {
+                Some(f) => Err(f),
+                None => res.map_err(GoalFault::View),
             };
             out.push(GoalCandidate {
                 homography: hi,
@@ -360,6 +381,101 @@ struct Link {
     node: u32,
     poly: Vec<Vec5>,
     cost: f64,
+}
+
+/// The memos and tallies of one goal's searches: the search on the roadmap and the one with view
+/// samples share them (the same checker decides).
+struct SearchState {
+    /// Per roadmap edge: 0 unchecked, 1 passed, 2 failed.
+    memo: Vec<u8>,
+    /// Per roadmap node, likewise for its own state's view check.
+    node_memo: Vec<u8>,
+    node_states: u64,
+    states: u64,
+    /// Why the search was blocked, for a NoPath message (tallied, formatted only then).
+    node_why: HashMap<ViewFailure, usize>,
+    edge_why: HashMap<PathFailure, usize>,
+    checked: usize,
+    failed: usize,
+}
+
+impl SearchState {
+    fn new(roadmap: &Roadmap) -> Self {
+        SearchState {
+            memo: vec![0; roadmap.edges.len()],
+            node_memo: vec![0; roadmap.len()],
+            node_states: 0,
+            states: 0,
+            node_why: HashMap::new(),
+            edge_why: HashMap::new(),
+            checked: 0,
+            failed: 0,
+        }
+    }
+}
+
+/// A checked edge at a view sample, between two nodes of the search graph.
+struct ViewEdge {
+    /// Graph indices ([`SearchGraph`]); `poly` runs from the first to the second.
+    ends: (usize, usize),
+    poly: Vec<Vec5>,
+    cost: f64,
+}
+
+/// The query's view samples (module docs) and their checked edges.
+struct ViewGraph {
+    /// Camera pose of each sample (graph node `roadmap.len() + 2 + i`).
+    poses: Vec<Isometry3<f64>>,
+    edges: Vec<ViewEdge>,
+}
+
+impl ViewGraph {
+    /// True when a checked edge ends at graph node `x`.
+    fn touches(&self, x: usize) -> bool {
+        self.edges.iter().any(|e| e.ends.0 == x || e.ends.1 == x)
+    }
+
+    /// `graph` with the samples and their edges.
+    fn attach<'g>(&self, graph: SearchGraph<'g>) -> SearchGraph<'g> {
+        let edges: Vec<(usize, usize, f64)> = self
+            .edges
+            .iter()
+            .map(|e| (e.ends.0, e.ends.1, e.cost))
+            .collect();
+        graph.with_view_nodes(self.poses.clone(), &edges)
+    }
+}
+
+/// A unit vector perpendicular to the unit vector `v`.
+fn perp(v: &Vector3<f64>) -> Vector3<f64> {
+    v.cross(&Vector3::x())
+        .try_normalize(1e-6)
+        .unwrap_or_else(|| v.cross(&Vector3::y()).normalize())
+}
+
+/// A rotation by an angle uniform in `[0, max]` (rad) about a random axis perpendicular to `v`.
+fn random_turn(rng: &mut ChaCha8Rng, v: &Vector3<f64>, max: f64) -> UnitQuaternion<f64> {
+    let axis = UnitQuaternion::from_axis_angle(
+        &nalgebra::Unit::new_normalize(*v),
+        rng.gen_range(0.0..TAU),
+    ) * perp(v);
+    UnitQuaternion::from_axis_angle(
+        &nalgebra::Unit::new_normalize(axis),
+        rng.gen_range(0.0..=max),
+    )
+}
+
+/// Why `q` is not a valid state of a plan, the view aside: it collides, or it is inside the
+/// planner's margins. `None` when it is valid.
+fn state_fault(robot: &Robot, scene: &Scene, margins: &Margins, q: &Vec5) -> Option<GoalFault> {
+    if let Some(c) = scene.first_contact(robot, q) {
+        Some(GoalFault::Collides(c))
+    } else {
+        margins
+            .check_state(robot, scene, q)
+            .err()
+            .map(GoalFault::Margin)
+    }
 }
 
 fn summarize(failures: &BTreeMap<String, usize>) -> String {
@@ -475,6 +591,278 @@ impl<'a> Planner<'a> {
         out
     }
 
+    /// A* on `graph` under the checker's constraints (module docs), memoised in `st`.
+    fn search(
+        &self,
+        checker: &Checker,
+        graph: &SearchGraph,
+        st: &mut SearchState,
+    ) -> Option<SearchResult> {
+        let SearchState {
+            memo,
+            node_memo,
+            node_states,
+            states,
+            node_why,
+            edge_why,
+            checked,
+            failed,
+        } = st;
+        let mut node_ok = |i: usize| match node_memo[i] {
+            1 => true,
+            2 => false,
+            _ => {
+                *node_states += 1;
+                let res = checker.view.check(&self.roadmap.poses[i]).1;
+                if let Err(f) = res {
+                    *node_why.entry(f).or_default() += 1;
+                }
+                node_memo[i] = if res.is_ok() { 1 } else { 2 };
+                res.is_ok()
+            }
+        };
+        graph.astar_filtered(&mut node_ok, &mut |e| match memo[e as usize] {
+            1 => true,
+            2 => false,
+            _ => {
+                *checked += 1;
+                let [a, b] = self.roadmap.edges[e as usize];
+                let mut ls = LocalStats::default();
+                let res = checker
+                    .lp
+                    .ik_path(
+                        &self.roadmap.nodes[a as usize],
+                        &self.roadmap.nodes[b as usize],
+                        &mut ls,
+                    )
+                    .map_err(PathFailure::Local)
+                    .and_then(|poly| checker.view_check(&poly, states).map_err(PathFailure::View));
+                let ok = res.is_ok();
+                if let Err(f) = res {
+                    *failed += 1;
+                    *edge_why.entry(f).or_default() += 1;
+                }
+                memo[e as usize] = if ok { 1 } else { 2 };
+                ok
+            }
+        })
+    }
+
+    /// The query's candidate nodes: the roadmap nodes the link search of either end may try
+    /// (the `5k` nearest within `2D`), sorted.
+    fn candidate_nodes(&self, q_init: &Vec5, q_goal: &Vec5) -> Vec<usize> {
+        let (k, d) = (5 * self.config.neighbors_query, 2.0 * self.config.range);
+        let set: BTreeSet<usize> = [q_init, q_goal]
+            .iter()
+            .flat_map(|q| self.roadmap.nearest(q, k, d))
+            .map(|(i, _)| i)
+            .collect();
+        set.into_iter().collect()
+    }
+
+    /// View samples ([`Self::view_samples`]) linked by checked edges (the checker's local
+    /// planner, collision and view checks) to each other and to the query's ends, each to its
+    /// `neighbors_query` nearest within `range`, and to those of its `neighbors_query` nearest
+    /// roadmap nodes within `range` that see the target. Adds its figures to `stats`.
+    fn view_graph(
+        &self,
+        checker: &Checker,
+        q_init: &Vec5,
+        q_goal: &Vec5,
+        salt: u64,
+        stats: &mut SearchStats,
+    ) -> ViewGraph {
+        let ends = (self.robot.fk(q_init), self.robot.fk(q_goal));
+        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), salt);
+        let n = self.roadmap.len();
+        let (k, range) = (self.config.neighbors_query, self.config.range);
+        let w: Vec5 = self.config.joint_weights.into();
+        // the query's own nodes by graph index - n: the start, the goal, the samples
+        let own: Vec<Vec5> = [*q_init, *q_goal]
+            .into_iter()
+            .chain(qs.iter().copied())
+            .collect();
+        let near_roadmap: Vec<Vec<usize>> = qs
+            .par_iter()
+            .map(|q| {
+                self.roadmap
+                    .nearest(q, k, range)
+                    .into_iter()
+                    .map(|(i, _)| i)
+                    .filter(|&i| checker.view.check(&self.roadmap.poses[i]).1.is_ok())
+                    .collect()
+            })
+            .collect();
+        let mut pairs: BTreeSet<(usize, usize)> = BTreeSet::new();
+        for (i, q) in qs.iter().enumerate() {
+            let me = n + 2 + i;
+            let mut near: Vec<(f64, usize)> = own
+                .iter()
+                .enumerate()
+                .map(|(j, p)| (se3::cspace_distance(q, p, &w), n + j))
+                .filter(|&(d, x)| x != me && d <= VIEW_REACH * range)
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            pairs.extend(
+                near.into_iter()
+                    .take(k)
+                    .map(|(_, x)| (x.min(me), x.max(me))),
+            );
+            pairs.extend(near_roadmap[i].iter().map(|&r| (r, me)));
+        }
+        let q_of = |x: usize| {
+            if x < n {
+                self.roadmap.nodes[x]
+            } else {
+                own[x - n]
+            }
+        };
+        let pairs: Vec<(usize, usize)> = pairs.into_iter().collect();
+        let checked: Vec<(Option<Vec<Vec5>>, u64)> = pairs
+            .par_iter()
+            .map(|&(a, b)| {
+                let mut ls = LocalStats::default();
+                let r = checker.connect(&q_of(a), &q_of(b), &mut ls).ok();
+                (r, ls.checked_states)
+            })
+            .collect();
+        let poses: Vec<Isometry3<f64>> = qs.iter().map(|q| self.robot.fk(q)).collect();
+        let pose_of = |x: usize| {
+            if x < n {
+                self.roadmap.poses[x]
+            } else {
+                self.robot.fk(&own[x - n])
+            }
+        };
+        let mut edges = Vec::new();
+        let mut connected = vec![false; qs.len()];
+        for (&(a, b), (poly, st)) in pairs.iter().zip(checked) {
+            stats.checked_states += st;
+            let Some(poly) = poly else { continue };
+            for x in [a, b] {
+                if x >= n + 2 {
+                    connected[x - n - 2] = true;
+                }
+            }
+            let cost =
+                se3::workspace_distance(&pose_of(a), &pose_of(b), self.config.w_t, self.config.w_r);
+            edges.push(ViewEdge {
+                ends: (a, b),
+                poly,
+                cost,
+            });
+        }
+        stats.view_draws += draws;
+        stats.view_samples += qs.len();
+        stats.view_samples_connected += connected.iter().filter(|c| **c).count();
+        stats.view_edges += edges.len();
+        ViewGraph { poses, edges }
+    }
+
+    /// Up to `[planner] view_samples` valid configurations whose camera views the reconstructed
+    /// target (module docs), from at most [`VIEW_DRAWS_PER_SAMPLE`] camera poses per sample; the
+    /// RNG is the roadmap seed's stream [`VIEW_STREAM`] `+ salt`. `ends` are the camera poses of
+    /// the query's start and goal. Returns the samples and the draws.
+    fn view_samples(
+        &self,
+        checker: &Checker,
+        ends: (&Isometry3<f64>, &Isometry3<f64>),
+        salt: u64,
+    ) -> (Vec<Vec5>, usize) {
+        let c = self.config;
+        let want = c.view_samples;
+        let max_draws = want.saturating_mul(VIEW_DRAWS_PER_SAMPLE);
+        let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
+        rng.set_stream(VIEW_STREAM.wrapping_add(salt));
+        let cone = c.view_cone_deg.to_radians();
+        let [d_min, d_max] = c.view_depth_m;
+        let (centroid, normal) = checker.view.target();
+        let normal = nalgebra::Unit::new_normalize(normal);
+        // the ends as seen from the target: direction and distance
+        let from_target = |t: &Isometry3<f64>| {
+            let d = t.translation.vector - centroid.coords;
+            (nalgebra::Unit::new_normalize(d), d.norm())
+        };
+        let (dir_a, depth_a) = from_target(ends.0);
+        let (dir_b, depth_b) = from_target(ends.1);
+        let margins = checker.lp.margins;
+        let (mut out, mut draws) = (Vec::new(), 0);
+        while out.len() < want && draws < max_draws {
+            let batch = VIEW_BATCH.min(max_draws - draws);
+            let poses: Vec<Option<Isometry3<f64>>> = (0..batch)
+                .map(|_| {
+                    let lambda = rng.gen_range(0.0..=1.0);
+                    // the orientation between the ends' (SLERP)
+                    let between = ends.0.rotation.slerp(&ends.1.rotation, lambda);
+                    if rng.gen_bool(VIEW_BETWEEN) {
+                        // a camera between the ends' views as seen from the target, turned about
+                        // the centroid by up to a spread that is itself log-uniform in [1/8, 1]
+                        // of VIEW_SPREAD_DEG (dense near the ends and the arc between them),
+                        // keeping the end cameras' orientation to the target
+                        let mid = dir_a.slerp(&dir_b, lambda);
+                        let scale = rng.gen_range(-(8f64.ln())..=0.0).exp();
+                        let turn =
+                            random_turn(&mut rng, &mid, scale * VIEW_SPREAD_DEG.to_radians());
+                        let spread = scale * VIEW_DEPTH_SPREAD;
+                        let depth = (depth_a + (depth_b - depth_a) * lambda)
+                            * rng.gen_range(-spread..=spread).exp();
+                        let dir = turn * mid.into_inner();
+                        let inside = dir.angle(&normal) <= cone && (d_min..=d_max).contains(&depth);
+                        return inside.then(|| {
+                            Isometry3::from_parts(
+                                nalgebra::Translation3::from(centroid.coords + dir * depth),
+                                turn * between,
+                            )
+                        });
+                    }
+                    // uniform on the cone's spherical cap and in the depth range, the optical
+                    // axis through the centroid, the image x axis of `between` rolled within
+                    // VIEW_ROLL_SPREAD_DEG, or any roll
+                    let tilt = rng.gen_range(cone.cos().min(1.0)..=1.0).acos();
+                    let about = UnitQuaternion::from_axis_angle(&normal, rng.gen_range(0.0..TAU));
+                    let dir =
+                        about * (normal.into_inner() * tilt.cos() + perp(&normal) * tilt.sin());
+                    let depth = rng.gen_range(d_min..=d_max);
+                    let spread = if rng.gen_bool(VIEW_ANY_ROLL) {
+                        PI
+                    } else {
+                        VIEW_ROLL_SPREAD_DEG.to_radians()
+                    };
+                    let roll = rng.gen_range(-spread..=spread);
+                    Some(checker.view.pose_looking_at_target(
+                        &dir,
+                        depth,
+                        &(between * Vector3::x()),
+                        roll,
+                    ))
+                })
+                .collect();
+            draws += batch;
+            let found: Vec<Vec<Vec5>> = poses
+                .par_iter()
+                .map(|pose| {
+                    // every IK branch of the closest reachable pose
+                    let Some(Ok(sols)) = pose.as_ref().map(|p| self.robot.ik_all(p, None)) else {
+                        return Vec::new();
+                    };
+                    sols.into_iter()
+                        .map(|s| s.q)
+                        .filter(|q| {
+                            checker.view.check(&self.robot.fk(q)).1.is_ok()
+                                && state_fault(self.robot, self.scene, &margins, q).is_none()
+                        })
+                        .collect()
+                })
+                .collect();
+            for q in found.into_iter().flatten() {
+                if out.len() < want {
+                    out.push(q);
+                }
+            }
+        }
+        (out, draws)
+    }
+
     /// Plans a reference for `input` (module docs). `scenario` names the reference.
     pub fn plan(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
         let t0 = Instant::now();
@@ -568,24 +956,47 @@ impl<'a> Planner<'a> {
             states += ls.checked_states;
             stats.start_links = start_links.len();
             stats.goal_links = goal_links.len();
+
+            // the roadmap nodes near the query's ends, and the share of them that see the target
+            let n = self.roadmap.len();
+            let near = self.candidate_nodes(&input.q_init, &goal.q);
+            let visible = near
+                .par_iter()
+                .filter(|&&i| checker.view.check(&self.roadmap.poses[i]).1.is_ok())
+                .count();
+            states += near.len() as u64;
+            stats.candidate_nodes = near.len();
+            stats.candidate_nodes_visible = visible;
+            let sampling = self.config.view_samples > 0;
+            let share = stats.visible_share();
+            let stuck = direct.is_none() && (start_links.is_empty() || goal_links.is_empty());
+            let salt = stats.goals_tried as u64;
+            let mut views: Option<ViewGraph> = None;
+            if sampling && (stuck || !(share >= self.config.view_below_share)) {
+                views = Some(self.view_graph(&checker, &input.q_init, &goal.q, salt, &mut stats));
+            }
+            let linked =
+                |views: &Option<ViewGraph>, x: usize| views.as_ref().is_some_and(|v| v.touches(x));
             if direct.is_none() {
-                if start_links.is_empty() {
+                if start_links.is_empty() && !linked(&views, n) {
                     first_error.get_or_insert(fail(
                         FailureKind::StartNotConnectable,
                         format!(
-                            "no roadmap node is reachable from q_init under the constraints: {}",
-                            summarize(&sf)
+                            "no roadmap node is reachable from q_init under the constraints: {}; {}",
+                            summarize(&sf),
+                            stats.view_summary()
                         ),
                     ));
                     stats.checked_states += states;
                     continue;
                 }
-                if goal_links.is_empty() {
+                if goal_links.is_empty() && !linked(&views, n + 1) {
                     first_error.get_or_insert(fail(
                         FailureKind::GoalNotConnectable,
                         format!(
-                            "no roadmap node reaches q_goal under the constraints: {}",
-                            summarize(&gf)
+                            "no roadmap node reaches q_goal under the constraints: {}; {}",
+                            summarize(&gf),
+                            stats.view_summary()
                         ),
                     ));
                     stats.checked_states += states;
@@ -607,82 +1018,44 @@ impl<'a> Planner<'a> {
                 w_t,
                 w_r,
             );
-            let mut memo = vec![0u8; self.roadmap.edges.len()];
-            let mut node_memo = vec![0u8; self.roadmap.len()];
-            let mut node_states = 0u64;
-            // why the search was blocked, for a NoPath message (tallied, formatted only then)
-            let mut node_why: HashMap<ViewFailure, usize> = HashMap::new();
-            let mut edge_why: HashMap<PathFailure, usize> = HashMap::new();
-            let mut node_ok = |i: usize| match node_memo[i] {
-                1 => true,
-                2 => false,
-                _ => {
-                    node_states += 1;
-                    let res = checker.view.check(&self.roadmap.poses[i]).1;
-                    if let Err(f) = res {
-                        *node_why.entry(f).or_default() += 1;
-                    }
-                    node_memo[i] = if res.is_ok() { 1 } else { 2 };
-                    res.is_ok()
-                }
+            let mut search = SearchState::new(self.roadmap);
+            let mut result = match &views {
+                Some(v) => self.search(&checker, &v.attach(graph.clone()), &mut search),
+                None => self.search(&checker, &graph, &mut search),
             };
-            let (mut checked, mut failed) = (0usize, 0usize);
-            let result = graph.astar_filtered(&mut node_ok, &mut |e| match memo[e as usize] {
-                1 => true,
-                2 => false,
-                _ => {
-                    checked += 1;
-                    let [a, b] = self.roadmap.edges[e as usize];
-                    let mut st = LocalStats::default();
-                    let res = checker
-                        .lp
-                        .ik_path(
-                            &self.roadmap.nodes[a as usize],
-                            &self.roadmap.nodes[b as usize],
-                            &mut st,
-                        )
-                        .map_err(PathFailure::Local)
-                        .and_then(|poly| {
-                            checker
-                                .view_check(&poly, &mut states)
-                                .map_err(PathFailure::View)
-                        });
-                    let ok = res.is_ok();
-                    if let Err(f) = res {
-                        failed += 1;
-                        *edge_why.entry(f).or_default() += 1;
-                    }
-                    memo[e as usize] = if ok { 1 } else { 2 };
-                    ok
-                }
-            });
-            stats.checked_states += node_states;
-            stats.edges_checked += checked;
-            stats.edges_failed += failed;
-            stats.checked_states += states;
+            if result.is_none() && views.is_none() && sampling {
+                // the roadmap alone has no path: sample views and search again (the memos hold)
+                let v = self.view_graph(&checker, &input.q_init, &goal.q, salt, &mut stats);
+                result = self.search(&checker, &v.attach(graph.clone()), &mut search);
+                views = Some(v);
+            }
+            stats.checked_states += search.node_states + search.states + states;
+            stats.edges_checked += search.checked;
+            stats.edges_failed += search.failed;
             let Some(found) = result else {
                 let mut blocked = String::new();
-                let nodes_out: usize = node_why.values().sum();
+                let nodes_out: usize = search.node_why.values().sum();
                 if nodes_out > 0 {
                     blocked += &format!(
                         "; {nodes_out} roadmap nodes next to the search fail: {}",
-                        tally(&node_why)
+                        tally(&search.node_why)
                     );
                 }
-                if failed > 0 {
-                    blocked += &format!("; failed edges: {}", tally(&edge_why));
+                if search.failed > 0 {
+                    blocked += &format!("; failed edges: {}", tally(&search.edge_why));
                 }
                 first_error.get_or_insert(fail(
                     FailureKind::NoPath,
                     format!(
                         "q_init ({} links) and q_goal ({} links) are on the roadmap but no path \
                          keeps the target in view, unoccluded and the arm free ({} edges \
-                         checked, {} failed){}",
+                         checked, {} failed){}; {}",
                         start_links.len(),
                         goal_links.len(),
-                        checked,
-                        failed,
-                        blocked
+                        search.checked,
+                        search.failed,
+                        blocked,
+                        stats.view_summary()
                     ),
                 ));
                 continue;
@@ -718,6 +1091,14 @@ impl<'a> Planner<'a> {
                         p
                     }
                     Step::Direct => direct.clone().expect("direct edge passed"),
+                    Step::View(e) => {
+                        let edge = &views.as_ref().expect("a view edge has its graph").edges[e];
+                        let mut p = edge.poly.clone();
+                        if from != edge.ends.0 {
+                            p.reverse();
+                        }
+                        p
+                    }
                     Step::Begin => unreachable!("only the first step begins"),
                 };
                 polys.push(poly);

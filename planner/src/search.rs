@@ -38,10 +38,13 @@ pub enum Step {
     Goal(usize),
     /// Straight from the start to the goal.
     Direct,
+    /// Along the query's view edge `i` ([`SearchGraph::with_view_nodes`]).
+    View(usize),
 }
 
-/// A found path: node indices (`roadmap.len()` is the start, `roadmap.len() + 1` the goal), the
-/// step into each node, the cost and how many nodes were expanded.
+/// A found path: node indices (`roadmap.len()` is the start, `roadmap.len() + 1` the goal,
+/// `roadmap.len() + 2 + i` the query's view node `i`), the step into each node, the cost and how
+/// many nodes were expanded.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SearchResult {
     pub cost: f64,
@@ -65,6 +68,10 @@ pub struct SearchGraph<'a> {
     pub w_t: f64,
     pub w_r: f64,
     goal_of: HashMap<u32, usize>,
+    /// Camera poses of the query's view nodes ([`Self::with_view_nodes`]).
+    view_poses: Vec<Isometry3<f64>>,
+    /// The view edges at each node: (other end, cost, view edge index).
+    view_adj: HashMap<usize, Vec<(usize, f64, usize)>>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -127,7 +134,36 @@ impl<'a> SearchGraph<'a> {
             w_t,
             w_r,
             goal_of,
+            view_poses: Vec::new(),
+            view_adj: HashMap::new(),
         }
+    }
+
+    /// The same graph with the query's view nodes (node `roadmap.len() + 2 + i` at camera pose
+    /// `poses[i]`) and their edges `(a, b, cost)` between any two nodes of the graph, already
+    /// checked (like the start's and goal's links): `Step::View(i)` is edge `i`.
+    pub fn with_view_nodes(
+        mut self,
+        poses: Vec<Isometry3<f64>>,
+        edges: &[(usize, usize, f64)],
+    ) -> Self {
+        self.view_poses = poses;
+        self.view_adj.clear();
+        for (i, &(a, b, c)) in edges.iter().enumerate() {
+            self.view_adj.entry(a).or_default().push((b, c, i));
+            self.view_adj.entry(b).or_default().push((a, c, i));
+        }
+        self
+    }
+
+    /// Number of nodes: the roadmap's, the start, the goal and the view nodes.
+    pub fn len(&self) -> usize {
+        self.roadmap.len() + 2 + self.view_poses.len()
+    }
+
+    /// Never: the start and the goal are always there.
+    pub fn is_empty(&self) -> bool {
+        false
     }
 
     /// Index of the start node.
@@ -146,8 +182,10 @@ impl<'a> SearchGraph<'a> {
             &self.roadmap.poses[x]
         } else if x == n {
             &self.start_pose
-        } else {
+        } else if x == n + 1 {
             &self.goal_pose
+        } else {
+            &self.view_poses[x - n - 2]
         }
     }
 
@@ -176,6 +214,11 @@ impl<'a> SearchGraph<'a> {
             }
             if let Some(&i) = self.goal_of.get(&(x as u32)) {
                 f(n + 1, self.goal_links[i].1, Step::Goal(i));
+            }
+        }
+        if let Some(list) = self.view_adj.get(&x) {
+            for &(y, c, i) in list {
+                f(y, c, Step::View(i));
             }
         }
         // the goal's own edges are never needed: the search stops there
@@ -209,13 +252,14 @@ impl<'a> SearchGraph<'a> {
 
     /// [`Self::astar`] with a node filter: a roadmap node for which `node_ok` is false is never
     /// entered (every edge into it would fail PRMCONSTRAINT at its last state anyway); the filter
-    /// is called when a node is first reached and should be memoised by the caller.
+    /// is called when a node is first reached and should be memoised by the caller. The start's,
+    /// the goal's and the view nodes' edges were checked when they were made.
     pub fn astar_filtered(
         &self,
         node_ok: &mut dyn FnMut(usize) -> bool,
         edge_ok: &mut dyn FnMut(u32) -> bool,
     ) -> Option<SearchResult> {
-        let total = self.roadmap.len() + 2;
+        let total = self.len();
         let mut closed = vec![false; total];
         let mut parent = vec![(NONE, Step::Begin); total];
         let mut open = BinaryHeap::new();
@@ -263,7 +307,7 @@ impl<'a> SearchGraph<'a> {
     /// Dijkstra's algorithm with eager edge checks: every roadmap edge it relaxes is checked
     /// first. The reference for [`Self::astar`].
     pub fn dijkstra(&self, edge_ok: &mut dyn FnMut(u32) -> bool) -> Option<SearchResult> {
-        let total = self.roadmap.len() + 2;
+        let total = self.len();
         let mut dist = vec![f64::INFINITY; total];
         let mut done = vec![false; total];
         let mut parent = vec![(NONE, Step::Begin); total];

@@ -225,6 +225,51 @@ impl View {
         self.est.points_b.len()
     }
 
+    /// The reconstructed target in the base frame: the centroid of its points and the unit
+    /// normal of its plane on the cameras' side.
+    pub fn target(&self) -> (Point3<f64>, Vector3<f64>) {
+        let n = self.est.points_b.len().max(1) as f64;
+        let c = self
+            .est
+            .points_b
+            .iter()
+            .fold(Vector3::zeros(), |a, p| a + p.coords)
+            / n;
+        (Point3::from(c), -self.est.plane_n)
+    }
+
+    /// A camera pose that looks at the reconstructed target ([`Self::target`]): its centre at
+    /// `depth_m` from the centroid in the direction `dir` (a unit vector), the optical axis
+    /// through the centroid; its image x axis is `x_ref` made perpendicular to the optical axis,
+    /// then rolled by `roll` (rad) about it. The query's view samples ([`crate::query`]) draw
+    /// these.
+    pub fn pose_looking_at_target(
+        &self,
+        dir: &Vector3<f64>,
+        depth_m: f64,
+        x_ref: &Vector3<f64>,
+        roll: f64,
+    ) -> Isometry3<f64> {
+        let (c, _) = self.target();
+        let eye = c + dir * depth_m;
+        let z = -dir;
+        let x0 = (x_ref - z * x_ref.dot(&z))
+            .try_normalize(1e-6)
+            .unwrap_or_else(|| {
+                z.cross(&Vector3::z())
+                    .try_normalize(1e-6)
+                    .unwrap_or(Vector3::x())
+            });
+        let y0 = z.cross(&x0);
+        let x = x0 * roll.cos() + y0 * roll.sin();
+        let y = z.cross(&x);
+        let r = nalgebra::Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+        Isometry3::from_parts(
+            nalgebra::Translation3::from(eye.coords),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        )
+    }
+
     fn border_margin(&self, p: &Point2<f64>) -> f64 {
         model::camera::border_margin(p, self.width, self.height)
     }

@@ -1,0 +1,59 @@
+//! Query-time view sampling (`[planner] view_samples`): samples whose camera views the
+//! reconstructed target, added to a query's graph when the roadmap alone has no path.
+
+mod common;
+
+use common::{case, check_truth};
+use planner::{inputs, FailureKind, RoadmapParams};
+
+/// Scene 23 of `vservo eval --random --seed 1001` (the tuning seed), visibility kind, on its
+/// 2000-node roadmap: uniform sampling gives `no_path` (and did at 5000 nodes); with view samples
+/// the plan holds against the ground truth.
+#[test]
+fn view_samples_plan_a_random_scene_the_uniform_roadmap_could_not() {
+    let mut sc = case("random-visibility-1001-23.toml");
+    let params = RoadmapParams::from_config(&sc.planner);
+    let map = planner::build(&sc.robot, &sc.scene, &params, None).expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+
+    assert_eq!(sc.planner.view_samples, model::scenario::VIEW_SAMPLES);
+    sc.planner.view_samples = 0;
+    // the roadmap stays target-independent: the view keys are not in its key
+    assert_eq!(
+        planner::RoadmapKey::compute(
+            &sc.robot,
+            &sc.scene,
+            &RoadmapParams::from_config(&sc.planner)
+        ),
+        map.key
+    );
+    let e = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect_err("no path on the uniform roadmap");
+    assert_eq!(e.kind, FailureKind::NoPath, "{e}");
+    assert!(e.message.contains("0 view samples"), "{e}");
+
+    sc.planner.view_samples = model::scenario::VIEW_SAMPLES;
+    let plan = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect("a plan with view samples");
+    let s = &plan.report.search;
+    eprintln!("{}", s.view_summary());
+    assert!(
+        s.view_samples > 0 && s.view_samples_connected > 0 && s.view_edges > 0,
+        "{s:?}"
+    );
+    assert!(s.candidate_nodes > 0 && s.visible_share() < 0.5, "{s:?}");
+    plan.reference.validate().expect("valid reference");
+    let t = check_truth(&sc, &plan.reference);
+    assert!(t.true_margin_px > 0.0, "{t:?}");
+    assert!(t.min_clearance_m > 0.0, "{t:?}");
+    assert_eq!(t.limit_ticks, 0, "{t:?}");
+    assert_eq!(t.occluded_ticks, 0, "{t:?}");
+
+    // deterministic for the scenario's seed
+    let again = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect("the same plan");
+    assert_eq!(again.path, plan.path);
+}
