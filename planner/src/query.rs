@@ -16,6 +16,27 @@
 //!    roadmap node whose own state fails the view constraints is never entered (memoised per
 //!    node): every edge into it would fail at its last state, and under the view constraints
 //!    that is most of the roadmap.
+//! 4. **View samples** (not in the thesis), when the roadmap alone gives no path, an end no link,
+//!    or fewer than `view_below_share` of the candidate nodes (the `5 k` nearest within `2 D` of
+//!    either end) see the target: up to `view_samples` configurations whose camera views the
+//!    reconstructed target are added to this query's graph, and A* runs again with the same memos.
+//!    Camera poses are drawn inside the cone of half-angle `view_cone_deg` about the target
+//!    plane's normal (apex at the centroid) and at `view_depth_m = [min, max]` from the centroid:
+//!    [`VIEW_BETWEEN`] of them between the ends' views as seen from the target (direction SLERP,
+//!    depth interpolated, turned about the centroid by up to [`VIEW_SPREAD_DEG`], the camera's
+//!    orientation to the target kept), the rest uniform on the cone's cap with the optical axis
+//!    through the centroid and any roll ([`VIEW_ANY_ROLL`]; otherwise within
+//!    [`VIEW_ROLL_SPREAD_DEG`] of a camera between the ends'). Each pose is mapped by IK on every
+//!    branch and alias ([`Robot::ik_all`]); a configuration is kept when it passes the goal's
+//!    checks (no contact, the margins) and [`View::check`]. At most [`VIEW_DRAWS_PER_SAMPLE`]
+//!    poses are drawn per wanted sample, from the roadmap seed's RNG stream [`VIEW_STREAM`] plus
+//!    the goal's index, so a scenario plans the same way every time. Each sample is linked by the
+//!    checker's edges (local planner, exact collision check, PRMCONSTRAINT) to its
+//!    `neighbors_query` nearest samples and ends within [`VIEW_REACH`] `range`, and to those of
+//!    its `neighbors_query` nearest roadmap nodes within `range` that see the target. The samples
+//!    live in the query only: the roadmap and its file stay target-independent.
+//!    [`SearchStats`] reports the candidate nodes, how many see the target, and the samples drawn,
+//!    kept and connected.
 //!
 //! ## PRMCONSTRAINT (Algorithm 5), on every configuration of the local path
 //! The local path's IK polyline is recomputed (it is deterministic), and every segment is split
@@ -69,7 +90,7 @@ pub const VIEW_SPREAD_DEG: f64 = 45.0;
 /// ... and their depths scaled by up to `exp(+-VIEW_DEPTH_SPREAD)`.
 pub const VIEW_DEPTH_SPREAD: f64 = 0.3;
 /// View samples link to each other and to the query's ends within this many times `range`
-/// (the ends' own links widen to 3 `range`, [`Planner::links`]).
+/// (the ends' own links to the roadmap widen to 3 `range`).
 pub const VIEW_REACH: f64 = 2.0;
 /// Camera poses drawn, then mapped by IK and checked in parallel, at a time.
 const VIEW_BATCH: usize = 256;

@@ -3,8 +3,52 @@
 
 mod common;
 
-use common::{case, check_truth};
-use planner::{inputs, FailureKind, RoadmapParams};
+use common::{case, check_truth, Truth};
+use model::Scenario;
+use planner::{inputs, FailureKind, Plan, RoadmapParams};
+
+/// The reference is valid and holds against the ground truth at 1 kHz.
+fn assert_valid(sc: &Scenario, plan: &Plan) -> Truth {
+    plan.reference.validate().expect("valid reference");
+    let t = check_truth(sc, &plan.reference);
+    assert!(t.true_margin_px > 0.0, "{t:?}");
+    assert!(t.min_clearance_m > 0.0, "{t:?}");
+    assert_eq!(t.limit_ticks, 0, "{t:?}");
+    assert_eq!(t.occluded_ticks, 0, "{t:?}");
+    t
+}
+
+/// `../shared/cases/case-no-path-0.toml` (a random occlusion scene, exact calibration; the
+/// uniform roadmap gives no_path up to 20 000 nodes) on 2000 nodes: the path runs through view
+/// samples alone. Planned over the estimate only (`intrinsics_uncertainty = 0`): under the
+/// default 5 % set the goal itself is predicted occluded by a corner of the set (only its
+/// measured image shows it free), so no edge can leave it and no sampling helps.
+#[test]
+fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
+    let mut sc = case("case-no-path-0.toml");
+    sc.planner.nodes = 2000;
+    sc.intrinsics_uncertainty = 0.0;
+    let map = planner::build(
+        &sc.robot,
+        &sc.scene,
+        &RoadmapParams::from_config(&sc.planner),
+        None,
+    )
+    .expect("roadmap");
+    let input = inputs::scenario_query(&sc).expect("images");
+    sc.planner.view_samples = 0;
+    let e = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect_err("no path on the uniform roadmap");
+    assert_eq!(e.kind, FailureKind::NoPath, "{e}");
+    sc.planner.view_samples = 300;
+    let plan = inputs::scenario_planner(&sc, &map)
+        .plan(&sc.name, &input)
+        .expect("a plan through view samples");
+    eprintln!("{}", plan.report.search.view_summary());
+    assert!(plan.report.search.view_samples_connected > 0);
+    assert_valid(&sc, &plan);
+}
 
 /// Scene 23 of `vservo eval --random --seed 1001` (the tuning seed), visibility kind, on its
 /// 2000-node roadmap: uniform sampling gives `no_path` (and did at 5000 nodes); with view samples
@@ -44,12 +88,7 @@ fn view_samples_plan_a_random_scene_the_uniform_roadmap_could_not() {
         "{s:?}"
     );
     assert!(s.candidate_nodes > 0 && s.visible_share() < 0.5, "{s:?}");
-    plan.reference.validate().expect("valid reference");
-    let t = check_truth(&sc, &plan.reference);
-    assert!(t.true_margin_px > 0.0, "{t:?}");
-    assert!(t.min_clearance_m > 0.0, "{t:?}");
-    assert_eq!(t.limit_ticks, 0, "{t:?}");
-    assert_eq!(t.occluded_ticks, 0, "{t:?}");
+    assert_valid(&sc, &plan);
 
     // deterministic for the scenario's seed
     let again = inputs::scenario_planner(&sc, &map)
