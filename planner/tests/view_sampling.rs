@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{case, check_truth, Truth};
+use common::{case, check_truth, roadmap, Truth};
 use model::Scenario;
 use planner::{inputs, FailureKind, Plan, RoadmapParams};
 
@@ -28,13 +28,7 @@ fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
     let mut sc = case("case-no-path-0.toml");
     sc.planner.nodes = 2000;
     sc.intrinsics_uncertainty = 0.0;
-    let map = planner::build(
-        &sc.robot,
-        &sc.scene,
-        &RoadmapParams::from_config(&sc.planner),
-        None,
-    )
-    .expect("roadmap");
+    let map = roadmap(&sc);
     let input = inputs::scenario_query(&sc).expect("images");
     sc.planner.view_samples = 0;
     let e = inputs::scenario_planner(&sc, &map)
@@ -56,8 +50,7 @@ fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
 #[test]
 fn view_samples_plan_a_random_scene_the_uniform_roadmap_could_not() {
     let mut sc = case("random-visibility-1001-23.toml");
-    let params = RoadmapParams::from_config(&sc.planner);
-    let map = planner::build(&sc.robot, &sc.scene, &params, None).expect("roadmap");
+    let map = roadmap(&sc);
     let input = inputs::scenario_query(&sc).expect("images");
 
     assert_eq!(sc.planner.view_samples, model::scenario::VIEW_SAMPLES);

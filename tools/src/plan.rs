@@ -148,6 +148,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "edges_failed": r.search.edges_failed,
                         "start_links": r.search.start_links,
                         "goal_links": r.search.goal_links,
+                        "candidate_nodes": r.search.candidate_nodes,
+                        "candidate_nodes_visible": r.search.candidate_nodes_visible,
+                        "view_draws": r.search.view_draws,
+                        "view_samples": r.search.view_samples,
+                        "view_samples_connected": r.search.view_samples_connected,
+                        "view_edges": r.search.view_edges,
                         "out": args.out.display().to_string(),
                     })
                 );

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use model::{Reference, Scenario, Vec5};
-use planner::{inputs, Plan, PlanError, RoadmapParams};
+use planner::{inputs, Plan, PlanError, Roadmap, RoadmapParams};
 
 /// `tests/data/<name>`, loaded.
 pub fn case(name: &str) -> Scenario {
@@ -13,15 +13,20 @@ pub fn case(name: &str) -> Scenario {
     Scenario::load(&p).expect("scenario")
 }
 
-/// Builds the scenario's roadmap and plans its query.
-pub fn plan(sc: &Scenario) -> Result<Plan, PlanError> {
-    let map = planner::build(
+/// The scenario's roadmap, built.
+pub fn roadmap(sc: &Scenario) -> Roadmap {
+    planner::build(
         &sc.robot,
         &sc.scene,
         &RoadmapParams::from_config(&sc.planner),
         None,
     )
-    .expect("roadmap");
+    .expect("roadmap")
+}
+
+/// Builds the scenario's roadmap and plans its query.
+pub fn plan(sc: &Scenario) -> Result<Plan, PlanError> {
+    let map = roadmap(sc);
     let input = inputs::scenario_query(sc).expect("images");
     inputs::scenario_planner(sc, &map).plan(&sc.name, &input)
 }
