@@ -797,6 +797,11 @@ impl<'a> Planner<'a> {
         rng.set_stream(VIEW_STREAM.wrapping_add(salt));
         let cone = c.view_cone_deg.to_radians();
         let [d_min, d_max] = c.view_depth_m;
+        // the scenario's checks hold these; a configuration built in code may not
+        if !((0.0..=PI / 2.0).contains(&cone) && d_min > 0.0 && d_min <= d_max && d_max.is_finite())
+        {
+            return (Vec::new(), 0);
+        }
         let (centroid, normal) = checker.view.target();
         let normal = nalgebra::Unit::new_normalize(normal);
         // the ends as seen from the target: direction and distance
