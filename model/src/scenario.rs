@@ -210,6 +210,9 @@ pub struct PlannerConfig {
     /// most this many valid configurations whose camera views the reconstructed target are added
     /// to a query's graph (0: never).
     pub view_samples: usize,
+    /// Rounds of view sampling at most while no path is found, each drawing 3 times more samples
+    /// than the last (the first draws `view_samples`).
+    pub view_rounds: usize,
     /// Half-angle (deg) of the cone about the reconstructed target's normal, apex at its
     /// centroid, in which the view samples' cameras are drawn.
     pub view_cone_deg: f64,
@@ -222,6 +225,10 @@ pub struct PlannerConfig {
 
 /// Default `[planner] view_samples`, chosen by measurement (README).
 pub const VIEW_SAMPLES: usize = 100;
+/// Default `[planner] view_rounds`, chosen by measurement (README).
+pub const VIEW_ROUNDS: usize = 1;
+/// Largest `[planner] view_rounds`.
+pub const MAX_VIEW_ROUNDS: usize = 10;
 /// Default `[planner] view_cone_deg` (deg), chosen by measurement (README).
 pub const VIEW_CONE_DEG: f64 = 85.0;
 /// Default `[planner] view_depth_m` (m), chosen by measurement (README).
@@ -257,6 +264,7 @@ impl Default for PlannerConfig {
             joint_limit_margin_deg: PLANNER_JOINT_LIMIT_MARGIN_DEG,
             min_clearance_m: PLANNER_MIN_CLEARANCE_M,
             view_samples: VIEW_SAMPLES,
+            view_rounds: VIEW_ROUNDS,
             view_cone_deg: VIEW_CONE_DEG,
             view_depth_m: VIEW_DEPTH_M,
             view_below_share: VIEW_BELOW_SHARE,
@@ -1451,6 +1459,16 @@ fn validate_params(
             format!(
                 "expected an integer in [0, {MAX_VIEW_SAMPLES}], found {}",
                 p.view_samples
+            ),
+        ));
+    }
+    if !(1..=MAX_VIEW_ROUNDS).contains(&p.view_rounds) {
+        return Err(ctx.err(
+            None,
+            "planner.view_rounds",
+            format!(
+                "expected an integer in [1, {MAX_VIEW_ROUNDS}], found {}",
+                p.view_rounds
             ),
         ));
     }

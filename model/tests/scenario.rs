@@ -327,7 +327,7 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
 
 /// The view samples' depth range must be `[min, max]` with `min <= max`, and their count is capped.
 #[test]
-fn a_reversed_view_depth_range_and_too_many_view_samples_are_refused_with_their_keys() {
+fn a_reversed_view_depth_range_and_too_many_view_samples_or_rounds_are_refused_with_their_keys() {
     let e = err(&format!("{GOOD}\n[planner]\nview_depth_m = [0.5, 0.2]\n")).to_string();
     assert!(
         e.contains("planner.view_depth_m") && e.contains("min <= max"),
@@ -336,6 +336,11 @@ fn a_reversed_view_depth_range_and_too_many_view_samples_are_refused_with_their_
     let e = err(&format!("{GOOD}\n[planner]\nview_samples = 10001\n")).to_string();
     assert!(
         e.contains("planner.view_samples") && e.contains("[0, 10000]"),
+        "{e}"
+    );
+    let e = err(&format!("{GOOD}\n[planner]\nview_rounds = 0\n")).to_string();
+    assert!(
+        e.contains("planner.view_rounds") && e.contains("[1, 10]"),
         "{e}"
     );
 }

@@ -96,13 +96,14 @@ pub struct SearchStats {
     pub candidate_nodes: usize,
     /// Of those, the ones whose own state passes the view constraints (sees the target).
     pub candidate_nodes_visible: usize,
-    /// Camera poses drawn for view samples ([`crate::query`], view sampling), all goals tried.
+    /// Camera poses drawn for view samples ([`crate::query`], view sampling), all goals and
+    /// rounds tried (so are the next three).
     pub view_draws: usize,
-    /// Valid view samples added to the graph, all goals tried.
+    /// Valid view samples added to the graph.
     pub view_samples: usize,
-    /// View samples with at least one checked edge, all goals tried.
+    /// View samples with at least one checked edge.
     pub view_samples_connected: usize,
-    /// Checked edges at view samples, all goals tried.
+    /// Checked edges at view samples.
     pub view_edges: usize,
 }
 

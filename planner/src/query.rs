@@ -19,7 +19,9 @@
 //! 4. **View samples** (not in the thesis), when the roadmap alone gives no path, an end no link,
 //!    or fewer than `view_below_share` of the candidate nodes (the `5 k` nearest within `2 D` of
 //!    either end) see the target: up to `view_samples` configurations whose camera views the
-//!    reconstructed target are added to this query's graph, and A* runs again with the same memos.
+//!    reconstructed target are added to this query's graph, and A* runs again with the same memos;
+//!    while it finds no path, up to `view_rounds` rounds in all, each drawing [`VIEW_GROWTH`]
+//!    times more from the same stream (the earlier samples come first).
 //!    Camera poses are drawn inside the cone of half-angle `view_cone_deg` about the target
 //!    plane's normal (apex at the centroid) and at `view_depth_m = [min, max]` from the centroid:
 //!    [`VIEW_BETWEEN`] of them between the ends' views as seen from the target (direction SLERP,
@@ -59,7 +61,7 @@ use crate::uncertainty::Hypothesis;
 use crate::view::{View, ViewFailure};
 use model::camera::IntrinsicsBox;
 use model::homography::{self, Reconstruction};
-use model::scenario::PlannerConfig;
+use model::scenario::{PlannerConfig, MAX_VIEW_SAMPLES};
 use model::scene::Contact;
 use model::{se3, Reference, Robot, Scene, Vec5};
 use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector3};
@@ -89,6 +91,9 @@ pub const VIEW_BETWEEN: f64 = 0.75;
 pub const VIEW_SPREAD_DEG: f64 = 45.0;
 /// ... and their depths scaled by up to `exp(+-VIEW_DEPTH_SPREAD)`.
 pub const VIEW_DEPTH_SPREAD: f64 = 0.3;
+/// Each round of view sampling after the first (`[planner] view_rounds`) draws this many times
+/// more samples than the last.
+pub const VIEW_GROWTH: usize = 3;
 /// View samples link to each other and to the query's ends within this many times `range`
 /// (the ends' own links to the roadmap widen to 3 `range`).
 pub const VIEW_REACH: f64 = 2.0;
@@ -685,16 +690,18 @@ impl<'a> Planner<'a> {
     /// planner, collision and view checks) to each other and to the query's ends, each to its
     /// `neighbors_query` nearest within `range`, and to those of its `neighbors_query` nearest
     /// roadmap nodes within `range` that see the target. Adds its figures to `stats`.
+    #[allow(clippy::too_many_arguments)]
     fn view_graph(
         &self,
         checker: &Checker,
         q_init: &Vec5,
         q_goal: &Vec5,
+        want: usize,
         salt: u64,
         stats: &mut SearchStats,
     ) -> ViewGraph {
         let ends = (self.robot.fk(q_init), self.robot.fk(q_goal));
-        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), salt);
+        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), want, salt);
         let n = self.roadmap.len();
         let (k, range) = (self.config.neighbors_query, self.config.range);
         let w: Vec5 = self.config.joint_weights.into();
@@ -788,10 +795,10 @@ impl<'a> Planner<'a> {
         &self,
         checker: &Checker,
         ends: (&Isometry3<f64>, &Isometry3<f64>),
+        want: usize,
         salt: u64,
     ) -> (Vec<Vec5>, usize) {
         let c = self.config;
-        let want = c.view_samples;
         let max_draws = want.saturating_mul(VIEW_DRAWS_PER_SAMPLE);
         let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
         rng.set_stream(VIEW_STREAM.wrapping_add(salt));
@@ -997,38 +1004,6 @@ impl<'a> Planner<'a> {
             let share = stats.visible_share();
             let stuck = direct.is_none() && (start_links.is_empty() || goal_links.is_empty());
             let salt = stats.goals_tried as u64;
-            let mut views: Option<ViewGraph> = None;
-            if sampling && (stuck || !(share >= self.config.view_below_share)) {
-                views = Some(self.view_graph(&checker, &input.q_init, &goal.q, salt, &mut stats));
-            }
-            let linked =
-                |views: &Option<ViewGraph>, x: usize| views.as_ref().is_some_and(|v| v.touches(x));
-            if direct.is_none() {
-                if start_links.is_empty() && !linked(&views, n) {
-                    first_error.get_or_insert(fail(
-                        FailureKind::StartNotConnectable,
-                        format!(
-                            "no roadmap node is reachable from q_init under the constraints: {}; {}",
-                            summarize(&sf),
-                            stats.view_summary()
-                        ),
-                    ));
-                    stats.checked_states += states;
-                    continue;
-                }
-                if goal_links.is_empty() && !linked(&views, n + 1) {
-                    first_error.get_or_insert(fail(
-                        FailureKind::GoalNotConnectable,
-                        format!(
-                            "no roadmap node reaches q_goal under the constraints: {}; {}",
-                            summarize(&gf),
-                            stats.view_summary()
-                        ),
-                    ));
-                    stats.checked_states += states;
-                    continue;
-                }
-            }
             let start_pose = b_t_i;
             let goal_pose = self.robot.fk(&goal.q);
             let (w_t, w_r) = (self.config.w_t, self.config.w_r);
@@ -1045,19 +1020,67 @@ impl<'a> Planner<'a> {
                 w_r,
             );
             let mut search = SearchState::new(self.roadmap);
-            let mut result = match &views {
-                Some(v) => self.search(&checker, &v.attach(graph.clone()), &mut search),
-                None => self.search(&checker, &graph, &mut search),
+            let linked =
+                |views: &Option<ViewGraph>, x: usize| views.as_ref().is_some_and(|v| v.touches(x));
+            // view samples before the first search when an end has no link or few candidate
+            // nodes see the target, else after it fails; each further round draws VIEW_GROWTH
+            // times more (the memos hold across the searches)
+            let mut rounds_left = if sampling {
+                self.config.view_rounds.max(1)
+            } else {
+                0
             };
-            if result.is_none() && views.is_none() && sampling {
-                // the roadmap alone has no path: sample views and search again (the memos hold)
-                let v = self.view_graph(&checker, &input.q_init, &goal.q, salt, &mut stats);
-                result = self.search(&checker, &v.attach(graph.clone()), &mut search);
-                views = Some(v);
+            let mut want = self.config.view_samples;
+            let mut views: Option<ViewGraph> = None;
+            if sampling && (stuck || !(share >= self.config.view_below_share)) {
+                views =
+                    Some(self.view_graph(&checker, &input.q_init, &goal.q, want, salt, &mut stats));
+                rounds_left -= 1;
+            }
+            let (mut start_ok, mut goal_ok, mut result);
+            loop {
+                start_ok = direct.is_some() || !start_links.is_empty() || linked(&views, n);
+                goal_ok = direct.is_some() || !goal_links.is_empty() || linked(&views, n + 1);
+                result = match (&views, start_ok && goal_ok) {
+                    (_, false) => None,
+                    (Some(v), true) => self.search(&checker, &v.attach(graph.clone()), &mut search),
+                    (None, true) => self.search(&checker, &graph, &mut search),
+                };
+                if result.is_some() || rounds_left == 0 {
+                    break;
+                }
+                if views.is_some() {
+                    want = want.saturating_mul(VIEW_GROWTH).min(MAX_VIEW_SAMPLES);
+                }
+                views =
+                    Some(self.view_graph(&checker, &input.q_init, &goal.q, want, salt, &mut stats));
+                rounds_left -= 1;
             }
             stats.checked_states += search.node_states + search.states + states;
             stats.edges_checked += search.checked;
             stats.edges_failed += search.failed;
+            if !start_ok {
+                first_error.get_or_insert(fail(
+                    FailureKind::StartNotConnectable,
+                    format!(
+                        "no roadmap node is reachable from q_init under the constraints: {}; {}",
+                        summarize(&sf),
+                        stats.view_summary()
+                    ),
+                ));
+                continue;
+            }
+            if !goal_ok {
+                first_error.get_or_insert(fail(
+                    FailureKind::GoalNotConnectable,
+                    format!(
+                        "no roadmap node reaches q_goal under the constraints: {}; {}",
+                        summarize(&gf),
+                        stats.view_summary()
+                    ),
+                ));
+                continue;
+            }
             let Some(found) = result else {
                 let mut blocked = String::new();
                 let nodes_out: usize = search.node_why.values().sum();
