@@ -141,6 +141,7 @@ pub fn scenario(data: &[u8]) {
             small.planner.neighbors_build = small.planner.neighbors_build.min(PLAN_NODES);
             small.planner.neighbors_query = small.planner.neighbors_query.min(PLAN_NODES);
             small.planner.view_samples = small.planner.view_samples.min(PLAN_VIEW_SAMPLES);
+            small.planner.view_rounds = 1;
             let params = RoadmapParams::from_config(&small.planner);
             if let Ok(map) = planner::build(&small.robot, &small.scene, &params, None) {
                 if let Ok(plan) =
@@ -175,8 +176,8 @@ pub fn roadmap_context() -> &'static (Scenario, RoadmapParams, RoadmapKey) {
 
 /// Nodes of the scenario entry's roadmap (its `plan`).
 pub const PLAN_NODES: usize = 12;
-/// At most this many query-time view samples in the scenario entry's `plan` (the sampling is
-/// exercised, at a cost of milliseconds).
+/// At most this many query-time view samples, in one round, in the scenario entry's `plan` (the
+/// sampling is exercised, at a cost of milliseconds).
 pub const PLAN_VIEW_SAMPLES: usize = 4;
 
 /// Nodes of the roadmap entry's context.
