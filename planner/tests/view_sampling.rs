@@ -20,7 +20,8 @@ fn assert_valid(sc: &Scenario, plan: &Plan) -> Truth {
 
 /// `../shared/cases/case-no-path-0.toml` (a random occlusion scene, exact calibration; the
 /// uniform roadmap gives no_path up to 20 000 nodes) on 2000 nodes: the path runs through view
-/// samples alone: one round of 100 is not enough, three rounds (100, 300, 900) are. Planned over the estimate only (`intrinsics_uncertainty = 0`): under the
+/// samples alone, within three rounds (100, 300, 900; whether one round is enough depends on the
+/// sample stream). Planned over the estimate only (`intrinsics_uncertainty = 0`): under the
 /// default 5 % set the goal itself is predicted occluded by a corner of the set (only its
 /// measured image shows it free), so no edge can leave it and no sampling helps.
 #[test]
@@ -36,10 +37,6 @@ fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
         .expect_err("no path on the uniform roadmap");
     assert_eq!(e.kind, FailureKind::NoPath, "{e}");
     sc.planner.view_samples = model::scenario::VIEW_SAMPLES;
-    let e = inputs::scenario_planner(&sc, &map)
-        .plan(&sc.name, &input)
-        .expect_err("one round of view samples is not enough");
-    assert_eq!(e.kind, FailureKind::NoPath, "{e}");
     sc.planner.view_rounds = 3;
     let plan = inputs::scenario_planner(&sc, &map)
         .plan(&sc.name, &input)
