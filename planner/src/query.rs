@@ -967,7 +967,19 @@ impl<'a> Planner<'a> {
 
         let b_t_i = self.robot.fk(&input.q_init);
         let mut first_error: Option<PlanError> = None;
-        for goal in tries {
+        // Every goal branch on the roadmap alone first, then again with view samples: a branch
+        // the roadmap plans is never traded for one only view samples reach (thesis-occlusion's
+        // first branch has no link; its view-sampled path ran at 27 px under 1 px of noise, the
+        // roadmap's second branch at 8 px).
+        let passes: &[bool] = if self.config.view_samples > 0 {
+            &[false, true]
+        } else {
+            &[false]
+        };
+        for (goal, with_views) in passes
+            .iter()
+            .flat_map(|&v| tries.iter().map(move |&g| (g, v)))
+        {
             stats.goals_tried += 1;
             let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
             checker.measured = vec![input.q_init, goal.q];
@@ -1000,7 +1012,7 @@ impl<'a> Planner<'a> {
             states += near.len() as u64;
             stats.candidate_nodes = near.len();
             stats.candidate_nodes_visible = visible;
-            let sampling = self.config.view_samples > 0;
+            let sampling = with_views;
             let share = stats.visible_share();
             let stuck = direct.is_none() && (start_links.is_empty() || goal_links.is_empty());
             let salt = stats.goals_tried as u64;
