@@ -16,7 +16,8 @@
 //!    roadmap node whose own state fails the view constraints is never entered (memoised per
 //!    node): every edge into it would fail at its last state, and under the view constraints
 //!    that is most of the roadmap.
-//! 4. **View samples** (not in the thesis), when the roadmap alone gives no path, an end no link,
+//! 4. **View samples** (not in the thesis), once no goal branch plans on the roadmap alone (every
+//!    branch is then tried again): for a branch whose roadmap gives no path, an end no link,
 //!    or fewer than `view_below_share` of the candidate nodes (the `5 k` nearest within `2 D` of
 //!    either end) see the target: up to `view_samples` configurations whose camera views the
 //!    reconstructed target are added to this query's graph, and A* runs again with the same memos;
