@@ -206,6 +206,7 @@ class ControlError(WireEnum):
     UnknownRequest = 6
     Internal = 7
     NotAtStart = 8
+    NotReady = 9
 
 
 class FaultKind(WireEnum):

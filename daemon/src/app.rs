@@ -311,6 +311,10 @@ impl StartError {
         match self {
             StartError::Busy => ControlError::Busy,
             StartError::NoReference => ControlError::NoReference,
+            StartError::NoJointState
+            | StartError::Refused(control::controller::StartRefusal::NoImage) => {
+                ControlError::NotReady
+            }
             StartError::Refused(_) => ControlError::NotAtStart,
             _ => ControlError::Internal,
         }

@@ -321,6 +321,9 @@ enum ControlError
   // Start refused: the measured image is not the reference's start image (or not all
   // visible); the message gives the distance and the tolerance.
   ControlError_NotAtStart = 8,
+  // Start refused for now: no joint state or no camera image from the plant yet; retry
+  // while the plant comes up (every other refusal is final).
+  ControlError_NotReady = 9,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

@@ -59,6 +59,9 @@ u32_enum! {
         /// Start refused: the measured image is not the reference's start image (or not all
         /// visible); the message gives the distance and the tolerance.
         NotAtStart = 8,
+        /// Start refused for now: no joint state or no camera image from the plant yet; retry
+        /// while the plant comes up (every other refusal is final).
+        NotReady = 9,
     }
 }
 

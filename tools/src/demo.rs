@@ -33,7 +33,7 @@ use crate::shared::reference::prepare_reference;
 use crate::shared::table::table;
 use anyhow::Context;
 use ipc_schema::supervise::{die_with_parent, read_note, FileLock};
-use ipc_schema::{ControlClient, ControllerState, DaemonControl, Ipc, Prefix};
+use ipc_schema::{ControlClient, ControlError, ControllerState, DaemonControl, Ipc, Prefix};
 use model::Scenario;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -311,8 +311,12 @@ fn hand_over(
         check(procs)?;
         match client.start(t) {
             Ok(r) if r.is_ok() => return Ok(r.message()),
-            // no joint state yet: the plant is still coming up
-            Ok(_) | Err(_) => std::thread::sleep(Duration::from_millis(50)),
+            // no joint state or image yet: the plant is still coming up
+            Ok(r) if r.error_code() == ControlError::NotReady => {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            Ok(r) => anyhow::bail!("the daemon refused to start: {}", r.message()),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
         }
     }
 }

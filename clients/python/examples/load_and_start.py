@@ -6,7 +6,8 @@
 It reads `reference.json` (`vservo plan` writes it), converts it to the wire's header and
 segments with its `reference_id` (FNV-1a, ipc-schema/README.md), waits for the daemon, sends
 LoadReference and Start on `<prefix>/daemon/control`, then asks for the status every `--poll-s` until the run converges,
-faults or stops, or `--timeout-s` passes (then it sends Stop). It prints one JSON line per
+faults or stops, or `--timeout-s` passes (then it sends Stop). A Start refused as NotReady
+(no joint state or image from the plant yet) is sent again until the time-out. It prints one JSON line per
 answer. Exit 0 when the run converged, 1 when it did not or a request was refused, 2 on bad
 arguments.
 """
@@ -53,13 +54,17 @@ def main() -> int:
     print(json.dumps({"reference_id": reference[0].reference_id, "segments": reference[0].n_segments}), flush=True)
     daemon = v.Client(a.prefix, "vservo-py-load").daemon_control()
     daemon.wait_for_server(a.timeout_s)
+    deadline = time.monotonic() + a.timeout_s
     for what, call in (("load_reference", lambda: daemon.load_reference(reference)), ("start", daemon.start)):
         r = call()
+        # NotReady: no joint state or image from the plant yet; every other refusal is final
+        while r.error == v.ControlError.NotReady and time.monotonic() < deadline:
+            time.sleep(a.poll_s)
+            r = call()
         show(what, r)
         if not r.ok:
             print(f"load_and_start.py: {what} refused: {r.message}", file=sys.stderr)
             return 1
-    deadline = time.monotonic() + a.timeout_s
     while True:
         r = daemon.status()
         if r.state in ENDED:

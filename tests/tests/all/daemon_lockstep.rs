@@ -183,7 +183,15 @@ fn the_control_service_loads_starts_refuses_and_stops() {
     assert!(r.is_ok(), "{}", r.message());
     assert_eq!(r.status.reference_id, wire.header.reference_id);
     assert_eq!(r.status.state(), ControllerState::Ready);
-    let r = client.start(t).unwrap();
+    // until the daemon has the plant's first joint state and image, a start is NotReady
+    let mut r = client.start(t).unwrap();
+    for _ in 0..400 {
+        if r.error_code() != ControlError::NotReady {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(25));
+        r = client.start(t).unwrap();
+    }
     assert!(r.is_ok(), "{}", r.message());
     // mid-run a new reference is refused
     wait_until(Duration::from_secs(20), "tracking", || {
