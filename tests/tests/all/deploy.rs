@@ -277,9 +277,19 @@ fn iceoryx2_root_owned_by(dir: &std::path::Path, uid: u32) -> (PathBuf, PathBuf)
 }
 
 /// `vservo-plant` on the iceoryx2 config `cfg`, optionally as uid `uid`: its exit code and stderr.
+/// As another uid it runs from a link in `cfg`'s folder: the workspace may lie in a folder only
+/// root can enter (a fresh clone in `mktemp -d`, mode 0700).
 fn plant_start(cfg: &std::path::Path, uid: Option<u32>) -> (Option<i32>, String) {
     use std::os::unix::process::CommandExt;
-    let mut cmd = Command::new(bin("vservo-plant"));
+    let mut exe = bin("vservo-plant");
+    if uid.is_some() {
+        let link = cfg.with_file_name("vservo-plant");
+        if std::fs::hard_link(&exe, &link).is_err() {
+            std::fs::copy(&exe, &link).unwrap();
+        }
+        exe = link;
+    }
+    let mut cmd = Command::new(&exe);
     cmd.args([
         "--clock",
         "lockstep",
