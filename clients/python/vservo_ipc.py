@@ -746,6 +746,11 @@ def subscribers() -> int:
     return n
 
 
+def nodes(subscribers: int) -> int:
+    """Nodes per topic service for `subscribers` subscribers (`qos::nodes`)."""
+    return max(MAX_NODES, subscribers + 16)
+
+
 def _verifier() -> Any:
     return iox2.AttributeVerifier.new().require(
         iox2.AttributeKey.new(SCHEMA_ATTRIBUTE), iox2.AttributeValue.new(str(SCHEMA_VERSION))
@@ -765,7 +770,6 @@ class Client:
                 raise VservoError(f"{ICEORYX2_CONFIG_ENV}={path}: no such file")
             b = b.config(iox2.config.from_file(iox2.FilePath.new(path)))
         self.node = b.create(iox2.ServiceType.Ipc)
-        self._next_id = 1
 
     def service_name(self, suffix: str) -> Any:
         return iox2.ServiceName.new(f"{self.prefix}/{suffix}")
@@ -783,7 +787,7 @@ class Client:
                 .enable_safe_overflow(True)
                 .max_publishers(MAX_PUBLISHERS)
                 .max_subscribers(n)
-                .max_nodes(max(MAX_NODES, n + 16))
+                .max_nodes(nodes(n))
                 .open_or_create_with_attributes(_verifier())
             )
         except Exception as e:  # iceoryx2 raises its own error types
@@ -876,10 +880,11 @@ class DaemonControl:
     """The daemon's control service: each call sends one request and waits for its answer."""
 
     def __init__(self, client: Client, service: Any, port: Any, name: str) -> None:
-        self.client = client
+        self.client = client  # keeps the node alive as long as its ports
         self.service = service
         self.port = port
         self.name = name
+        self._next_id = 1
 
     def wait_for_server(self, timeout_s: float) -> None:
         """Waits at most `timeout_s` for a daemon to serve the service (a request sent before
@@ -894,8 +899,8 @@ class DaemonControl:
         """Sends `kind` (with `reference = (header, segments)` for LoadReference) and waits
         at most `timeout_s` for the answer."""
         header, segments = reference if reference is not None else (ReferenceHeader(), [])
-        rid = self.client._next_id
-        self.client._next_id += 1
+        rid = self._next_id
+        self._next_id += 1
         # a zero-length slice is not always loanable: send one ignored segment instead
         req = self.port.loan_slice_uninit(max(1, len(segments)))
         h = req.user_header().contents

@@ -18,8 +18,8 @@ use iceoryx2::config::Config;
 use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 
-/// The folders of `cfg` whose owner must be this process's effective user: the root folder,
-/// `nodes/` and `services/` (those that exist).
+/// The folders of `cfg` whose owner must be this process's effective user: the root folder
+/// (first), `nodes/` and `services/`.
 fn folders(cfg: &Config) -> Vec<PathBuf> {
     [
         cfg.global.root_path().to_string(),
@@ -63,9 +63,10 @@ pub fn check(cfg: &Config) -> Result<(), IpcError> {
 }
 
 pub(crate) fn check_as(cfg: &Config, me: u32) -> Result<(), IpcError> {
-    let root = PathBuf::from(trimmed(&cfg.global.root_path().to_string()));
-    for dir in folders(cfg) {
-        let Ok(m) = std::fs::metadata(&dir) else {
+    let dirs = folders(cfg);
+    let root = &dirs[0];
+    for dir in &dirs {
+        let Ok(m) = std::fs::metadata(dir) else {
             continue;
         };
         if m.uid() != me {

@@ -560,13 +560,14 @@ fn a_header_with_a_wrong_enum_value_fails_the_comparison() {
 
 /// What `clients/python/vservo_ipc.py` says of its ctypes structs and enums, as JSON:
 /// `{"structs": {name: {size, align, fields: {field: offset}}}, "enums": {Enum_Variant: value},
-/// "constants": {NAME: value}, "services": {Message or control: suffix}}`.
+/// "constants": {NAME: value}, "services": {Message or control: suffix}, "nodes": {n: nodes(n)}}`.
 fn python_layouts(py: &Path) -> serde_json::Value {
     let code = "import json, sys; sys.path.insert(0, sys.argv[1]); import vservo_ipc as v; \
                 print(json.dumps({'structs': v.layouts(), 'enums': {f'{n}_{v.enum_name(x)}': \
                 int(x) for n, e in v.ENUMS.items() for x in e}, 'constants': v.CONSTANTS, 'services': \
                 {**{m.__name__: s for m, s in v.TOPICS.items()}, 'DaemonControl': \
-                v.DAEMON_CONTROL, 'PlantControl': v.PLANT_CONTROL}}))";
+                v.DAEMON_CONTROL, 'PlantControl': v.PLANT_CONTROL}, 'nodes': {str(n): v.nodes(n) for n \
+                in (1, 16, 17, 32, 256)}}))";
     let o = Command::new(py)
         .args(["-c", code])
         .arg(super::support::python::script(""))
@@ -631,6 +632,13 @@ fn compare_with_python(p: &serde_json::Value) -> Vec<String> {
         let theirs = p["constants"][name].as_u64();
         if theirs != Some(rust) {
             diffs.push(format!("{name}: in Python {theirs:?}, in Rust {rust}"));
+        }
+    }
+    for n in [1, 16, 17, 32, 256] {
+        let theirs = p["nodes"][n.to_string()].as_u64();
+        let rust = ipc_schema::conn::qos::nodes(n) as u64;
+        if theirs != Some(rust) {
+            diffs.push(format!("nodes({n}): in Python {theirs:?}, in Rust {rust}"));
         }
     }
     for (name, rust) in services() {
