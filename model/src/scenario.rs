@@ -750,6 +750,23 @@ fn within(
     Ok(())
 }
 
+/// Checks that the count `v` of `key` lies in `[lo, hi]`.
+fn count_within(
+    ctx: &Ctx,
+    key: &str,
+    v: usize,
+    (lo, hi): (usize, usize),
+) -> Result<(), ScenarioError> {
+    if !(lo..=hi).contains(&v) {
+        return Err(ctx.err(
+            None,
+            key,
+            format!("expected an integer in [{lo}, {hi}], found {v}"),
+        ));
+    }
+    Ok(())
+}
+
 fn positive(ctx: &Ctx, key: &str, v: f64) -> Result<(), ScenarioError> {
     if !(v.is_finite() && v > 0.0) {
         return Err(ctx.err(None, key, format!("expected a positive number, found {v}")));
@@ -1329,13 +1346,7 @@ fn validate_params(
         ("planner.neighbors_build", p.neighbors_build, MAX_NEIGHBORS),
         ("planner.neighbors_query", p.neighbors_query, MAX_NEIGHBORS),
     ] {
-        if !(1..=hi).contains(&v) {
-            return Err(ctx.err(
-                None,
-                k,
-                format!("expected an integer in [1, {hi}], found {v}"),
-            ));
-        }
+        count_within(ctx, k, v, (1, hi))?;
     }
     // caps on what sizes the work: the samples of a path grow as 1 / zeta and as
     // 1 / speed, the cycles as rate_hz x max_duration_s, and the period 1 / rate_hz must be > 0
@@ -1452,26 +1463,18 @@ fn validate_params(
     ] {
         within(ctx, None, k, &[v], (lo, hi))?;
     }
-    if p.view_samples > MAX_VIEW_SAMPLES {
-        return Err(ctx.err(
-            None,
-            "planner.view_samples",
-            format!(
-                "expected an integer in [0, {MAX_VIEW_SAMPLES}], found {}",
-                p.view_samples
-            ),
-        ));
-    }
-    if !(1..=MAX_VIEW_ROUNDS).contains(&p.view_rounds) {
-        return Err(ctx.err(
-            None,
-            "planner.view_rounds",
-            format!(
-                "expected an integer in [1, {MAX_VIEW_ROUNDS}], found {}",
-                p.view_rounds
-            ),
-        ));
-    }
+    count_within(
+        ctx,
+        "planner.view_samples",
+        p.view_samples,
+        (0, MAX_VIEW_SAMPLES),
+    )?;
+    count_within(
+        ctx,
+        "planner.view_rounds",
+        p.view_rounds,
+        (1, MAX_VIEW_ROUNDS),
+    )?;
     within(
         ctx,
         None,

@@ -437,19 +437,20 @@ fn time_curve(
     let mut image: Vec<Vec<f64>> = Vec::with_capacity(grid.len());
     for &s in &grid {
         let q = q_of(s);
-        let d1 = Vec5::from_fn(|i, _| spline.derivative(s)[i]);
-        let d2 = Vec5::from_fn(|i, _| spline.second_derivative(s)[i]);
+        let d1 = Vec5::from_column_slice(&spline.derivative(s));
+        let d2 = Vec5::from_column_slice(&spline.second_derivative(s));
         let twist = robot.jacobian_base(&q) * d1;
         let (lin, ang) = (
             twist.fixed_rows::<3>(0).norm(),
             twist.fixed_rows::<3>(3).norm(),
         );
-        let mut g = (lin / v_max).max(ang / w_max);
+        let camera = (lin / v_max).max(ang / w_max);
+        let mut g = camera;
         for j in 0..N_JOINTS {
             g = g.max(d1[j].abs() / robot.max_velocity[j]);
         }
         rate.push(g);
-        x_max.push((CAMERA_SPEED_SHARE / (lin / v_max).max(ang / w_max)).powi(2));
+        x_max.push((CAMERA_SPEED_SHARE / camera).powi(2));
         joints.push((d1, d2));
         let px = checker.view.predict(&robot.fk(&q)).px;
         image.push(px.iter().flat_map(|p| [p.x, p.y]).collect());
@@ -547,21 +548,11 @@ fn time_curve(
         }));
     }
     // the sampled, piecewise linear q(t) within the joints' speed and acceleration limits
-    let vel: Vec<Vec5> = (0..pts.len() - 1)
-        .map(|i| (pts[i + 1].q - pts[i].q) / (t[i + 1] - t[i]))
-        .collect();
+    let dt: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    let (vel, acc) = sampled_rates(&pts, &dt);
     for j in 0..N_JOINTS {
         let v = vel.iter().map(|v| v[j].abs()).fold(0.0, f64::max) / robot.max_velocity[j];
-        let a = (0..=vel.len())
-            .map(|i| {
-                let v0 = if i == 0 { 0.0 } else { vel[i - 1][j] };
-                let v1 = if i == vel.len() { 0.0 } else { vel[i][j] };
-                let d0 = if i == 0 { 0.0 } else { t[i] - t[i - 1] };
-                let d1 = if i == vel.len() { 0.0 } else { t[i + 1] - t[i] };
-                (v1 - v0).abs() / (0.5 * (d0 + d1))
-            })
-            .fold(0.0, f64::max)
-            / robot.max_acceleration[j];
+        let a = acc.iter().map(|a| a[j].abs()).fold(0.0, f64::max) / robot.max_acceleration[j];
         for (what, ratio) in [("speed", v), ("acceleration", a)] {
             if !(ratio <= 1.0) {
                 return Err(SmoothingRejected::Limit {
@@ -704,23 +695,10 @@ fn timing(
             continue;
         }
         // finite-difference joint accelerations of the sampled q(t)
-        let vel: Vec<Vec5> = (0..k - 1)
-            .map(|i| (pts[i + 1].q - pts[i].q) / dt[i])
-            .collect();
+        let (_, acc) = sampled_rates(pts, &dt);
         let mut worst: f64 = 1.0;
         let mut lowered = false;
-        for i in 0..k {
-            let (v0, d0) = if i == 0 {
-                (Vec5::zeros(), 0.0)
-            } else {
-                (vel[i - 1], dt[i - 1])
-            };
-            let (v1, d1) = if i == k - 1 {
-                (Vec5::zeros(), 0.0)
-            } else {
-                (vel[i], dt[i])
-            };
-            let acc = (v1 - v0) / (0.5 * (d0 + d1));
+        for (i, acc) in acc.iter().enumerate() {
             let ratio = (0..N_JOINTS)
                 .map(|j| acc[j].abs() / a_max[j])
                 .fold(0.0, f64::max);
@@ -743,6 +721,32 @@ fn timing(
     (0..pts.len())
         .map(|i| i as f64 * opts.max_sample_dt_s)
         .collect()
+}
+
+/// The finite-difference joint speeds of the sampled, piecewise linear `q(t)` through `pts`, one
+/// per piece of duration `dt[i]`, and its accelerations, one per vertex, at rest before the first
+/// and after the last.
+fn sampled_rates(pts: &[Pt], dt: &[f64]) -> (Vec<Vec5>, Vec<Vec5>) {
+    let k = pts.len();
+    let vel: Vec<Vec5> = (0..k.saturating_sub(1))
+        .map(|i| (pts[i + 1].q - pts[i].q) / dt[i])
+        .collect();
+    let acc = (0..k)
+        .map(|i| {
+            let (v0, d0) = if i == 0 {
+                (Vec5::zeros(), 0.0)
+            } else {
+                (vel[i - 1], dt[i - 1])
+            };
+            let (v1, d1) = if i == k - 1 {
+                (Vec5::zeros(), 0.0)
+            } else {
+                (vel[i], dt[i])
+            };
+            (v1 - v0) / (0.5 * (d0 + d1))
+        })
+        .collect();
+    (vel, acc)
 }
 
 fn smootherstep(x: f64) -> f64 {
