@@ -18,8 +18,14 @@
 //!   midpoint of the two camera centres to the target's centre.
 //!
 //! **Rejections.** A proposal is rejected only when it is geometrically invalid: the arm
-//! collides (or self-collides) at `q_init` or `q_goal`, a corner is outside the image or hidden
-//! at either end, or the box stands in the floor. Planning and run outcomes never reject a
+//! collides (or self-collides) at `q_init` or `q_goal`, a corner is outside the image or a point
+//! of the target (an 11 x 11 grid, so its middle too) is hidden at either end, the box stands in the floor, or no motion can keep the target in view: the
+//! two views see it from opposite sides of the base (the waist near the target's bearing at one
+//! end and near the opposite bearing at the other) and none of 20 000 configurations with the
+//! waist at 90 deg to the bearing, on either side, has every corner in the image. A 5-DOF arm's
+//! optical axis stays in its arm plane, so such a scene has no answer under the visibility
+//! constraint (`passable`). Before this rule, 25 of the 30 occlusion and 10 of the 30
+//! visibility scenes of the tuning seed 1001 were of that kind, and none planned. Planning and run outcomes never reject a
 //! scene. [`Generated::proposals`] counts the proposals a scene took.
 
 use model::scenario::ScenarioError;
@@ -27,6 +33,7 @@ use model::{Robot, Scenario, Vec5};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::fmt::Write;
 
 /// What kind of scene.
@@ -239,6 +246,10 @@ fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Opt
         far.then_some(q)
     })?;
 
+    if !passable(&robot, &cam, &corners, bearing, &q_init, &q_goal, rng) {
+        return None;
+    }
+
     // the box
     let mut obstacle = String::new();
     if spec.kind == SceneKind::Occlusion {
@@ -349,6 +360,51 @@ max_duration_s = 40.0
     ))
 }
 
+/// Joint samples tried at each waist angle across ([`passable`]).
+const CROSSING_DRAWS: u32 = 20_000;
+
+/// False when the views see the target from opposite sides of the base and no configuration
+/// with the waist across sees it (module docs, [`Robot::faces`]). A motion from one side to the
+/// other turns the waist through `beta +- 90 deg` (`beta` the target's bearing), where the
+/// target stands its whole distance from the base beside the arm plane. `CROSSING_DRAWS` configurations at each of
+/// the two angles (inside the limits) are tried with every corner inside the image at any depth.
+fn passable(
+    robot: &Robot,
+    cam: &Cam,
+    corners: &[Point3<f64>],
+    bearing: f64,
+    q_init: &Vec5,
+    q_goal: &Vec5,
+    rng: &mut ChaCha8Rng,
+) -> bool {
+    let centre = Point3::new(bearing.cos(), bearing.sin(), 0.0);
+    if robot.faces(q_init, &centre) == robot.faces(q_goal, &centre) {
+        return true;
+    }
+    let in_image = |q: &Vec5| {
+        let c_t_b = robot.fk(q).inverse();
+        corners.iter().all(|p| {
+            let m = c_t_b * p;
+            m.z > 0.0 && {
+                let (u, v) = (cam.fx * m.x / m.z + cam.cx, cam.fy * m.y / m.z + cam.cy);
+                (0.0..=f64::from(cam.w)).contains(&u) && (0.0..=f64::from(cam.h)).contains(&v)
+            }
+        })
+    };
+    let dh = robot.dh[0];
+    [FRAC_PI_2, -FRAC_PI_2].iter().any(|turn| {
+        // the joint reading whose waist angle is beta + turn, in (-pi, pi]
+        let theta = bearing + turn;
+        let q1 = ((theta - dh.offset) / dh.sign + PI).rem_euclid(TAU) - PI;
+        (robot.lower[0]..=robot.upper[0]).contains(&q1)
+            && (0..CROSSING_DRAWS).any(|_| {
+                let mut q = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..robot.upper[i]));
+                q[0] = q1;
+                in_image(&q)
+            })
+    })
+}
+
 /// The geometric validity of a scene (module docs), on the loaded scenario.
 fn valid(sc: &Scenario) -> bool {
     let (w, h) = (
@@ -364,10 +420,22 @@ fn valid(sc: &Scenario) -> bool {
             .true_image(q)
             .iter()
             .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h));
-        seen && sc
-            .target_corners_m
-            .iter()
-            .all(|c| sc.scene.occluder(&eye, c).is_none())
+        seen && target_grid(&sc.target_corners_m).all(|p| sc.scene.occluder(&eye, &p).is_none())
+    })
+}
+
+/// Points of the target rectangle on an 11 x 11 grid, its corners and edges included: the
+/// planner's occlusion test (Sec. 3.4.1) asks the whole target's image to be clear of the
+/// obstacles', so a box in front of its middle that leaves the corners in view occludes it.
+fn target_grid(c: &[Point3<f64>]) -> impl Iterator<Item = Point3<f64>> + '_ {
+    const N: usize = 10;
+    (0..=N * N + 2 * N).map(move |k| {
+        let (a, b) = (
+            (k / (N + 1)) as f64 / N as f64,
+            (k % (N + 1)) as f64 / N as f64,
+        );
+        let lerp = |p: &Point3<f64>, q: &Point3<f64>, t: f64| p + (q - p) * t;
+        lerp(&lerp(&c[0], &c[1], a), &lerp(&c[3], &c[2], a), b)
     })
 }
 

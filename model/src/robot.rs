@@ -260,6 +260,15 @@ impl Robot {
         frames
     }
 
+    /// True when the bearing of `p` about the base axis is within 90 deg of the waist's
+    /// direction at `q` (the arm plane's front half). The optical axis of this 5-DOF arm lies in
+    /// its arm plane (the waist's vertical plane through the base axis), so it sees a point off
+    /// that axis only with the plane near it, from the front (`true`) or reaching back
+    /// (`false`); a motion from one to the other turns the plane across the point.
+    pub fn faces(&self, q: &Vec5, p: &nalgebra::Point3<f64>) -> bool {
+        (self.dh[0].theta(q[0]) - p.y.atan2(p.x)).cos() >= 0.0
+    }
+
     /// Camera pose in the base frame, `0T_c = 0T_1 1T_2 2T_3 3T_4 4T_5 5T_c` (Eq. 2.8).
     pub fn fk(&self, q: &Vec5) -> Isometry3<f64> {
         self.link_frames(q)[N_JOINTS] * self.mount

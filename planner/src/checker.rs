@@ -6,7 +6,7 @@
 //! [`Checker::step_px`] between two checked states; every checked state must pass
 //! [`View::check`]. See [`crate::query`] for why this bounds the margin between checks.
 
-use crate::local::{LocalFailure, LocalPlanner, LocalStats};
+use crate::local::{LocalFailure, LocalPlanner, LocalStats, Margins};
 use crate::view::{View, ViewFailure};
 use model::Vec5;
 use nalgebra::Point2;
@@ -23,6 +23,9 @@ pub struct Checker<'a> {
     /// Configurations whose image was measured (`q_init`, the goal): there the measured image
     /// decides occlusion ([`View::check_measured`]).
     pub measured: Vec<Vec5>,
+    /// The margins of a path that starts or ends at a `measured` configuration, and of a whole
+    /// path ([`Self::check_polyline`]): [`crate::local::Margins::at_end`] of both ends.
+    pub end_margins: Margins,
 }
 
 /// Why a query-time local path failed.
@@ -92,25 +95,39 @@ impl<'a> Checker<'a> {
         qb: &Vec5,
         stats: &mut LocalStats,
     ) -> Result<Vec<Vec5>, PathFailure> {
-        let poly = self.lp.connect(qa, qb, stats).map_err(PathFailure::Local)?;
+        let end_lp;
+        let lp = if self.measured.contains(qa) || self.measured.contains(qb) {
+            end_lp = self.lp.clone().with_margins(self.end_margins);
+            &end_lp
+        } else {
+            &self.lp
+        };
+        let poly = match lp.connect(qa, qb, stats) {
+            Ok(poly) => poly,
+            // the workspace line cannot be followed (a branch change, a limit on the way): the
+            // joint line, under the same checks
+            Err(LocalFailure::Jump | LocalFailure::EndMismatch | LocalFailure::Limits) => {
+                lp.joint_line(qa, qb, stats).map_err(PathFailure::Local)?
+            }
+            Err(e) => return Err(PathFailure::Local(e)),
+        };
         self.view_check(&poly, &mut stats.checked_states)
             .map_err(PathFailure::View)?;
         Ok(poly)
     }
 
-    /// Collision and view checks of an arbitrary joint polyline (a smoothed path).
+    /// Collision and view checks of an arbitrary joint polyline (a smoothed path from end to
+    /// end, so under [`Self::end_margins`]).
     pub fn check_polyline(
         &self,
         poly: &[Vec5],
         stats: &mut LocalStats,
     ) -> Result<f64, PathFailure> {
-        if poly
-            .iter()
-            .any(|q| !self.lp.margins.within_limits(self.lp.robot, q))
-        {
+        let lp = self.lp.clone().with_margins(self.end_margins);
+        if poly.iter().any(|q| !lp.margins.within_limits(lp.robot, q)) {
             return Err(PathFailure::Local(LocalFailure::Limits));
         }
-        self.lp.certify(poly, stats).map_err(PathFailure::Local)?;
+        lp.certify(poly, stats).map_err(PathFailure::Local)?;
         self.view_check(poly, &mut stats.checked_states)
             .map_err(PathFailure::View)
     }

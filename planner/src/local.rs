@@ -52,6 +52,11 @@ pub const END_TOLERANCE: f64 = 1e-6;
 /// reported as a collision.
 pub const MIN_CHORD: f64 = 1e-7;
 
+/// An end inside the [`Margins`] keeps at least this share of each ([`Margins::at_end`]).
+pub const END_MARGIN_FLOOR: f64 = 0.5;
+/// The paths of an end inside the [`Margins`] keep this share of the end's own distance.
+pub const END_MARGIN_KEEP: f64 = 0.9;
+
 /// Why a local path was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum LocalFailure {
@@ -132,6 +137,34 @@ impl Margins {
             return Err(MarginFault::Clearance(c));
         }
         Ok(())
+    }
+
+    /// The margins of the paths that leave or reach the end `q` (`q_init`, a goal; not in the
+    /// thesis). Where `q` keeps these margins, these. Where it is inside one but keeps
+    /// [`END_MARGIN_FLOOR`] of it, [`END_MARGIN_KEEP`] of its own distance: the arm starts where
+    /// it is and the goal is where the image says, so a path may leave such an end but never
+    /// comes much closer to the limit or the body. Closer than the floor: the fault.
+    pub fn at_end(&self, robot: &Robot, scene: &Scene, q: &Vec5) -> Result<Margins, MarginFault> {
+        let limit = Margins::limit_distance(robot, q);
+        if limit < END_MARGIN_FLOOR * self.joint_rad {
+            return Err(MarginFault::JointLimit(limit));
+        }
+        let c = scene.clearance(robot, q);
+        if !(c > END_MARGIN_FLOOR * self.clearance_m) {
+            return Err(MarginFault::Clearance(c));
+        }
+        Ok(Margins {
+            joint_rad: self.joint_rad.min(END_MARGIN_KEEP * limit),
+            clearance_m: self.clearance_m.min(END_MARGIN_KEEP * c),
+        })
+    }
+
+    /// The smaller of each margin.
+    pub fn min(&self, other: &Margins) -> Margins {
+        Margins {
+            joint_rad: self.joint_rad.min(other.joint_rad),
+            clearance_m: self.clearance_m.min(other.clearance_m),
+        }
     }
 
     /// The smallest distance (rad) of `q` to a joint limit.
@@ -347,6 +380,32 @@ impl<'a> LocalPlanner<'a> {
         stats: &mut LocalStats,
     ) -> Result<Vec<Vec5>, LocalFailure> {
         let poly = self.ik_path(qa, qb, stats)?;
+        self.certify(&poly, stats)?;
+        Ok(poly)
+    }
+
+    /// The straight line in joint space from `qa` to `qb` (not in the thesis), split into equal
+    /// steps of at most [`MAX_JOINT_STEP`], under the margins and the exact collision check. The
+    /// query's own edges fall back on it where the workspace line cannot be followed
+    /// ([`crate::checker::Checker::connect`]): a camera that must pass over the base changes the
+    /// IK branch (the wrist centre crosses the waist axis), which a joint line does with the waist
+    /// held.
+    pub fn joint_line(
+        &self,
+        qa: &Vec5,
+        qb: &Vec5,
+        stats: &mut LocalStats,
+    ) -> Result<Vec<Vec5>, LocalFailure> {
+        // the joint box is convex: the line keeps the margins when both ends do
+        if !(self.margins.within_limits(self.robot, qa)
+            && self.margins.within_limits(self.robot, qb))
+        {
+            return Err(LocalFailure::Limits);
+        }
+        let steps = ((qb - qa).amax() / MAX_JOINT_STEP).ceil().clamp(1.0, 1e4) as usize;
+        let poly: Vec<Vec5> = (0..=steps)
+            .map(|i| qa + (qb - qa) * (i as f64 / steps as f64))
+            .collect();
         self.certify(&poly, stats)?;
         Ok(poly)
     }

@@ -53,7 +53,7 @@
 //! curvature of the image motion over a few pixels.
 
 use crate::checker::{max_motion, Checker, PathFailure};
-use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins};
+use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
@@ -65,7 +65,7 @@ use model::homography::{self, Reconstruction};
 use model::scenario::{PlannerConfig, MAX_VIEW_SAMPLES};
 use model::scene::Contact;
 use model::{se3, Reference, Robot, Scene, Vec5};
-use nalgebra::{Isometry3, Point2, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point2, Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -88,6 +88,9 @@ pub const VIEW_ROLL_SPREAD_DEG: f64 = 30.0;
 /// The share of view samples drawn between the ends' views ([`VIEW_SPREAD_DEG`]); the others are
 /// uniform in the cone and the depth range.
 pub const VIEW_BETWEEN: f64 = 0.75;
+/// The share of view samples drawn on the way across when the query's ends face the target
+/// from opposite sides of the base ([`Robot::faces`]).
+pub const VIEW_CROSSING: f64 = 0.5;
 /// The directions of view samples between the ends' views are turned by up to this (deg).
 pub const VIEW_SPREAD_DEG: f64 = 45.0;
 /// ... and their depths scaled by up to `exp(+-VIEW_DEPTH_SPREAD)`.
@@ -350,9 +353,13 @@ pub fn goal_candidates(
             // the desired image was measured: it decides occlusion at the goal
             let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
-            let status = match state_fault(robot, scene, &margins, &s.q) {
-                Some(f) => Err(f),
-                None => res.map_err(GoalFault::View),
+            // the goal is an end: it may lie inside the margins by up to half (Margins::at_end)
+            let status = match scene.first_contact(robot, &s.q) {
+                Some(c) => Err(GoalFault::Collides(c)),
+                None => match margins.at_end(robot, scene, &s.q) {
+                    Err(f) => Err(GoalFault::Margin(f)),
+                    Ok(_) => res.map_err(GoalFault::View),
+                },
             };
             out.push(GoalCandidate {
                 homography: hi,
@@ -548,6 +555,7 @@ impl<'a> Planner<'a> {
             .with_hypotheses(hypotheses),
             step_px: (0.5 * self.config.fov_margin_px).max(1.0),
             measured: vec![],
+            end_margins: Margins::from_config(self.config),
         };
         (checker, dropped)
     }
@@ -702,7 +710,11 @@ impl<'a> Planner<'a> {
         stats: &mut SearchStats,
     ) -> ViewGraph {
         let ends = (self.robot.fk(q_init), self.robot.fk(q_goal));
-        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), want, salt);
+        // ends that see the target from opposite sides of the base: the waist must turn across
+        let (centroid, _) = checker.view.target();
+        let crossing = (self.robot.faces(q_init, &centroid) != self.robot.faces(q_goal, &centroid))
+            .then(|| (q_init[0].min(q_goal[0]), q_init[0].max(q_goal[0])));
+        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), crossing, want, salt);
         let n = self.roadmap.len();
         let (k, range) = (self.config.neighbors_query, self.config.range);
         let w: Vec5 = self.config.joint_weights.into();
@@ -791,11 +803,14 @@ impl<'a> Planner<'a> {
     /// Up to `[planner] view_samples` valid configurations whose camera views the reconstructed
     /// target (module docs), from at most [`VIEW_DRAWS_PER_SAMPLE`] camera poses per sample; the
     /// RNG is the roadmap seed's stream [`VIEW_STREAM`] `+ salt`. `ends` are the camera poses of
-    /// the query's start and goal. Returns the samples and the draws.
+    /// the query's start and goal; `crossing` the waist readings the path must turn through when
+    /// they face the target from opposite sides ([`Robot::faces`]). Returns the samples and the
+    /// draws.
     fn view_samples(
         &self,
         checker: &Checker,
         ends: (&Isometry3<f64>, &Isometry3<f64>),
+        crossing: Option<(f64, f64)>,
         want: usize,
         salt: u64,
     ) -> (Vec<Vec5>, usize) {
@@ -825,6 +840,27 @@ impl<'a> Planner<'a> {
             let batch = VIEW_BATCH.min(max_draws - draws);
             let poses: Vec<Option<Isometry3<f64>>> = (0..batch)
                 .map(|_| {
+                    if let Some((lo, hi)) = crossing.filter(|_| rng.gen_bool(VIEW_CROSSING)) {
+                        // a waist reading on the way across, the camera in its arm plane, the
+                        // optical axis through the centroid's projection on that plane (the
+                        // nearest it can point: the target is beside the plane), the image x
+                        // axis (the longer side) across the plane or any roll
+                        let theta = self.robot.dh[0].theta(rng.gen_range(lo..=hi));
+                        let u = Vector3::new(theta.cos(), theta.sin(), 0.0);
+                        let eye = Point3::from(
+                            u * rng.gen_range(-0.5 * d_max..=d_max)
+                                + Vector3::z() * rng.gen_range(0.0..=d_max),
+                        );
+                        let at =
+                            Point3::from(u * u.dot(&centroid.coords)) + Vector3::z() * centroid.z;
+                        let roll = if rng.gen_bool(0.5) {
+                            rng.gen_range(-0.2..=0.2) + if rng.gen_bool(0.5) { 0.0 } else { PI }
+                        } else {
+                            rng.gen_range(-PI..=PI)
+                        };
+                        let across = Vector3::z().cross(&u);
+                        return Some(crate::view::pose_looking_at(&eye, &at, &across, roll));
+                    }
                     let lambda = rng.gen_range(0.0..=1.0);
                     // the orientation between the ends' (SLERP)
                     let between = ends.0.rotation.slerp(&ends.1.rotation, lambda);
@@ -913,12 +949,18 @@ impl<'a> Planner<'a> {
             )));
         }
         let margins = Margins::from_config(self.config);
-        if let Err(f) = margins.check_state(self.robot, self.scene, &input.q_init) {
-            return Err(with_time(fail(
-                FailureKind::StartInvalid,
-                format!("at q_init: {f}"),
-            )));
-        }
+        let start_margins = match margins.at_end(self.robot, self.scene, &input.q_init) {
+            Ok(m) => m,
+            Err(f) => {
+                return Err(with_time(fail(
+                    FailureKind::StartInvalid,
+                    format!(
+                        "at q_init: {f}, and under {END_MARGIN_FLOOR} of it, the least an end \
+                         may keep"
+                    ),
+                )))
+            }
+        };
         let cands = goal_candidates(self.robot, self.scene, self.image_size, self.config, input)
             .map_err(with_time)?;
         let mut stats = SearchStats {
@@ -977,13 +1019,25 @@ impl<'a> Planner<'a> {
         } else {
             &[false]
         };
-        for (goal, with_views) in passes
+        for (k, goal, with_views) in passes
             .iter()
-            .flat_map(|&v| tries.iter().map(move |&g| (g, v)))
+            .flat_map(|&v| tries.iter().enumerate().map(move |(k, &g)| (k, g, v)))
         {
+            if with_views && k == 0 {
+                // the pass with view samples is the fuller attempt: its failure is reported
+                first_error = None;
+            }
             stats.goals_tried += 1;
             let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
             checker.measured = vec![input.q_init, goal.q];
+            checker.end_margins = start_margins.min(
+                &margins
+                    .at_end(self.robot, self.scene, &goal.q)
+                    .unwrap_or(margins),
+            );
+            stats.hypotheses_contradicted = checker
+                .view
+                .drop_contradicted(&[b_t_i, self.robot.fk(&goal.q)]);
             stats.hypotheses = checker.view.hypotheses();
             stats.hypotheses_dropped = dropped;
             let mut states = 0u64;

@@ -64,6 +64,7 @@ fn case_start_occluded_20_is_not_refused_for_a_predicted_occlusion_at_q_init() {
         view,
         step_px: 5.0,
         measured: vec![sc.q_init],
+        end_margins: Margins::default(),
     };
     let mut states = 0;
     assert!(checker.view_check(&[sc.q_init], &mut states).is_ok());

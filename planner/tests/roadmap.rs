@@ -3,7 +3,7 @@
 use model::scene::Obstacle;
 use model::{Robot, Scenario, Scene, Vec5};
 use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
-use planner::local::{LocalFailure, LocalPlanner, LocalStats};
+use planner::local::{LocalFailure, LocalPlanner, LocalStats, Margins};
 use planner::search::{SearchGraph, Step};
 use planner::{Roadmap, RoadmapFileError, RoadmapParams};
 use sha2::{Digest, Sha256};
@@ -342,6 +342,7 @@ fn astar_cost_equals_dijkstra_with_the_real_constraints() {
         view: view.clone(),
         step_px: 5.0,
         measured: vec![],
+        end_margins: Margins::default(),
     };
     let valid: Vec<usize> = (0..map.len())
         .filter(|&i| view.check(&map.poses[i]).1.is_ok())
