@@ -24,7 +24,9 @@
 //! end and near the opposite bearing at the other) and none of 20 000 configurations with the
 //! waist at 90 deg to the bearing, on either side, has every corner in the image. A 5-DOF arm's
 //! optical axis stays in its arm plane, so such a scene has no answer under the visibility
-//! constraint (`passable`). Before this rule, 25 of the 30 occlusion and 10 of the 30
+//! constraint (`passable`). Also when the goal's camera pose has no IK solution inside the
+//! limits on the start's branch ([`Robot::branch`]): the image-space controller follows the
+//! camera and keeps its branch. Before this rule, 25 of the 30 occlusion and 10 of the 30
 //! visibility scenes of the tuning seed 1001 were of that kind, and none planned. Planning and run outcomes never reject a
 //! scene. [`Generated::proposals`] counts the proposals a scene took.
 
@@ -246,7 +248,12 @@ fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Opt
         far.then_some(q)
     })?;
 
-    if !passable(&robot, &cam, &corners, bearing, &q_init, &q_goal, rng) {
+    // the goal's camera pose on the start's IK branch, inside the limits ([`Robot::branch`])
+    let branch = robot.branch(&q_init);
+    let on_branch = robot
+        .ik_all(&robot.fk(&q_goal), None)
+        .is_ok_and(|sols| sols.iter().any(|s| robot.branch(&s.q).meets(&branch)));
+    if !on_branch || !passable(&robot, &cam, &corners, bearing, &q_init, &q_goal, rng) {
         return None;
     }
 

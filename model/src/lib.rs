@@ -40,7 +40,7 @@ pub mod text;
 pub use camera::{Camera, Intrinsics};
 pub use error::ModelError;
 pub use reference::Reference;
-pub use robot::{IkSolution, Robot};
+pub use robot::{Branch, IkSolution, Robot};
 pub use scenario::Scenario;
 pub use scene::Scene;
 

@@ -24,6 +24,35 @@ use crate::se3;
 use crate::{Jacobian, Vec5, N_JOINTS};
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
+/// The elbow branch of a configuration ([`Robot::branch`]): the sign of the elbow's sine, 0 at
+/// the stretched or folded elbow where the two meet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Branch(pub i8);
+
+impl std::fmt::Display for Branch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self.0 {
+            1 => "elbow up",
+            -1 => "elbow down",
+            _ => "elbow stretched",
+        })
+    }
+}
+
+impl Branch {
+    /// True when no branch change lies between the two: equal signs, or 0 in either.
+    pub fn meets(&self, other: &Branch) -> bool {
+        self.0 * other.0 >= 0
+    }
+}
+
+/// [`Robot::branch`] counts an elbow whose sine is within this of 0 (15 deg) as stretched or
+/// folded, on both branches. The controller does pass the stretched elbow by a few degrees
+/// (thesis-occlusion's goal is at -9 deg from a start at +16 deg, and converges); it turned back
+/// on a random scene's plan from -45 to +132 deg. At 3 deg, thesis-occlusion under 1 px of noise
+/// got a path with 15 px of tracking error instead of 8.6 px.
+pub const BRANCH_ELBOW_SIN: f64 = 0.26;
+
 /// One standard D-H row: `T = Rz(theta) Tz(d) Tx(a) Rx(alpha)` with
 /// `theta = sign * q + offset` (Eq. 2.7 with the erratum of NOTES.md fixed).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -312,6 +341,20 @@ impl Robot {
     /// Joint positions normalised to [-1, 1] (the limits), as in Fig. 4.9.5.
     pub fn normalized(&self, q: &Vec5) -> Vec5 {
         Vec5::from_fn(|i, _| 2.0 * (q[i] - self.lower[i]) / (self.upper[i] - self.lower[i]) - 1.0)
+    }
+
+    /// The elbow branch of `q` ([`Self::ik_all`]'s elbow up/down). The two meet only where the
+    /// elbow is stretched or folded, at the edge of the reach, where the arm cannot move the camera
+    /// along the upper arm: an image-space controller, which follows the camera, turns back there
+    /// onto its own branch, so a path it can track keeps the branch. (The waist branches meet with
+    /// the wrist centre on the base axis, which the arm passes with the waist held: no barrier.)
+    pub fn branch(&self, q: &Vec5) -> Branch {
+        let s3 = self.dh[2].theta(q[2]).sin();
+        Branch(if s3.abs() <= BRANCH_ELBOW_SIN {
+            0
+        } else {
+            s3.signum() as i8
+        })
     }
 
     /// Distance (m) the camera centre is kept from the wrist centre: `d5 + |5t_c|`.

@@ -226,7 +226,7 @@ pub struct PlannerConfig {
 /// Default `[planner] view_samples`, chosen by measurement (README).
 pub const VIEW_SAMPLES: usize = 100;
 /// Default `[planner] view_rounds`, chosen by measurement (README).
-pub const VIEW_ROUNDS: usize = 3;
+pub const VIEW_ROUNDS: usize = 2;
 /// Largest `[planner] view_rounds`.
 pub const MAX_VIEW_ROUNDS: usize = 10;
 /// Default `[planner] view_cone_deg` (deg), chosen by measurement (README).

@@ -127,6 +127,9 @@ impl<'a> Checker<'a> {
         if poly.iter().any(|q| !lp.margins.within_limits(lp.robot, q)) {
             return Err(PathFailure::Local(LocalFailure::Limits));
         }
+        if !lp.one_branch(poly) {
+            return Err(PathFailure::Local(LocalFailure::Jump));
+        }
         lp.certify(poly, stats).map_err(PathFailure::Local)?;
         self.view_check(poly, &mut stats.checked_states)
             .map_err(PathFailure::View)

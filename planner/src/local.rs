@@ -12,7 +12,11 @@
 //! - a step cannot be made smaller than [`MAX_JOINT_STEP`] even at a path-fraction step of
 //!   [`MIN_PATH_STEP`]: the IK jumps (a branch switch, a 2 pi alias or a singularity;
 //!   [`LocalFailure::Jump`]),
-//! - the path does not end at the far node's configuration ([`LocalFailure::EndMismatch`]).
+//! - the path does not end at the far node's configuration ([`LocalFailure::EndMismatch`]),
+//! - a state is on another elbow branch than the first ([`Robot::branch`], not in the thesis;
+//!   [`LocalFailure::Jump`]): at the edge of the reach the closest reachable pose passes the
+//!   stretched elbow onto the other elbow, which the image-space controller, following the
+//!   camera, does not do (a random scene's plan did and the run ended at a joint limit).
 //!
 //! The path of an edge is computed from the first to the second configuration given; the roadmap
 //! computes it from the lower node index to the higher and reverses it when walking the other
@@ -43,6 +47,9 @@ use nalgebra::Isometry3;
 
 /// Largest joint step (rad, any joint) between two consecutive IK states of a local path.
 pub const MAX_JOINT_STEP: f64 = 0.1;
+/// The local planner's revision, part of the roadmap key ([`crate::roadmap::RoadmapKey`]): 2
+/// keeps every local path on its first state's IK branch ([`Robot::branch`]).
+pub const REVISION: u32 = 2;
 /// Smallest step in the path fraction `s` in [0, 1]; a step still above [`MAX_JOINT_STEP`] at
 /// this size is a jump.
 pub const MIN_PATH_STEP: f64 = 1.0 / 4096.0;
@@ -240,6 +247,7 @@ impl<'a> LocalPlanner<'a> {
         let mut ds = (MAX_JOINT_STEP / span.max(1e-12)).clamp(MIN_PATH_STEP, 1.0);
         let mut poly = Vec::with_capacity((1.0 / ds) as usize + 2);
         poly.push(*qa);
+        let first_branch = self.robot.branch(qa);
         let mut s = 0.0;
         let mut q = *qa;
         while s < 1.0 {
@@ -251,6 +259,11 @@ impl<'a> LocalPlanner<'a> {
             };
             if !self.margins.within_limits(self.robot, &q1) {
                 return Err(LocalFailure::Limits);
+            }
+            // the closest reachable pose passes the stretched elbow onto the other elbow, which a
+            // controller that follows the camera does not do
+            if !self.robot.branch(&q1).meets(&first_branch) {
+                return Err(LocalFailure::Jump);
             }
             if (q1 - q).amax() > MAX_JOINT_STEP {
                 if ds <= MIN_PATH_STEP {
@@ -384,12 +397,22 @@ impl<'a> LocalPlanner<'a> {
         Ok(poly)
     }
 
+    /// True when every state of `poly` is on its first state's IK branch
+    /// ([`Robot::branch`]): the controller follows the camera and cannot change it.
+    pub fn one_branch(&self, poly: &[Vec5]) -> bool {
+        let Some(first) = poly.first().map(|q| self.robot.branch(q)) else {
+            return true;
+        };
+        poly.iter()
+            .skip(1)
+            .all(|q| self.robot.branch(q).meets(&first))
+    }
+
     /// The straight line in joint space from `qa` to `qb` (not in the thesis), split into equal
-    /// steps of at most [`MAX_JOINT_STEP`], under the margins and the exact collision check. The
-    /// query's own edges fall back on it where the workspace line cannot be followed
-    /// ([`crate::checker::Checker::connect`]): a camera that must pass over the base changes the
-    /// IK branch (the wrist centre crosses the waist axis), which a joint line does with the waist
-    /// held.
+    /// steps of at most [`MAX_JOINT_STEP`], on one IK branch ([`Robot::branch`]), under the
+    /// margins and the exact collision check. The query's own edges fall back on it where the
+    /// workspace line cannot be followed ([`crate::checker::Checker::connect`]): its camera path
+    /// bends where the straight line would leave the limits or the arm's reach.
     pub fn joint_line(
         &self,
         qa: &Vec5,
@@ -406,6 +429,10 @@ impl<'a> LocalPlanner<'a> {
         let poly: Vec<Vec5> = (0..=steps)
             .map(|i| qa + (qb - qa) * (i as f64 / steps as f64))
             .collect();
+        stats.ik_states += poly.len() as u64;
+        if !self.one_branch(&poly) {
+            return Err(LocalFailure::Jump);
+        }
         self.certify(&poly, stats)?;
         Ok(poly)
     }

@@ -120,6 +120,17 @@ pub enum GoalFault {
     /// Inside the planner's margins.
     #[error("{0}")]
     Margin(MarginFault),
+    /// On another elbow branch than `q_init` ([`Robot::branch`]): the image-space controller,
+    /// following the camera, stays on the start's branch.
+    #[error(
+        "{goal} ({q_deg:.1?} deg), q_init {start}: the controller follows the camera and cannot \
+         change the elbow branch"
+    )]
+    OtherBranch {
+        goal: model::Branch,
+        start: model::Branch,
+        q_deg: [f64; 5],
+    },
     /// The image predicted at the configuration is further from the measured desired image than
     /// the best candidate's by more than the field-of-view margin: another goal.
     #[error(
@@ -317,6 +328,7 @@ pub fn goal_candidates(
     }
     let b_t_i = robot.fk(&input.q_init);
     let margins = Margins::from_config(config);
+    let start_branch = robot.branch(&input.q_init);
     let mut out = Vec::new();
     for (hi, cand) in vis.iter().enumerate() {
         let mut cand = *cand;
@@ -355,6 +367,11 @@ pub fn goal_candidates(
             let err = max_motion(&pred.px, &input.s_desired);
             // the goal is an end: it may lie inside the margins by up to half (Margins::at_end)
             let status = match scene.first_contact(robot, &s.q) {
+                _ if !robot.branch(&s.q).meets(&start_branch) => Err(GoalFault::OtherBranch {
+                    goal: robot.branch(&s.q),
+                    start: start_branch,
+                    q_deg: s.q.map(f64::to_degrees).into(),
+                }),
                 Some(c) => Err(GoalFault::Collides(c)),
                 None => match margins.at_end(robot, scene, &s.q) {
                     Err(f) => Err(GoalFault::Margin(f)),
@@ -714,7 +731,8 @@ impl<'a> Planner<'a> {
         let (centroid, _) = checker.view.target();
         let crossing = (self.robot.faces(q_init, &centroid) != self.robot.faces(q_goal, &centroid))
             .then(|| (q_init[0].min(q_goal[0]), q_init[0].max(q_goal[0])));
-        let (qs, draws) = self.view_samples(checker, (&ends.0, &ends.1), crossing, want, salt);
+        let (qs, draws) =
+            self.view_samples(checker, (&ends.0, &ends.1), q_init, crossing, want, salt);
         let n = self.roadmap.len();
         let (k, range) = (self.config.neighbors_query, self.config.range);
         let w: Vec5 = self.config.joint_weights.into();
@@ -810,6 +828,7 @@ impl<'a> Planner<'a> {
         &self,
         checker: &Checker,
         ends: (&Isometry3<f64>, &Isometry3<f64>),
+        start: &Vec5,
         crossing: Option<(f64, f64)>,
         want: usize,
         salt: u64,
@@ -835,6 +854,8 @@ impl<'a> Planner<'a> {
         let (dir_a, depth_a) = from_target(ends.0);
         let (dir_b, depth_b) = from_target(ends.1);
         let margins = checker.lp.margins;
+        // only the start's IK branch can be reached ([`LocalPlanner::one_branch`])
+        let branch = self.robot.branch(start);
         let (mut out, mut draws) = (Vec::new(), 0);
         while out.len() < want && draws < max_draws {
             let batch = VIEW_BATCH.min(max_draws - draws);
@@ -918,7 +939,8 @@ impl<'a> Planner<'a> {
                     sols.into_iter()
                         .map(|s| s.q)
                         .filter(|q| {
-                            checker.view.check(&self.robot.fk(q)).1.is_ok()
+                            self.robot.branch(q).meets(&branch)
+                                && checker.view.check(&self.robot.fk(q)).1.is_ok()
                                 && state_fault(self.robot, self.scene, &margins, q).is_none()
                         })
                         .collect()
@@ -970,7 +992,7 @@ impl<'a> Planner<'a> {
         let Some(best) = cands.iter().find(|c| c.status.is_ok()) else {
             let detail = cands
                 .iter()
-                .take(4)
+                .take(8)
                 .map(|c| {
                     format!(
                         "candidate {} at {:.1} mm / {:.2} deg from the decomposed pose, image \

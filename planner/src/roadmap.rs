@@ -123,6 +123,7 @@ impl RoadmapKey {
         let mut f = |v: f64| h.update(v.to_le_bytes());
         // constants of the construction
         f(f64::from(FORMAT_VERSION));
+        f(f64::from(crate::local::REVISION));
         f(crate::local::MAX_JOINT_STEP);
         f(crate::local::MIN_PATH_STEP);
         f(crate::local::END_TOLERANCE);
