@@ -18,7 +18,8 @@
 //!   midpoint of the two camera centres to the target's centre.
 //!
 //! **Rejections.** A proposal is rejected only when it is geometrically invalid: the arm
-//! collides (or self-collides) at `q_init` or `q_goal`, a corner is outside the image or a point
+//! collides (or self-collides) at `q_init` or `q_goal`, or is closer to a body there than the
+//! execution guard's `min_clearance_m` (which would stop it at once), a corner is outside the image or a point
 //! of the target (an 11 x 11 grid, so its middle too) is hidden at either end, the box stands in the floor, or no motion can keep the target in view: the
 //! two views see it from opposite sides of the base (the waist near the target's bearing at one
 //! end and near the opposite bearing at the other) and none of 20 000 configurations with the
@@ -419,7 +420,8 @@ fn valid(sc: &Scenario) -> bool {
         f64::from(sc.camera.height_px),
     );
     [sc.q_init, sc.q_goal].iter().all(|q| {
-        if sc.scene.collides(&sc.robot, q) {
+        // the execution guard would stop the arm at once (`[control]` defaults)
+        if !(sc.scene.clearance(&sc.robot, q) > model::scenario::GUARD_MIN_CLEARANCE_M) {
             return false;
         }
         let eye = Point3::from(sc.robot.fk(q).translation.vector);

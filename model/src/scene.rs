@@ -305,7 +305,10 @@ impl Scene {
     /// The smallest distance (m) between any checked pair at `q`: `> 0` exactly when
     /// [`Scene::collides`] is false, `<= 0` in contact (the scan stops at the first contact and
     /// the value is then not a penetration depth). Never above the true clearance (module docs).
-    /// Finite for finite `q` (the camera against the base column is always checked).
+    /// Finite for finite `q` (the camera against the base column is always checked). The base
+    /// column and the links between frames 0 and 1 against an obstacle count only when in
+    /// contact: they do not move, so that distance says nothing about a motion, and a box a few
+    /// millimetres from the base would otherwise put every configuration inside the margins.
     ///
     /// Using it to bound a motion: the base column does not move (frames 0 and 1 stay put when
     /// `a1 = 0`, as [`Robot::check_structure`] requires; `q1` only spins it about its own axis), the obstacles and floor are static, so for every pair
@@ -459,21 +462,27 @@ impl Scene {
             }
         }
 
-        // 3. obstacles
+        // 3. obstacles; the base column and the links between frames 0 and 1 do not move, so
+        // against an obstacle they count only in contact (no margin can apply to them)
         for (k, b) in self.boxes.iter().enumerate() {
             let d = box_capsule(b, &base, s.cutoff(mode));
-            if s.record(
-                d,
-                Contact::Obstacle {
-                    body: Body::Base,
-                    obstacle: k,
-                },
-            ) {
+            if d <= 0.0
+                && s.record(
+                    d,
+                    Contact::Obstacle {
+                        body: Body::Base,
+                        obstacle: k,
+                    },
+                )
+            {
                 return s;
             }
             for i in 0..n_links {
                 if let Some(c) = link_cap(i) {
                     let d = box_capsule(b, &c, s.cutoff(mode));
+                    if robot.links[i].to_frame <= 1 && d > 0.0 {
+                        continue;
+                    }
                     if s.record(
                         d,
                         Contact::Obstacle {
