@@ -22,8 +22,9 @@
 //! execution guard's `min_clearance_m` (which would stop it at once), a corner is outside the image or a point
 //! of the target (an 11 x 11 grid, so its middle too) is hidden at either end, the box stands in the floor, or no motion can keep the target in view: the
 //! two views see it from opposite sides of the base (the waist near the target's bearing at one
-//! end and near the opposite bearing at the other) and none of 20 000 configurations with the
-//! waist at 90 deg to the bearing, on either side, has every corner in the image. A 5-DOF arm's
+//! end and near the opposite bearing at the other) and none of 20 000 collision-free
+//! configurations with the waist at 90 deg to the bearing, on either side, has every corner in
+//! the image and the target unoccluded. A 5-DOF arm's
 //! optical axis stays in its arm plane, so such a scene has no answer under the visibility
 //! constraint (`passable`). Also when the goal's camera pose has no IK solution inside the
 //! limits on the start's branch ([`Robot::branch`]): the image-space controller follows the
@@ -97,7 +98,9 @@ pub fn generate(spec: &SceneSpec, seed: u64, index: u64) -> Result<Generated, Ge
     for proposals in 1..=MAX_PROPOSALS {
         if let Some(toml) = propose(spec, seed, index, &mut rng) {
             match row_scenario(&toml, &Row::EXACT) {
-                Ok(sc) if valid(&sc) => return Ok(Generated { toml, proposals }),
+                Ok(sc) if valid(&sc) && passable(&sc, &mut rng) => {
+                    return Ok(Generated { toml, proposals })
+                }
                 Ok(_) => {}
                 // the loader's own geometric checks (a colliding start or goal) reject it
                 Err(e) if e.key.starts_with("task.") => {}
@@ -254,7 +257,7 @@ fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Opt
     let on_branch = robot
         .ik_all(&robot.fk(&q_goal), None)
         .is_ok_and(|sols| sols.iter().any(|s| robot.branch(&s.q).meets(&branch)));
-    if !on_branch || !passable(&robot, &cam, &corners, bearing, &q_init, &q_goal, rng) {
+    if !on_branch {
         return None;
     }
 
@@ -372,43 +375,48 @@ max_duration_s = 40.0
 const CROSSING_DRAWS: u32 = 20_000;
 
 /// False when the views see the target from opposite sides of the base and no configuration
-/// with the waist across sees it (module docs, [`Robot::faces`]). A motion from one side to the
-/// other turns the waist through `beta +- 90 deg` (`beta` the target's bearing), where the
-/// target stands its whole distance from the base beside the arm plane. `CROSSING_DRAWS` configurations at each of
-/// the two angles (inside the limits) are tried with every corner inside the image at any depth.
-fn passable(
-    robot: &Robot,
-    cam: &Cam,
-    corners: &[Point3<f64>],
-    bearing: f64,
-    q_init: &Vec5,
-    q_goal: &Vec5,
-    rng: &mut ChaCha8Rng,
-) -> bool {
-    let centre = Point3::new(bearing.cos(), bearing.sin(), 0.0);
-    if robot.faces(q_init, &centre) == robot.faces(q_goal, &centre) {
+/// with the waist across sees it unoccluded (module docs, [`Robot::faces`]). A motion from one
+/// side to the other turns the waist through `beta +- 90 deg` (`beta` the target's bearing),
+/// where the target stands its whole distance from the base beside the arm plane.
+/// `CROSSING_DRAWS` collision-free configurations at each of the two angles (inside the limits)
+/// are tried, with every corner inside the image and the target's grid in view.
+fn passable(sc: &Scenario, rng: &mut ChaCha8Rng) -> bool {
+    let robot = &sc.robot;
+    let n = sc.target_corners_m.len() as f64;
+    let centre = Point3::from(
+        sc.target_corners_m
+            .iter()
+            .map(|p| p.coords)
+            .sum::<Vector3<f64>>()
+            / n,
+    );
+    if robot.faces(&sc.q_init, &centre) == robot.faces(&sc.q_goal, &centre) {
         return true;
     }
-    let in_image = |q: &Vec5| {
-        let c_t_b = robot.fk(q).inverse();
-        corners.iter().all(|p| {
-            let m = c_t_b * p;
-            m.z > 0.0 && {
-                let (u, v) = (cam.fx * m.x / m.z + cam.cx, cam.fy * m.y / m.z + cam.cy);
-                (0.0..=f64::from(cam.w)).contains(&u) && (0.0..=f64::from(cam.h)).contains(&v)
+    let (w, h) = (
+        f64::from(sc.camera.width_px),
+        f64::from(sc.camera.height_px),
+    );
+    let seen = |q: &Vec5| {
+        sc.true_image(q)
+            .iter()
+            .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h))
+            && !sc.scene.collides(robot, q)
+            && {
+                let eye = Point3::from(robot.fk(q).translation.vector);
+                target_grid(&sc.target_corners_m).all(|p| sc.scene.occluder(&eye, &p).is_none())
             }
-        })
     };
     let dh = robot.dh[0];
+    let bearing = centre.y.atan2(centre.x);
     [FRAC_PI_2, -FRAC_PI_2].iter().any(|turn| {
         // the joint reading whose waist angle is beta + turn, in (-pi, pi]
-        let theta = bearing + turn;
-        let q1 = ((theta - dh.offset) / dh.sign + PI).rem_euclid(TAU) - PI;
+        let q1 = ((bearing + turn - dh.offset) / dh.sign + PI).rem_euclid(TAU) - PI;
         (robot.lower[0]..=robot.upper[0]).contains(&q1)
             && (0..CROSSING_DRAWS).any(|_| {
                 let mut q = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..robot.upper[i]));
                 q[0] = q1;
-                in_image(&q)
+                seen(&q)
             })
     })
 }
