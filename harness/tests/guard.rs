@@ -112,15 +112,17 @@ fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
 
 /// A random occlusion scene (`eval --random --seed 1001`, scene 4) at 40 % intrinsics error,
 /// planned with the estimate: the tracked image pulls the arm off the planned joint path (up to
-/// 25 px of tracking error) toward the box, and the guard stops it.
+/// 25 px of tracking error), and the guard stops it. (It used to stop on "base vs obstacle 0,
+/// clearance 4.8 mm": the base column does not move, so that pair now counts only in contact,
+/// and the guard stops on the camera nearing the first link instead.)
 #[test]
 fn the_guard_stops_a_random_scene_whose_tracking_deviates_toward_a_box() {
     let g = run_guarded("guard-obstacle-40");
     assert_stopped_in_time(&g);
-    // measured: "would_collide: base vs obstacle 0, clearance 4.8 mm (margin 5.0 mm)"
+    // measured: "would_collide: camera vs link 0, clearance 5.0 mm (margin 5.0 mm)"
     assert!(
         g.fault_detail
-            .starts_with("would_collide: base vs obstacle 0, clearance "),
+            .starts_with("would_collide: camera vs link 0, clearance "),
         "{}",
         g.fault_detail
     );

@@ -91,9 +91,6 @@ pub struct SearchStats {
     pub hypotheses: usize,
     /// Corners of the set no homography decomposition explains (not needed, module docs).
     pub hypotheses_dropped: usize,
-    /// Corners under which an end's measured image would be occluded or unexplained, so not
-    /// asked ([`crate::view::View::drop_contradicted`]), for the last goal tried.
-    pub hypotheses_contradicted: usize,
     /// The query's candidate nodes: the roadmap nodes its ends' link search may try (the `5k`
     /// nearest within `2D` of `q_init` and of the goal), for the last goal tried.
     pub candidate_nodes: usize,

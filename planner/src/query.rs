@@ -1057,9 +1057,7 @@ impl<'a> Planner<'a> {
                     .at_end(self.robot, self.scene, &goal.q)
                     .unwrap_or(margins),
             );
-            stats.hypotheses_contradicted = checker
-                .view
-                .drop_contradicted(&[b_t_i, self.robot.fk(&goal.q)]);
+
             stats.hypotheses = checker.view.hypotheses();
             stats.hypotheses_dropped = dropped;
             let mut states = 0u64;

@@ -204,31 +204,6 @@ impl View {
         self
     }
 
-    /// Drops the hypotheses that the measured images contradict (not in the thesis): at a camera
-    /// pose of `measured` (the ends, whose images were measured) the measurement shows every
-    /// feature unoccluded, so a hypothesis under which no pose shows that image, or whose
-    /// prediction there has an obstacle meet the target, did not take it. Returns how many.
-    /// Without this, an end whose view of the target passes close to a box is fenced in by the
-    /// set's corners that already fail at the end itself, where only the measurement is asked.
-    pub fn drop_contradicted(&mut self, measured: &[Isometry3<f64>]) -> usize {
-        let before = self.alternatives.len();
-        let alternatives = std::mem::take(&mut self.alternatives);
-        self.alternatives = alternatives
-            .into_iter()
-            .filter(|alt| {
-                measured.iter().all(|b_t_k| {
-                    let g = self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i));
-                    self.pose_under(alt, &g).is_some_and(|pose| {
-                        let p = self.predict_with(&alt.est, &pose);
-                        p.min_margin != f64::NEG_INFINITY
-                            && self.occluder_with(&alt.est, &pose, &p.px).is_none()
-                    })
-                })
-            })
-            .collect();
-        before - self.alternatives.len()
-    }
-
     /// How many hypotheses besides the nominal one a path state must pass.
     pub fn hypotheses(&self) -> usize {
         self.alternatives.len()

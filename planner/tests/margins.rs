@@ -83,27 +83,41 @@ fn case_start_occluded_20_is_not_refused_for_a_predicted_occlusion_at_q_init() {
 }
 
 /// `tests/data/goal-inside-margin-0.toml` (first line): the goal of the desired image is inside the
-/// clearance margin, and the only other goal candidate does not show the desired image. Neither is
-/// a valid goal, and the query says why for both instead of planning to the wrong one.
+/// clearance margin (11.4 mm of 15 mm), and the only other goal candidate does not show the
+/// desired image. An end keeps at least half of each margin ([`Margins::at_end`]), so the true
+/// goal is valid and the other one is refused; with the margin doubled, the true goal is under
+/// half of it and is refused for its margin, not traded for the other candidate.
 #[test]
-fn a_goal_that_does_not_show_the_desired_image_is_refused_with_the_true_goal_s_reason() {
+fn a_goal_inside_the_margins_by_less_than_half_is_valid_and_the_wrong_decomposition_is_not() {
     use planner::query::GoalFault;
-    let sc = case("goal-inside-margin-0.toml");
+    let mut sc = case("goal-inside-margin-0.toml");
     let input = inputs::scenario_query(&sc).expect("images");
     let size = (sc.camera.width_px, sc.camera.height_px);
     let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
-    assert!(goals.iter().all(|g| g.status.is_err()), "{goals:?}");
     let true_goal = goals
         .iter()
         .find(|g| g.image_error_px < 0.1)
         .expect("the candidate that shows the desired image");
+    assert!(true_goal.status.is_ok(), "{:?}", true_goal.status);
+    let clearance = sc.scene.clearance(&sc.robot, &true_goal.q);
     assert!(
-        matches!(true_goal.status, Err(GoalFault::Margin(_))),
-        "{:?}",
-        true_goal.status
+        clearance < sc.planner.min_clearance_m && clearance > 0.5 * sc.planner.min_clearance_m,
+        "{clearance}"
     );
     assert!(goals.iter().any(|g| matches!(
         g.status,
         Err(GoalFault::NotTheDesiredImage { error_px, .. }) if error_px > sc.planner.fov_margin_px
     )));
+    sc.planner.min_clearance_m *= 2.0;
+    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    assert!(goals.iter().all(|g| g.status.is_err()), "{goals:?}");
+    let true_goal = goals
+        .iter()
+        .find(|g| g.image_error_px < 0.1)
+        .expect("true goal");
+    assert!(
+        matches!(true_goal.status, Err(GoalFault::Margin(_))),
+        "{:?}",
+        true_goal.status
+    );
 }
