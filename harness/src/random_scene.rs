@@ -460,3 +460,62 @@ fn target_grid(c: &[Point3<f64>]) -> impl Iterator<Item = Point3<f64>> + '_ {
 pub fn row_scenario(toml: &str, row: &Row) -> Result<Scenario, ScenarioError> {
     Scenario::from_toml_str(&with_row(toml, row), "<random>")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every generated scene keeps the rules of the module docs: both ends outside the guard's
+    /// clearance, the whole target grid unoccluded, the goal reachable on the start's elbow
+    /// branch, and an opposite-side pair passable.
+    #[test]
+    fn generated_scenes_keep_the_generator_s_rules() {
+        for kind in [SceneKind::Visibility, SceneKind::Occlusion] {
+            let spec = SceneSpec {
+                kind,
+                camera: CameraModel::Random,
+                nodes: 100,
+            };
+            for index in 0..3 {
+                let g = generate(&spec, 7, index).expect("a scene");
+                let sc = row_scenario(&g.toml, &Row::EXACT).expect("loads");
+                for q in [sc.q_init, sc.q_goal] {
+                    assert!(
+                        sc.scene.clearance(&sc.robot, &q) > model::scenario::GUARD_MIN_CLEARANCE_M
+                    );
+                    let eye = Point3::from(sc.robot.fk(&q).translation.vector);
+                    assert!(target_grid(&sc.target_corners_m)
+                        .all(|p| sc.scene.occluder(&eye, &p).is_none()));
+                }
+                let branch = sc.robot.branch(&sc.q_init);
+                assert!(sc
+                    .robot
+                    .ik_all(&sc.robot.fk(&sc.q_goal), None)
+                    .expect("reachable")
+                    .iter()
+                    .any(|s| sc.robot.branch(&s.q).meets(&branch)));
+                let mut rng = ChaCha8Rng::seed_from_u64(index);
+                assert!(passable(&sc, &mut rng));
+            }
+        }
+    }
+
+    /// The grid covers the rectangle: 121 points, its corners among them.
+    #[test]
+    fn the_target_grid_has_121_points_with_the_corners() {
+        let c = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(1.0, 1.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+        ];
+        let g: Vec<Point3<f64>> = target_grid(&c).collect();
+        assert_eq!(g.len(), 121);
+        for p in &c {
+            assert!(g.iter().any(|q| (q - p).norm() < 1e-12), "{p}");
+        }
+        assert!(g
+            .iter()
+            .any(|q| (q - Point3::new(0.5, 0.5, 0.0)).norm() < 1e-12));
+    }
+}

@@ -366,3 +366,36 @@ fn dh_transform_is_eq_2_7() {
         }
     }
 }
+
+/// The elbow branch (`Robot::branch`): the sign of the elbow's sine, the stretched elbow (within
+/// 15 deg) on both; the two IK elbow solutions of one pose are on different branches.
+#[test]
+fn the_two_elbow_solutions_of_a_pose_are_on_different_branches_and_meet_only_stretched() {
+    use model::Branch;
+    let r = Robot::crs_a255(0.008);
+    let up = deg([10.0, 30.0, 60.0, -40.0, 5.0]);
+    assert_eq!(r.branch(&up), Branch(1));
+    assert_eq!(r.branch(&deg([10.0, 30.0, -60.0, -40.0, 5.0])), Branch(-1));
+    assert_eq!(r.branch(&deg([10.0, 30.0, 10.0, -40.0, 5.0])), Branch(0));
+    let sols = r.ik_all(&r.fk(&up), None).expect("reachable");
+    let branches: Vec<Branch> = sols.iter().map(|s| r.branch(&s.q)).collect();
+    assert!(
+        branches.contains(&Branch(1)) && branches.contains(&Branch(-1)),
+        "{branches:?}"
+    );
+    assert!(Branch(1).meets(&Branch(0)) && Branch(0).meets(&Branch(-1)));
+    assert!(!Branch(1).meets(&Branch(-1)));
+    assert_eq!(Branch(-1).to_string(), "elbow down");
+}
+
+/// `Robot::faces`: the waist toward a point's bearing faces it, turned by more than 90 deg it
+/// does not.
+#[test]
+fn the_arm_faces_a_point_within_90_deg_of_its_waist_direction() {
+    let r = Robot::crs_a255(0.008);
+    let p = Point3::new(0.3, 0.1, 0.0); // bearing 18.4 deg
+    assert!(r.faces(&deg([18.0, 30.0, 40.0, -40.0, 0.0]), &p));
+    assert!(r.faces(&deg([100.0, 30.0, 40.0, -40.0, 0.0]), &p));
+    assert!(!r.faces(&deg([115.0, 30.0, 40.0, -40.0, 0.0]), &p));
+    assert!(!r.faces(&deg([-170.0, 30.0, 40.0, -40.0, 0.0]), &p));
+}

@@ -523,3 +523,35 @@ fn scene_timing() {
             .map_or(0.0, |i| i as f64)
     });
 }
+
+/// The base column does not move, so a box 2 mm beside it limits no configuration's clearance
+/// (every planned state would otherwise be inside a 15 mm margin), while a box into it collides.
+#[test]
+fn a_box_beside_the_static_base_counts_only_when_it_touches() {
+    let r = robot();
+    let q = deg([0.0, 60.0, 30.0, -60.0, 0.0]);
+    let free = Scene::new(vec![], None).clearance(&r, &q);
+    let beside = |gap: f64| {
+        Obstacle::new(
+            Point3::new(-(r.base_radius + gap + 0.02), 0.0, 0.05),
+            Vector3::new(0.02, 0.02, 0.02),
+            UnitQuaternion::identity(),
+        )
+    };
+    let near = Scene::new(vec![beside(0.002)], None);
+    assert!(!near.collides(&r, &q));
+    assert!(
+        near.clearance(&r, &q) > 0.015,
+        "{} (free {free})",
+        near.clearance(&r, &q)
+    );
+    let into = Scene::new(vec![beside(-0.005)], None);
+    assert!(into.collides(&r, &q));
+    assert!(matches!(
+        into.first_contact(&r, &q),
+        Some(Contact::Obstacle {
+            body: Body::Base,
+            obstacle: 0
+        })
+    ));
+}

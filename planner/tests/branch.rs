@@ -1,0 +1,108 @@
+//! The elbow branch and the ends' margins: what the controller can follow, and where a path
+//! may start and end.
+
+mod common;
+
+use common::case;
+use model::scene::{Obstacle, Scene};
+use model::{Branch, Robot, Vec5};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use planner::local::{
+    LocalFailure, LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR,
+    END_MARGIN_KEEP, MAX_JOINT_STEP,
+};
+use planner::query::{goal_candidates, GoalFault};
+
+fn deg(v: [f64; 5]) -> Vec5 {
+    Vec5::from_fn(|i, _| v[i].to_radians())
+}
+
+/// A joint line on one elbow branch passes, in steps of at most `MAX_JOINT_STEP`; one from the
+/// elbow up to the elbow down is refused, and so is the workspace line to a configuration on the
+/// other elbow.
+#[test]
+fn a_local_path_onto_the_other_elbow_branch_is_refused() {
+    let robot = Robot::crs_a255(0.008);
+    let scene = Scene::new(vec![], None);
+    let lp = LocalPlanner::new(&robot, &scene);
+    let mut st = LocalStats::default();
+    let a = deg([10.0, 30.0, 60.0, -40.0, 5.0]);
+    let b = deg([30.0, 40.0, 80.0, -60.0, -20.0]);
+    let line = lp.joint_line(&a, &b, &mut st).expect("one branch");
+    assert_eq!((line[0], *line.last().unwrap()), (a, b));
+    assert!(line
+        .windows(2)
+        .all(|w| (w[1] - w[0]).amax() <= MAX_JOINT_STEP + 1e-12));
+    let down = deg([30.0, 40.0, -80.0, -60.0, -20.0]);
+    assert_eq!(robot.branch(&down), Branch(-1));
+    assert_eq!(
+        lp.joint_line(&a, &down, &mut st).err(),
+        Some(LocalFailure::Jump)
+    );
+    assert!(!lp.one_branch(&[a, down]));
+    // the other elbow solution of a's own pose: the workspace line cannot reach it either
+    let other = robot
+        .ik_all(&robot.fk(&a), None)
+        .expect("reachable")
+        .into_iter()
+        .map(|s| s.q)
+        .find(|q| robot.branch(q) == Branch(-1) && (q[0] - a[0]).abs() < 1e-6)
+        .expect("the elbow-down solution");
+    assert!(lp.connect(&a, &other, &mut st).is_err());
+}
+
+/// An end inside the clearance margin by less than half keeps 90 % of its own clearance on its
+/// paths; one under half is refused.
+#[test]
+fn an_end_inside_the_margins_keeps_most_of_its_own_distance_and_under_half_is_refused() {
+    let robot = Robot::crs_a255(0.008);
+    let q = deg([0.0, 30.0, 60.0, -40.0, 0.0]);
+    // a box above the camera's side, a few centimetres off
+    let p = robot.fk(&q).translation.vector;
+    let scene = Scene::new(
+        vec![Obstacle::new(
+            Point3::from(p + Vector3::new(0.0, 0.0, 0.08)),
+            Vector3::new(0.02, 0.02, 0.02),
+            UnitQuaternion::identity(),
+        )],
+        None,
+    );
+    let c = scene.clearance(&robot, &q);
+    assert!(c > 0.0 && c < 0.1, "{c}");
+    let margins = |clearance_m: f64| Margins {
+        joint_rad: 2f64.to_radians(),
+        clearance_m,
+    };
+    let outside = margins(0.5 * c);
+    assert_eq!(outside.at_end(&robot, &scene, &q), Ok(outside));
+    let inside = margins(1.5 * c).at_end(&robot, &scene, &q).expect("kept");
+    assert!((inside.clearance_m - END_MARGIN_KEEP * c).abs() < 1e-12);
+    assert_eq!(inside.joint_rad, 2f64.to_radians());
+    assert!(matches!(
+        margins(c / END_MARGIN_FLOOR * 1.01).at_end(&robot, &scene, &q),
+        Err(MarginFault::Clearance(_))
+    ));
+}
+
+/// `tests/data/goal-other-elbow-0.toml` (first line): the desired pose is reachable inside the
+/// limits only on the other elbow branch, so every goal candidate is refused for its branch and
+/// the query says so.
+#[test]
+fn a_goal_only_on_the_other_elbow_branch_is_refused_naming_the_branches() {
+    let sc = case("goal-other-elbow-0.toml");
+    let input = planner::inputs::scenario_query(&sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    let true_goal = goals
+        .iter()
+        .find(|g| g.image_error_px < 0.1)
+        .expect("the candidate that shows the desired image");
+    assert!(
+        matches!(true_goal.status, Err(GoalFault::OtherBranch { .. })),
+        "{:?}",
+        true_goal.status
+    );
+    let e = common::plan(&sc).expect_err("no goal on the start's branch");
+    assert_eq!(e.kind, planner::FailureKind::GoalUnreachable, "{e}");
+    assert!(e.message.contains("q_init elbow down"), "{e}");
+}
