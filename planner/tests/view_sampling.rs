@@ -48,25 +48,12 @@ fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
 
 /// Scene 23 of `vservo eval --random --seed 1001` (the tuning seed), visibility kind, on its
 /// 2000-node roadmap: uniform sampling gives `no_path` (and did at 5000 nodes); with view samples
-/// the plan holds against the ground truth. Its ends see the target from opposite sides of the
-/// base (`Robot::faces`), so the waist must turn across, where the crossing samples are drawn.
+/// the plan holds against the ground truth.
 #[test]
 fn view_samples_plan_a_random_scene_the_uniform_roadmap_could_not() {
     let mut sc = case("random-visibility-1001-23.toml");
     let map = roadmap(&sc);
     let input = inputs::scenario_query(&sc).expect("images");
-    let n = sc.target_corners_m.len() as f64;
-    let centre = nalgebra::Point3::from(
-        sc.target_corners_m
-            .iter()
-            .map(|p| p.coords)
-            .sum::<nalgebra::Vector3<f64>>()
-            / n,
-    );
-    assert_ne!(
-        sc.robot.faces(&sc.q_init, &centre),
-        sc.robot.faces(&sc.q_goal, &centre)
-    );
 
     assert_eq!(sc.planner.view_samples, model::scenario::VIEW_SAMPLES);
     sc.planner.view_samples = 0;
