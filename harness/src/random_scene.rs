@@ -429,7 +429,8 @@ fn valid(sc: &Scenario) -> bool {
     );
     [sc.q_init, sc.q_goal].iter().all(|q| {
         // the execution guard would stop the arm at once (`[control]` defaults)
-        if !(sc.scene.clearance(&sc.robot, q) > model::scenario::GUARD_MIN_CLEARANCE_M) {
+        let clearance = sc.scene.clearance(&sc.robot, q);
+        if clearance.is_nan() || clearance <= model::scenario::GUARD_MIN_CLEARANCE_M {
             return false;
         }
         let eye = Point3::from(sc.robot.fk(q).translation.vector);

@@ -8,7 +8,11 @@
 //!    collision-free and passes the view constraints. The valid ones are tried best first: those
 //!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first. A candidate
 //!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
-//!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal.
+//!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one on another
+//!    elbow branch than `q_init` ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the
+//!    thesis): the image-space controller follows the camera and keeps its branch. The ends may
+//!    lie inside the margins by up to half ([`Margins::at_end`]); their links keep 90 % of their
+//!    own distance.
 //! 2. **Connect** `q_init` and `q_goal` to every one of their `neighbors_query` nearest roadmap
 //!    nodes within `range` that the local planner reaches under every constraint (the thesis stops
 //!    at the first; more links give A* more to choose from), and try the direct edge.
@@ -31,7 +35,12 @@
 //!    through the centroid and any roll ([`VIEW_ANY_ROLL`]; otherwise within
 //!    [`VIEW_ROLL_SPREAD_DEG`] of a camera between the ends'). Each pose is mapped by IK on every
 //!    branch and alias ([`Robot::ik_all`]); a configuration is kept when it passes the goal's
-//!    checks (no contact, the margins) and [`View::check`]. At most [`VIEW_DRAWS_PER_SAMPLE`]
+//!    checks (no contact, the margins, the start's elbow branch) and [`View::check`]. When the
+//!    ends face the target from opposite sides of the base ([`Robot::faces`]), a
+//!    [`VIEW_CROSSING`] share of the draws is on the way across instead: a waist reading between
+//!    the ends', the camera in that arm plane (up to `view_depth_m[1]` out and up), the optical
+//!    axis through the centroid's projection on the plane, which is as close to the target as a
+//!    5-DOF arm can point, the image x axis across the plane or any roll. At most [`VIEW_DRAWS_PER_SAMPLE`]
 //!    poses are drawn per wanted sample, from the roadmap seed's RNG stream [`VIEW_STREAM`] plus
 //!    the goal's index, so a scenario plans the same way every time. Each sample is linked by the
 //!    checker's edges (local planner, exact collision check, PRMCONSTRAINT) to its

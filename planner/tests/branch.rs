@@ -11,7 +11,7 @@ use planner::local::{
     LocalFailure, LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR,
     END_MARGIN_KEEP, MAX_JOINT_STEP,
 };
-use planner::query::{goal_candidates, GoalFault};
+use planner::query::GoalFault;
 
 fn deg(v: [f64; 5]) -> Vec5 {
     Vec5::from_fn(|i, _| v[i].to_radians())
@@ -90,13 +90,8 @@ fn an_end_inside_the_margins_keeps_most_of_its_own_distance_and_under_half_is_re
 #[test]
 fn a_goal_only_on_the_other_elbow_branch_is_refused_naming_the_branches() {
     let sc = case("goal-other-elbow-0.toml");
-    let input = planner::inputs::scenario_query(&sc).expect("images");
-    let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
-    let true_goal = goals
-        .iter()
-        .find(|g| g.image_error_px < 0.1)
-        .expect("the candidate that shows the desired image");
+    let (goals, i) = common::goals(&sc);
+    let true_goal = &goals[i];
     assert!(
         matches!(true_goal.status, Err(GoalFault::OtherBranch { .. })),
         "{:?}",

@@ -91,13 +91,8 @@ fn case_start_occluded_20_is_not_refused_for_a_predicted_occlusion_at_q_init() {
 fn a_goal_inside_the_margins_by_less_than_half_is_valid_and_the_wrong_decomposition_is_not() {
     use planner::query::GoalFault;
     let mut sc = case("goal-inside-margin-0.toml");
-    let input = inputs::scenario_query(&sc).expect("images");
-    let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
-    let true_goal = goals
-        .iter()
-        .find(|g| g.image_error_px < 0.1)
-        .expect("the candidate that shows the desired image");
+    let (goals, i) = common::goals(&sc);
+    let true_goal = &goals[i];
     assert!(true_goal.status.is_ok(), "{:?}", true_goal.status);
     let clearance = sc.scene.clearance(&sc.robot, &true_goal.q);
     assert!(
@@ -109,12 +104,9 @@ fn a_goal_inside_the_margins_by_less_than_half_is_valid_and_the_wrong_decomposit
         Err(GoalFault::NotTheDesiredImage { error_px, .. }) if error_px > sc.planner.fov_margin_px
     )));
     sc.planner.min_clearance_m *= 2.0;
-    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    let (goals, i) = common::goals(&sc);
     assert!(goals.iter().all(|g| g.status.is_err()), "{goals:?}");
-    let true_goal = goals
-        .iter()
-        .find(|g| g.image_error_px < 0.1)
-        .expect("true goal");
+    let true_goal = &goals[i];
     assert!(
         matches!(true_goal.status, Err(GoalFault::Margin(_))),
         "{:?}",
