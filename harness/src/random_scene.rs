@@ -28,9 +28,9 @@
 //! optical axis stays in its arm plane, so such a scene has no answer under the visibility
 //! constraint (`passable`). Also when the goal's camera pose has no IK solution inside the
 //! limits on the start's branch ([`Robot::branch`]): the image-space controller follows the
-//! camera and keeps its branch. Before this rule, 25 of the 30 occlusion and 10 of the 30
-//! visibility scenes of the tuning seed 1001 were of that kind, and none planned. Planning and run outcomes never reject a
-//! scene. [`Generated::proposals`] counts the proposals a scene took.
+//! camera and keeps its branch. Before the opposite-side rule, 25 of the 29 failing occlusion
+//! scenes and 10 of the 11 failing visibility scenes of the tuning seed 1001 (5000 nodes) had
+//! their ends on opposite sides. Planning and run outcomes never reject a scene. [`Generated::proposals`] counts the proposals a scene took.
 
 use model::scenario::ScenarioError;
 use model::{Robot, Scenario, Vec5};
