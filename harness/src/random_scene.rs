@@ -393,20 +393,7 @@ fn passable(sc: &Scenario, rng: &mut ChaCha8Rng) -> bool {
     if robot.faces(&sc.q_init, &centre) == robot.faces(&sc.q_goal, &centre) {
         return true;
     }
-    let (w, h) = (
-        f64::from(sc.camera.width_px),
-        f64::from(sc.camera.height_px),
-    );
-    let seen = |q: &Vec5| {
-        sc.true_image(q)
-            .iter()
-            .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h))
-            && !sc.scene.collides(robot, q)
-            && {
-                let eye = Point3::from(robot.fk(q).translation.vector);
-                target_grid(&sc.target_corners_m).all(|p| sc.scene.occluder(&eye, &p).is_none())
-            }
-    };
+    let seen = |q: &Vec5| !sc.scene.collides(robot, q) && sees_whole(sc, q);
     let dh = robot.dh[0];
     let bearing = centre.y.atan2(centre.x);
     [FRAC_PI_2, -FRAC_PI_2].iter().any(|turn| {
@@ -423,23 +410,27 @@ fn passable(sc: &Scenario, rng: &mut ChaCha8Rng) -> bool {
 
 /// The geometric validity of a scene (module docs), on the loaded scenario.
 fn valid(sc: &Scenario) -> bool {
+    [sc.q_init, sc.q_goal].iter().all(|q| {
+        // the execution guard would stop the arm at once (`[control]` defaults)
+        let clearance = sc.scene.clearance(&sc.robot, q);
+        !clearance.is_nan()
+            && clearance > model::scenario::GUARD_MIN_CLEARANCE_M
+            && sees_whole(sc, q)
+    })
+}
+
+/// At `q` every corner is inside the image (true camera) and no point of the target's grid
+/// ([`target_grid`]) is hidden by an obstacle.
+fn sees_whole(sc: &Scenario, q: &Vec5) -> bool {
     let (w, h) = (
         f64::from(sc.camera.width_px),
         f64::from(sc.camera.height_px),
     );
-    [sc.q_init, sc.q_goal].iter().all(|q| {
-        // the execution guard would stop the arm at once (`[control]` defaults)
-        let clearance = sc.scene.clearance(&sc.robot, q);
-        if clearance.is_nan() || clearance <= model::scenario::GUARD_MIN_CLEARANCE_M {
-            return false;
-        }
-        let eye = Point3::from(sc.robot.fk(q).translation.vector);
-        let seen = sc
-            .true_image(q)
-            .iter()
-            .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h));
-        seen && target_grid(&sc.target_corners_m).all(|p| sc.scene.occluder(&eye, &p).is_none())
-    })
+    let eye = Point3::from(sc.robot.fk(q).translation.vector);
+    sc.true_image(q)
+        .iter()
+        .all(|(p, _)| p.is_some_and(|p| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h))
+        && target_grid(&sc.target_corners_m).all(|p| sc.scene.occluder(&eye, &p).is_none())
 }
 
 /// Points of the target rectangle on an 11 x 11 grid, its corners and edges included: the

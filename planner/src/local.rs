@@ -429,7 +429,6 @@ impl<'a> LocalPlanner<'a> {
         let poly: Vec<Vec5> = (0..=steps)
             .map(|i| qa + (qb - qa) * (i as f64 / steps as f64))
             .collect();
-        stats.ik_states += poly.len() as u64;
         if !self.one_branch(&poly) {
             return Err(LocalFailure::Jump);
         }

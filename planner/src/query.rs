@@ -375,17 +375,20 @@ pub fn goal_candidates(
             let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
             // the goal is an end: it may lie inside the margins by up to half (Margins::at_end)
-            let status = match scene.first_contact(robot, &s.q) {
-                _ if !robot.branch(&s.q).meets(&start_branch) => Err(GoalFault::OtherBranch {
-                    goal: robot.branch(&s.q),
+            let goal_branch = robot.branch(&s.q);
+            let status = if !goal_branch.meets(&start_branch) {
+                Err(GoalFault::OtherBranch {
+                    goal: goal_branch,
                     start: start_branch,
                     q_deg: s.q.map(f64::to_degrees).into(),
-                }),
-                Some(c) => Err(GoalFault::Collides(c)),
-                None => match margins.at_end(robot, scene, &s.q) {
-                    Err(f) => Err(GoalFault::Margin(f)),
-                    Ok(_) => res.map_err(GoalFault::View),
-                },
+                })
+            } else if let Some(c) = scene.first_contact(robot, &s.q) {
+                Err(GoalFault::Collides(c))
+            } else {
+                margins
+                    .at_end(robot, scene, &s.q)
+                    .map_err(GoalFault::Margin)
+                    .and(res.map_err(GoalFault::View))
             };
             out.push(GoalCandidate {
                 homography: hi,
@@ -1066,7 +1069,6 @@ impl<'a> Planner<'a> {
                     .at_end(self.robot, self.scene, &goal.q)
                     .unwrap_or(margins),
             );
-
             stats.hypotheses = checker.view.hypotheses();
             stats.hypotheses_dropped = dropped;
             let mut states = 0u64;
