@@ -122,6 +122,8 @@ pub struct Row {
     pub plan_with_true_intrinsics: bool,
     /// `[estimate] intrinsics_uncertainty`.
     pub intrinsics_uncertainty: f64,
+    /// `[planner] view_samples` (0: the roadmap alone, no query-time view sampling).
+    pub view_samples: usize,
     /// Classical IBVS (Eq. 2.24) instead of the tracking law.
     pub classical: bool,
 }
@@ -142,6 +144,7 @@ impl Row {
         noise_px: 0.0,
         plan_with_true_intrinsics: false,
         intrinsics_uncertainty: model::scenario::INTRINSICS_UNCERTAINTY,
+        view_samples: model::scenario::VIEW_SAMPLES,
         classical: false,
     };
 }
@@ -152,6 +155,7 @@ pub fn with_row(toml: &str, row: &Row) -> String {
         .replace("@ERROR@", &format!("{}", row.intrinsics_error))
         .replace("@PLANTRUE@", &format!("{}", row.plan_with_true_intrinsics))
         .replace("@UNCERTAINTY@", &format!("{}", row.intrinsics_uncertainty))
+        .replace("@VIEWSAMPLES@", &format!("{}", row.view_samples))
         .replace("@LAW@", row.law())
 }
 
@@ -353,6 +357,7 @@ q_goal_deg = [{qg}]
 {obstacle}
 [planner]
 nodes = {nodes}
+view_samples = @VIEWSAMPLES@
 
 [control]
 law = "@LAW@"

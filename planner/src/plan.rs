@@ -162,6 +162,8 @@ pub struct PlanReport {
     pub goal_residual_m: f64,
     pub goal_residual_rad: f64,
     pub goal_image_error_px: f64,
+    /// The camera's travel against the straight line between the ends.
+    pub camera_path: crate::post::CameraPath,
     pub search: SearchStats,
 }
 

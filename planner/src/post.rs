@@ -178,6 +178,40 @@ pub struct Processed {
     pub goal_blend_px: f64,
     /// When the reference passes each interior waypoint (s).
     pub waypoint_times_s: Vec<f64>,
+    /// The camera's path against the straight line between its ends.
+    pub camera_path: CameraPath,
+}
+
+/// How far the camera travels along a path, against the straight line between its ends (issue
+/// 14 item 2): the sums over the reference's samples of the distance between consecutive camera
+/// centres and of the geodesic angle between consecutive orientations, and the same between the
+/// first and the last pose alone.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CameraPath {
+    /// Distance the camera centre travels (m).
+    pub length_m: f64,
+    /// Angle the camera turns through (rad).
+    pub turn_rad: f64,
+    /// Distance between the end poses' centres (m).
+    pub straight_m: f64,
+    /// Geodesic angle between the end poses (rad).
+    pub straight_rad: f64,
+}
+
+impl CameraPath {
+    /// The figures of the camera poses `poses`, in travel order.
+    pub fn of(poses: &[Isometry3<f64>]) -> CameraPath {
+        let mut out = CameraPath::default();
+        for w in poses.windows(2) {
+            let (m, rad) = se3::pose_residual(&w[0], &w[1]);
+            out.length_m += m;
+            out.turn_rad += rad;
+        }
+        if let (Some(a), Some(b)) = (poses.first(), poses.last()) {
+            (out.straight_m, out.straight_rad) = se3::pose_residual(a, b);
+        }
+        out
+    }
 }
 
 /// The post-processing of one query's path (module docs). Like OMPL's path simplifier, which
@@ -237,42 +271,75 @@ fn concat(polys: &[Vec<Vec5>]) -> (Vec<Vec5>, Vec<usize>) {
     (out, corners)
 }
 
-/// Shortcut smoothing over the waypoints of `polys` (module docs).
+/// Cruise time of the joint polyline `poly` (module docs, [`cruise_time`]): the time the path
+/// takes at the cruise rate, the duration the shortcut minimises.
+fn poly_time(robot: &model::Robot, config: &PlannerConfig, poly: &[Vec5]) -> f64 {
+    let poses: Vec<Isometry3<f64>> = poly.iter().map(|q| robot.fk(q)).collect();
+    (1..poly.len())
+        .map(|i| piece_time(robot, config, (&poly[i - 1], &poses[i - 1]), (&poly[i], &poses[i])))
+        .sum()
+}
+
+/// Pairs of vertices tried per round of the partial shortcuts (checked in parallel).
+const PARTIAL_BATCH: usize = 8;
+/// Rounds of partial shortcuts at most; a round that saves nothing ends them.
+const PARTIAL_ROUNDS: usize = 6;
+/// Least share of a sub-path's cruise time a partial shortcut must save to be taken.
+const PARTIAL_MIN_SAVING: f64 = 0.02;
+
+/// Shortcut smoothing of `polys` (module docs): the shortest chain over the waypoints, then
+/// partial shortcuts. Every link is a checked local path ([`Checker::connect`], under the margins
+/// of every planned state); the cost is the cruise time ([`poly_time`]), so the path that is
+/// kept is the one the timing makes shortest, not the one with the fewest nodes. Like OMPL's
+/// path simplifier, it knows nothing of the roadmap.
 fn shortcut(checker: &Checker, config: &PlannerConfig, polys: Vec<Vec<Vec5>>) -> Vec<Vec<Vec5>> {
+    let polys = waypoint_shortcut(checker, config, polys);
+    partial_shortcut(checker, config, polys)
+}
+
+/// The cheapest chain over the path's waypoints (module docs): every pair `(i, j)`, `j > i + 1`,
+/// is tried as a direct local path, and a shortest-path pass over the DAG of the path's own edges
+/// and the links that passed takes the chain of least cruise time.
+fn waypoint_shortcut(
+    checker: &Checker,
+    config: &PlannerConfig,
+    polys: Vec<Vec<Vec5>>,
+) -> Vec<Vec<Vec5>> {
     let l = polys.len() + 1;
     if l <= 2 {
         return polys;
     }
+    let robot = checker.lp.robot;
     let mut w: Vec<Vec5> = vec![polys[0][0]];
     w.extend(polys.iter().map(|p| *p.last().expect("non-empty")));
-    let poses: Vec<Isometry3<f64>> = w.iter().map(|q| checker.lp.robot.fk(q)).collect();
-    let cost =
-        |i: usize, j: usize| se3::workspace_distance(&poses[i], &poses[j], config.w_t, config.w_r);
     let pairs: Vec<(usize, usize)> = (0..l)
         .flat_map(|i| (i + 2..l).map(move |j| (i, j)))
         .filter(|(i, j)| l <= 40 || j - i <= 12)
         .collect();
-    let links: Vec<Option<Vec<Vec5>>> = pairs
+    let links: Vec<Option<(Vec<Vec5>, f64)>> = pairs
         .par_iter()
         .map(|&(i, j)| {
             let mut st = LocalStats::default();
-            checker.connect(&w[i], &w[j], &mut st).ok()
+            let poly = checker.connect(&w[i], &w[j], &mut st).ok()?;
+            let t = poly_time(robot, config, &poly);
+            Some((poly, t))
         })
         .collect();
+    let own: Vec<f64> = polys.iter().map(|p| poly_time(robot, config, p)).collect();
     // shortest chain over the DAG i < j
     let mut best = vec![f64::INFINITY; l];
     let mut from: Vec<Option<(usize, Option<usize>)>> = vec![None; l];
     best[0] = 0.0;
     for j in 1..l {
         // the path's own edge
-        let c = best[j - 1] + cost(j - 1, j);
+        let c = best[j - 1] + own[j - 1];
         if c < best[j] {
             best[j] = c;
             from[j] = Some((j - 1, None));
         }
         for (k, &(a, b)) in pairs.iter().enumerate() {
-            if b == j && links[k].is_some() {
-                let c = best[a] + cost(a, j);
+            if let (true, Some((_, t))) = (b == j, &links[k]) {
+                let c = best[a] + t;
                 if c < best[j] - 1e-12 {
                     best[j] = c;
                     from[j] = Some((a, Some(k)));
@@ -288,11 +355,81 @@ fn shortcut(checker: &Checker, config: &PlannerConfig, polys: Vec<Vec<Vec5>>) ->
         let (i, link) = from[j].expect("reachable");
         out.push(match link {
             None => polys[i].take().expect("each edge once"),
-            Some(k) => links[k].take().expect("each link once"),
+            Some(k) => links[k].take().expect("each link once").0,
         });
         j = i;
     }
     out.reverse();
+    out
+}
+
+/// Partial shortcuts (OMPL's `shortcutPath`): pairs of vertices of the path with a waypoint
+/// between them, drawn at random (seeded by `[planner] seed`), are tried as direct local paths;
+/// each round takes the one that saves the most cruise time (at least [`PARTIAL_MIN_SAVING`] of
+/// the sub-path's), so a corner is cut where the waypoints themselves cannot be joined.
+fn partial_shortcut(
+    checker: &Checker,
+    config: &PlannerConfig,
+    polys: Vec<Vec<Vec5>>,
+) -> Vec<Vec<Vec5>> {
+    use rand::{Rng, SeedableRng};
+    let robot = checker.lp.robot;
+    let (mut dense, corners) = concat(&polys);
+    let mut corners: Vec<usize> = corners;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed ^ 0x5348_4f52_5443_5554);
+    for _ in 0..PARTIAL_ROUNDS {
+        if corners.is_empty() {
+            break;
+        }
+        // a pair (a, b) around a random waypoint c, a < c < b
+        let pairs: Vec<(usize, usize)> = (0..PARTIAL_BATCH)
+            .map(|_| {
+                let c = corners[rng.gen_range(0..corners.len())];
+                (rng.gen_range(0..c), rng.gen_range(c + 1..dense.len()))
+            })
+            .collect();
+        let tried: Vec<Option<(usize, usize, Vec<Vec5>, f64)>> = pairs
+            .par_iter()
+            .map(|&(a, b)| {
+                let old = poly_time(robot, config, &dense[a..=b]);
+                let mut st = LocalStats::default();
+                let link = checker.connect(&dense[a], &dense[b], &mut st).ok()?;
+                let saved = old - poly_time(robot, config, &link);
+                (saved > PARTIAL_MIN_SAVING * old).then_some((a, b, link, saved))
+            })
+            .collect();
+        let Some((a, b, link, _)) = tried
+            .into_iter()
+            .flatten()
+            .max_by(|x, y| x.3.total_cmp(&y.3))
+        else {
+            break;
+        };
+        let shift = link.len() as isize - (b - a + 1) as isize;
+        let mut next: Vec<usize> = corners.iter().copied().filter(|&c| c < a).collect();
+        if a > 0 {
+            next.push(a);
+        }
+        let b_new = (b as isize + shift) as usize;
+        if b < dense.len() - 1 {
+            next.push(b_new);
+        }
+        next.extend(
+            corners
+                .iter()
+                .filter(|&&c| c > b)
+                .map(|&c| (c as isize + shift) as usize),
+        );
+        dense.splice(a..=b, link);
+        corners = next;
+    }
+    // back to polylines joined end to start, split at the waypoints
+    let mut out = Vec::with_capacity(corners.len() + 1);
+    let mut start = 0;
+    for &c in corners.iter().chain(std::iter::once(&(dense.len() - 1))) {
+        out.push(dense[start..=c].to_vec());
+        start = c;
+    }
     out
 }
 
@@ -387,8 +524,18 @@ struct Timed {
 /// Cruise time of a piece: `max(|dt| / max_speed_m_s, angle / max_rot_speed, max_i |dq_i| /
 /// qdot_max_i)` (module docs).
 fn cruise_time(robot: &model::Robot, config: &PlannerConfig, a: &Pt, b: &Pt) -> f64 {
-    let (p, ang) = se3::pose_residual(&a.pose, &b.pose);
-    let dq = b.q - a.q;
+    piece_time(robot, config, (&a.q, &a.pose), (&b.q, &b.pose))
+}
+
+/// [`cruise_time`] of the piece between two configurations and their camera poses.
+fn piece_time(
+    robot: &model::Robot,
+    config: &PlannerConfig,
+    a: (&Vec5, &Isometry3<f64>),
+    b: (&Vec5, &Isometry3<f64>),
+) -> f64 {
+    let (p, ang) = se3::pose_residual(a.1, b.1);
+    let dq = b.0 - a.0;
     let mut t = (p / config.max_speed_m_s)
         .max(ang / config.max_rot_speed_deg_s.to_radians())
         .max(1e-9);
@@ -982,6 +1129,7 @@ impl PostProcessor<'_, '_> {
             min_fov_margin_px: min_margin,
             goal_blend_px,
             waypoint_times_s,
+            camera_path: CameraPath::of(&pts.iter().map(|p| p.pose).collect::<Vec<_>>()),
         })
     }
 }

@@ -80,6 +80,10 @@ pub struct Args {
     /// [0, 0.5]; a row per value (default: the scenario default).
     #[arg(long, value_delimiter = ',', value_parser = parse_uncertainty, requires = "random")]
     uncertainty: Vec<f64>,
+    /// `[planner] view_samples` of the rows, comma-separated, each in [0, 10000]; a row per value
+    /// (0: the roadmap alone; default: the scenario default). Classical IBVS runs on the first.
+    #[arg(long, value_delimiter = ',', value_parser = parse_view_samples, requires = "random")]
+    view_samples: Vec<usize>,
     /// Also run every row planned with the true intrinsics.
     #[arg(long, requires = "random")]
     plan_true_intrinsics: bool,
@@ -128,6 +132,14 @@ fn parse_error(s: &str) -> Result<f64, String> {
 
 fn parse_uncertainty(s: &str) -> Result<f64, String> {
     parse_in(s, 0.0, model::scenario::MAX_INTRINSICS_UNCERTAINTY)
+}
+
+fn parse_view_samples(s: &str) -> Result<usize, String> {
+    let max = model::scenario::MAX_VIEW_SAMPLES;
+    match s.trim().parse::<usize>() {
+        Ok(n) if n <= max => Ok(n),
+        _ => Err(format!("`{s}`: expected a whole number in [0, {max}]")),
+    }
 }
 
 fn parse_noise(s: &str) -> Result<f64, String> {
@@ -541,6 +553,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 vec![model::scenario::INTRINSICS_UNCERTAINTY]
             } else {
                 args.uncertainty.clone()
+            },
+            view_samples: if args.view_samples.is_empty() {
+                vec![model::scenario::VIEW_SAMPLES]
+            } else {
+                args.view_samples.clone()
             },
             plan_true: args.plan_true_intrinsics,
             classical: args.classical,

@@ -143,6 +143,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "q_goal_deg": r.q_goal.iter().map(|v| v.to_degrees()).collect::<Vec<_>>(),
                         "smoothing": r.smoothing,
                         "path_cost": r.path_cost,
+                        "camera_path_m": r.camera_path.length_m,
+                        "camera_turn_deg": r.camera_path.turn_rad.to_degrees(),
+                        "straight_line_m": r.camera_path.straight_m,
+                        "straight_line_deg": r.camera_path.straight_rad.to_degrees(),
                         "expanded": r.search.expanded,
                         "edges_checked": r.search.edges_checked,
                         "edges_failed": r.search.edges_failed,
@@ -161,7 +165,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 println!(
                     "planned: {} path nodes -> {} waypoints ({}), {} samples over {:.2} s, min FOV \
                      margin {:.1} px, min joint margin {:.2} deg, min clearance {:.1} mm, goal \
-                     blend {:.2} px, query {:.1} ms -> {}",
+                     blend {:.2} px, camera path {:.3} m / {:.1} deg (straight line {:.3} m / \
+                     {:.1} deg), query {:.1} ms -> {}",
                     r.path_nodes,
                     r.waypoints,
                     r.smoothing,
@@ -171,6 +176,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     r.min_joint_margin_deg,
                     r.min_clearance_m * 1e3,
                     r.goal_blend_px,
+                    r.camera_path.length_m,
+                    r.camera_path.turn_rad.to_degrees(),
+                    r.camera_path.straight_m,
+                    r.camera_path.straight_rad.to_degrees(),
                     r.query_ms,
                     args.out.display()
                 );

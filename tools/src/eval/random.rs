@@ -16,6 +16,7 @@
 //! prints the table of all of them: the same table as one unsharded run.
 
 use super::{eval_one, EvalResult};
+use crate::shared::reference::PlanFigures;
 use anyhow::Context;
 use harness::random_scene::{
     generate, row_scenario, with_row, CameraModel, Row, SceneKind, SceneSpec,
@@ -34,6 +35,8 @@ pub struct RandomArgs {
     pub noise: Vec<f64>,
     /// `[estimate] intrinsics_uncertainty` of the rows.
     pub uncertainties: Vec<f64>,
+    /// `[planner] view_samples` of the rows.
+    pub view_samples: Vec<usize>,
     pub plan_true: bool,
     pub classical: bool,
     pub camera: CameraModel,
@@ -58,6 +61,9 @@ pub struct RunLine {
     /// `[estimate] intrinsics_uncertainty` the scene was planned over.
     #[serde(default)]
     pub intrinsics_uncertainty: f64,
+    /// `[planner] view_samples` the scene was planned with.
+    #[serde(default = "default_view_samples")]
+    pub view_samples: usize,
     pub law: String,
     /// Proposals the generator drew for this scene (1 = none rejected).
     pub proposals: u32,
@@ -71,16 +77,35 @@ pub struct RunLine {
     pub final_error_mean_px: Option<f64>,
     pub collisions: u64,
     pub wall_s: f64,
+    /// The plan's figures, when the planner found a path.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<PlanFigures>,
 }
 
-fn row_label(row: &Row, with_uncertainty: bool) -> String {
+fn default_view_samples() -> usize {
+    model::scenario::VIEW_SAMPLES
+}
+
+/// What varies between the rows, so that the labels name it.
+#[derive(Debug, Clone, Copy)]
+struct Varies {
+    uncertainty: bool,
+    view_samples: bool,
+}
+
+fn row_label(row: &Row, varies: Varies) -> String {
     format!(
-        "{}, error {}, noise {} px{}{}",
+        "{}, error {}, noise {} px{}{}{}",
         row.law(),
         row.intrinsics_error,
         row.noise_px,
-        if with_uncertainty {
+        if varies.uncertainty {
             format!(", uncertainty {}", row.intrinsics_uncertainty)
+        } else {
+            String::new()
+        },
+        if varies.view_samples {
+            format!(", view samples {}", row.view_samples)
         } else {
             String::new()
         },
@@ -143,31 +168,37 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
     for &intrinsics_error in &a.errors {
         for &noise_px in &a.noise {
             for &intrinsics_uncertainty in &a.uncertainties {
-                let row = Row {
-                    intrinsics_error,
-                    noise_px,
-                    plan_with_true_intrinsics: false,
-                    intrinsics_uncertainty,
-                    classical: false,
-                };
-                rows.push(row);
-                if a.plan_true {
-                    rows.push(Row {
-                        plan_with_true_intrinsics: true,
-                        ..row
-                    });
-                }
-                if a.classical {
-                    rows.push(Row {
-                        classical: true,
-                        ..row
-                    });
+                for &view_samples in &a.view_samples {
+                    let row = Row {
+                        intrinsics_error,
+                        noise_px,
+                        plan_with_true_intrinsics: false,
+                        intrinsics_uncertainty,
+                        view_samples,
+                        classical: false,
+                    };
+                    rows.push(row);
+                    if a.plan_true {
+                        rows.push(Row {
+                            plan_with_true_intrinsics: true,
+                            ..row
+                        });
+                    }
+                    if a.classical && view_samples == a.view_samples[0] {
+                        rows.push(Row {
+                            classical: true,
+                            ..row
+                        });
+                    }
                 }
             }
         }
     }
-    // the uncertainty is named in the rows only when it varies
-    let with_uncertainty = a.uncertainties.len() > 1;
+    // the uncertainty and the view samples are named in the rows only when they vary
+    let varies = Varies {
+        uncertainty: a.uncertainties.len() > 1,
+        view_samples: a.view_samples.len() > 1,
+    };
     for &kind in &a.kinds {
         let spec = SceneSpec {
             kind,
@@ -186,11 +217,12 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                     kind,
                     seed: a.seed,
                     scene: i,
-                    row: row_label(row, with_uncertainty),
+                    row: row_label(row, varies),
                     intrinsics_error: row.intrinsics_error,
                     noise_px: row.noise_px,
                     plan_with_true_intrinsics: row.plan_with_true_intrinsics,
                     intrinsics_uncertainty: row.intrinsics_uncertainty,
+                    view_samples: row.view_samples,
                     law: row.law().into(),
                     proposals: g.proposals,
                     outcome: r.outcome.clone(),
@@ -200,16 +232,22 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                     final_error_mean_px: s.and_then(|s| s.final_error_mean_px),
                     collisions: s.map_or(0, |s| s.collisions),
                     wall_s: r.wall_s,
+                    plan: r.plan.as_ref().and_then(|p| p.figures.clone()),
                 };
                 println!("{}", serde_json::to_string(&line)?);
                 if let (false, Some(dir)) = (success, &a.out) {
                     let text = with_row(&g.toml, row);
                     let name = format!(
-                        "{}-{:.0}{}.toml",
+                        "{}-{:.0}{}{}.toml",
                         sc.name,
                         row.intrinsics_error * 100.0,
-                        if with_uncertainty {
+                        if varies.uncertainty {
                             format!("-u{:.0}", row.intrinsics_uncertainty * 100.0)
+                        } else {
+                            String::new()
+                        },
+                        if varies.view_samples {
+                            format!("-v{}", row.view_samples)
                         } else {
                             String::new()
                         }
@@ -224,6 +262,55 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
     }
     eprint!("{}", table(&lines));
     Ok(())
+}
+
+/// The plans' table (issue 14 items 1 and 2): per (kind, row) of the planned law, how many
+/// scenes got a plan, the median share of the query's candidate roadmap nodes that saw the
+/// target, and over the plans the reference's duration and the camera's travel (distance and
+/// turn) over the straight line between its ends (p50 / p95; the distance ratio only where the
+/// ends are 1 cm apart or more).
+fn plan_table(groups: &BTreeMap<(String, String), Vec<&RunLine>>) -> String {
+    let mut out = String::from(
+        "\n| kind | row | planned | candidates seeing the target (p50) | view samples (p50) | duration p50 / p95 (s) | camera path / straight p50 / p95 | turn / straight p50 / p95 |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    let f = |x: Option<f64>, d: usize| x.map_or("-".into(), |x| format!("{x:.d$}"));
+    for ((kind, row), v) in groups {
+        if v.iter().any(|l| l.law == "classical") {
+            continue;
+        }
+        let plans: Vec<&PlanFigures> = v.iter().filter_map(|l| l.plan.as_ref()).collect();
+        let mut share: Vec<f64> = plans
+            .iter()
+            .filter(|p| p.candidate_nodes > 0)
+            .map(|p| p.candidate_nodes_visible as f64 / p.candidate_nodes as f64)
+            .collect();
+        let mut samples: Vec<f64> = plans.iter().map(|p| p.view_samples as f64).collect();
+        let mut duration: Vec<f64> = plans.iter().map(|p| p.duration_s).collect();
+        let mut length: Vec<f64> = plans
+            .iter()
+            .filter(|p| p.straight_line_m >= 0.01)
+            .map(|p| p.camera_path_m / p.straight_line_m)
+            .collect();
+        let mut turn: Vec<f64> = plans
+            .iter()
+            .filter(|p| p.straight_line_deg >= 1.0)
+            .map(|p| p.camera_turn_deg / p.straight_line_deg)
+            .collect();
+        out += &format!(
+            "| {kind} | {row} | {}/{} | {} | {} | {} / {} | {} / {} | {} / {} |\n",
+            plans.len(),
+            v.len(),
+            f(pct(&mut share, 0.5), 3),
+            f(pct(&mut samples, 0.5), 0),
+            f(pct(&mut duration, 0.5), 1),
+            f(pct(&mut duration, 0.95), 1),
+            f(pct(&mut length, 0.5), 2),
+            f(pct(&mut length, 0.95), 2),
+            f(pct(&mut turn, 0.5), 2),
+            f(pct(&mut turn, 0.95), 2),
+        );
+    }
+    out
 }
 
 /// `--merge FILES...`: the table of the JSON lines in `files`.
@@ -298,6 +385,7 @@ pub fn table(lines: &[RunLine]) -> String {
                 .join(", ")
         );
     }
+    out += &plan_table(&groups);
     let mut scenes: BTreeMap<(String, u64), u32> = BTreeMap::new();
     for l in lines {
         scenes.insert((model::text::name(&l.kind), l.scene), l.proposals);

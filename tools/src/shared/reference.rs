@@ -33,6 +33,41 @@ pub struct PlanInfo {
     pub plan_s: f64,
     /// The planner's reason when it found no path.
     pub failure: Option<String>,
+    /// The plan's figures, when it found one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub figures: Option<PlanFigures>,
+}
+
+/// A plan's figures for the benchmark's JSON lines (from [`planner::PlanReport`]): the
+/// reference's length, the camera's travel against the straight line, how many of the query's
+/// candidate roadmap nodes saw the target, and the view samples it added.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct PlanFigures {
+    pub duration_s: f64,
+    pub waypoints: usize,
+    pub camera_path_m: f64,
+    pub camera_turn_deg: f64,
+    pub straight_line_m: f64,
+    pub straight_line_deg: f64,
+    pub candidate_nodes: usize,
+    pub candidate_nodes_visible: usize,
+    pub view_samples: usize,
+}
+
+impl PlanFigures {
+    pub fn of(r: &planner::PlanReport) -> PlanFigures {
+        PlanFigures {
+            duration_s: r.duration_s,
+            waypoints: r.waypoints,
+            camera_path_m: r.camera_path.length_m,
+            camera_turn_deg: r.camera_path.turn_rad.to_degrees(),
+            straight_line_m: r.camera_path.straight_m,
+            straight_line_deg: r.camera_path.straight_rad.to_degrees(),
+            candidate_nodes: r.search.candidate_nodes,
+            candidate_nodes_visible: r.search.candidate_nodes_visible,
+            view_samples: r.search.view_samples,
+        }
+    }
 }
 
 /// The reference of `sc`: regulation-only for the classical law, else planned on the cached
@@ -51,6 +86,7 @@ pub fn prepare_reference(
             roadmap_file: None,
             plan_s: t0.elapsed().as_secs_f64(),
             failure,
+            figures: None,
         };
         return Ok(match r {
             Ok(r) => (Some(r), info(None)),
@@ -68,6 +104,7 @@ pub fn prepare_reference(
                 roadmap_file: None,
                 plan_s: t0.elapsed().as_secs_f64(),
                 failure: Some(format!("roadmap_failed: {e}")),
+                figures: None,
             };
             return Ok((None, info));
         }
@@ -81,9 +118,13 @@ pub fn prepare_reference(
         roadmap_file: Some(file.display().to_string()),
         plan_s: t0.elapsed().as_secs_f64(),
         failure: None,
+        figures: None,
     };
     match res {
-        Ok(p) => Ok((Some(inputs::controller_reference(sc, p.reference)), info)),
+        Ok(p) => {
+            info.figures = Some(PlanFigures::of(&p.report));
+            Ok((Some(inputs::controller_reference(sc, p.reference)), info))
+        }
         Err(e) => {
             info.failure = Some(e.to_string());
             Ok((None, info))
