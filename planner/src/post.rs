@@ -276,7 +276,14 @@ fn concat(polys: &[Vec<Vec5>]) -> (Vec<Vec5>, Vec<usize>) {
 fn poly_time(robot: &model::Robot, config: &PlannerConfig, poly: &[Vec5]) -> f64 {
     let poses: Vec<Isometry3<f64>> = poly.iter().map(|q| robot.fk(q)).collect();
     (1..poly.len())
-        .map(|i| piece_time(robot, config, (&poly[i - 1], &poses[i - 1]), (&poly[i], &poses[i])))
+        .map(|i| {
+            piece_time(
+                robot,
+                config,
+                (&poly[i - 1], &poses[i - 1]),
+                (&poly[i], &poses[i]),
+            )
+        })
         .sum()
 }
 

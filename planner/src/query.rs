@@ -62,9 +62,7 @@
 //! curvature of the image motion over a few pixels.
 
 use crate::checker::{max_motion, Checker, PathFailure};
-use crate::local::{
-    path_branch, LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR,
-};
+use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
@@ -422,11 +420,18 @@ pub fn goal_candidates(
             });
         }
     }
+    // valid first, then by image error; of candidates equally good to a micropixel (a 2 pi alias
+    // of the tool roll is the same pose), the one nearer `q_init`: the roll unwrapped to the
+    // shortest equivalent inside the limits
+    let w: Vec5 = config.joint_weights.into();
+    let from_start = |c: &GoalCandidate| (c.q - input.q_init).component_mul(&w).norm();
+    let micro_px = |c: &GoalCandidate| (c.image_error_px * 1e6).round();
     out.sort_by(|a, b| {
         a.status
             .is_err()
             .cmp(&b.status.is_err())
-            .then(a.image_error_px.total_cmp(&b.image_error_px))
+            .then(micro_px(a).total_cmp(&micro_px(b)))
+            .then(from_start(a).total_cmp(&from_start(b)))
     });
     Ok(out)
 }
@@ -677,11 +682,6 @@ impl<'a> Planner<'a> {
         let mut node_ok = |i: usize| match node_memo[i] {
             1 => true,
             2 => false,
-            // a node on the other elbow branch: no path through it keeps the path's
-            _ if !checker.lp.on_branch(&self.roadmap.nodes[i]) => {
-                node_memo[i] = 2;
-                false
-            }
             _ => {
                 *node_states += 1;
                 let res = checker.view.check(&self.roadmap.poses[i]).1;
@@ -873,8 +873,8 @@ impl<'a> Planner<'a> {
         let (dir_a, depth_a) = from_target(ends.0);
         let (dir_b, depth_b) = from_target(ends.1);
         let margins = checker.lp.margins;
-        // only the path's IK branch can be reached ([`LocalPlanner::one_branch`])
-        let branch = checker.lp.branch_from(start);
+        // only the start's IK branch can be reached ([`LocalPlanner::one_branch`])
+        let branch = self.robot.branch(start);
         let (mut out, mut draws) = (Vec::new(), 0);
         while out.len() < want && draws < max_draws {
             let batch = VIEW_BATCH.min(max_draws - draws);
@@ -1071,10 +1071,6 @@ impl<'a> Planner<'a> {
             stats.goals_tried += 1;
             let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
             checker.measured = vec![input.q_init, goal.q];
-            // the whole path keeps one elbow branch, not only each local path
-            checker.lp = checker
-                .lp
-                .with_branch(path_branch(self.robot, &input.q_init, &goal.q));
             checker.end_margins = start_margins.min(
                 &margins
                     .at_end(self.robot, self.scene, &goal.q)
