@@ -370,6 +370,15 @@ fn waypoint_shortcut(
     out
 }
 
+/// A partial shortcut that passed: the vertices `a..=b` it replaces, its polyline and the cruise
+/// time it saves (s).
+struct Cut {
+    a: usize,
+    b: usize,
+    link: Vec<Vec5>,
+    saved: f64,
+}
+
 /// Partial shortcuts (OMPL's `shortcutPath`): pairs of vertices of the path with a waypoint
 /// between them, drawn at random (seeded by `[planner] seed`), are tried as direct local paths;
 /// each round takes the one that saves the most cruise time (at least [`PARTIAL_MIN_SAVING`] of
@@ -395,20 +404,20 @@ fn partial_shortcut(
                 (rng.gen_range(0..c), rng.gen_range(c + 1..dense.len()))
             })
             .collect();
-        let tried: Vec<Option<(usize, usize, Vec<Vec5>, f64)>> = pairs
+        let tried: Vec<Option<Cut>> = pairs
             .par_iter()
             .map(|&(a, b)| {
                 let old = poly_time(robot, config, &dense[a..=b]);
                 let mut st = LocalStats::default();
                 let link = checker.connect(&dense[a], &dense[b], &mut st).ok()?;
                 let saved = old - poly_time(robot, config, &link);
-                (saved > PARTIAL_MIN_SAVING * old).then_some((a, b, link, saved))
+                (saved > PARTIAL_MIN_SAVING * old).then_some(Cut { a, b, link, saved })
             })
             .collect();
-        let Some((a, b, link, _)) = tried
+        let Some(Cut { a, b, link, .. }) = tried
             .into_iter()
             .flatten()
-            .max_by(|x, y| x.3.total_cmp(&y.3))
+            .max_by(|x, y| x.saved.total_cmp(&y.saved))
         else {
             break;
         };

@@ -496,7 +496,13 @@ fn roadmap_sizes_past_their_caps_are_refused_with_the_range() {
 /// value and the range, before anything runs (issue: hardening).
 #[test]
 fn number_flags_of_every_subcommand_are_refused_outside_their_ranges() {
-    let cases: [(&[&str], &str, &str, &str); 6] = [
+    let cases: [(&[&str], &str, &str, &str); 7] = [
+        (
+            &["eval", "--random", "1", "--view-samples", "0,10001"],
+            "--view-samples",
+            "10001",
+            "[0, 10000]",
+        ),
         (
             &["demo", "--timeout-s", "inf"],
             "--timeout-s",

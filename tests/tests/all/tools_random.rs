@@ -99,3 +99,57 @@ fn the_random_benchmark_is_reproducible_replays_its_failures_and_merges_its_shar
         assert_eq!(v["results"][0]["outcome"], l["outcome"]);
     }
 }
+
+/// `--view-samples 0,100`: a row per value on the same scenes, named by it; the roadmap-only row
+/// adds no view sample, and the plans' table reports both.
+#[test]
+fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
+    let cache = root().join("target/test-cache/random");
+    let out = vservo_ok(&[
+        "eval",
+        "--random",
+        "2",
+        "--seed",
+        "5",
+        "--kind",
+        "visibility",
+        "--nodes",
+        "2000",
+        "--errors",
+        "0",
+        "--view-samples",
+        "0,100",
+        "--cache-dir",
+        cache.to_str().unwrap(),
+    ]);
+    let v = lines(&out);
+    assert_eq!(v.len(), 4, "2 scenes, 2 rows");
+    for l in &v {
+        let n = l["view_samples"].as_u64().expect("view_samples");
+        assert!(
+            l["row"]
+                .as_str()
+                .unwrap()
+                .ends_with(&format!("view samples {n}")),
+            "{l}"
+        );
+        if n == 0 {
+            if let Some(p) = l.get("plan") {
+                assert_eq!(p["view_samples"], 0, "{l}");
+            }
+        }
+        if let Some(p) = l.get("plan") {
+            assert!(
+                p["camera_path_m"].as_f64().unwrap()
+                    >= p["straight_line_m"].as_f64().unwrap() - 1e-9
+            );
+        }
+    }
+    let table = vservo_ok(&["eval", "--merge", &{
+        let f = tmpdir("random-views").join("v.jsonl");
+        std::fs::write(&f, &out).unwrap();
+        f.to_str().unwrap().to_string()
+    }]);
+    assert!(table.contains("view samples 0") && table.contains("view samples 100"));
+    assert!(table.contains("| planned |"), "{table}");
+}
