@@ -3,10 +3,15 @@
 //!
 //! ## Smoothing (`[planner] smoothing`)
 //! - `none`: the A* path as it is.
-//! - `shortcut`: every pair of waypoints `(i, j)`, `j > i + 1`, is tried as a direct local path
-//!   under **every** constraint (IK polyline, exact collision check, view check), and the
-//!   cheapest chain of waypoints is taken by a shortest-path pass over those links (the thesis
-//!   reruns A* on the returned path; this is that search on the path's waypoints).
+//! - `shortcut` (the default): every pair of waypoints `(i, j)`, `j > i + 1`, is tried as a
+//!   direct local path under **every** constraint (IK polyline, exact collision check, view
+//!   check, the margins of every planned state), and the chain of least cruise time is taken by a
+//!   shortest-path pass over those links (the thesis reruns A* on the returned path; this is that
+//!   search on the path's waypoints, minimising the duration at the cruise rate, not the node
+//!   count). Then partial shortcuts (OMPL's `shortcutPath`): up to 6 rounds of 8 random pairs of
+//!   vertices around a waypoint, each round taking the link that saves the most cruise time. The
+//!   path with partial shortcuts is kept when its timed reference is shorter and no less smooth
+//!   ([`PostProcessor::process`]).
 //! - `spline`: `shortcut`, then the break points are removed (Fig. 4.16): the curve below leaves
 //!   out the vertices within a blend distance of each interior waypoint (40 % of the shorter
 //!   neighbouring leg). If the timed curve fails a check, the blend distances are halved (4
@@ -293,16 +298,6 @@ const PARTIAL_BATCH: usize = 8;
 const PARTIAL_ROUNDS: usize = 6;
 /// Least share of a sub-path's cruise time a partial shortcut must save to be taken.
 const PARTIAL_MIN_SAVING: f64 = 0.02;
-
-/// Shortcut smoothing of `polys` (module docs): the shortest chain over the waypoints, then
-/// partial shortcuts. Every link is a checked local path ([`Checker::connect`], under the margins
-/// of every planned state); the cost is the cruise time ([`poly_time`]), so the path that is
-/// kept is the one the timing makes shortest, not the one with the fewest nodes. Like OMPL's
-/// path simplifier, it knows nothing of the roadmap.
-fn shortcut(checker: &Checker, config: &PlannerConfig, polys: Vec<Vec<Vec5>>) -> Vec<Vec<Vec5>> {
-    let polys = waypoint_shortcut(checker, config, polys);
-    partial_shortcut(checker, config, polys)
-}
 
 /// The cheapest chain over the path's waypoints (module docs): every pair `(i, j)`, `j > i + 1`,
 /// is tried as a direct local path, and a shortest-path pass over the DAG of the path's own edges
@@ -923,10 +918,10 @@ impl PostProcessor<'_, '_> {
     /// smoothing applied.
     fn sample(&self, polys: Vec<Vec<Vec5>>) -> (Timed, String) {
         let (checker, config, opts) = (self.checker, self.config, self.timing);
-        let (polys, label) = match config.smoothing {
-            Smoothing::None => (polys, "none"),
-            Smoothing::Shortcut => (shortcut(checker, config, polys), "shortcut"),
-            Smoothing::Spline => (shortcut(checker, config, polys), "spline"),
+        let label = match config.smoothing {
+            Smoothing::None => "none",
+            Smoothing::Shortcut => "shortcut",
+            Smoothing::Spline => "spline",
         };
         let (dense, corners) = concat(&polys);
         let blends: &[f64] = match config.smoothing {
@@ -1005,10 +1000,60 @@ impl PostProcessor<'_, '_> {
     }
 
     /// From the checked path (local polylines in travel order, joined end to start) to the
-    /// reference: smoothing, the smooth curve, its timing and sampling, the goal blend towards
-    /// the measured desired image and `rho_desired` (`Z*/d*` of the goal's reconstruction), the
-    /// spline. `scenario` names the reference.
+    /// reference (module docs). The shortcut smoothing ([`Smoothing::Shortcut`], `Spline`) makes
+    /// two candidates, the waypoint shortcut and that path with partial shortcuts; the partial
+    /// one is kept when its reference is shorter in time and no less smooth by the measure of
+    /// [`crate::smoothness`] (its local extrema within `3 + 2 x` its interior waypoints and its
+    /// window ratio within 1.5, or no more of either than the other's). On thesis-occlusion (3000
+    /// nodes) a partial shortcut cut 7.23 s to 6.57 s but turned a corner near the target where
+    /// the image speed recovered 2.5x within a quarter second.
     pub fn process(
+        &self,
+        polys: Vec<Vec<Vec5>>,
+        scenario: &str,
+        input: &QueryInput,
+        rho_desired: Vec<f64>,
+    ) -> Result<Processed, PostError> {
+        let (checker, config) = (self.checker, self.config);
+        if config.smoothing == Smoothing::None {
+            return self.reference_of(polys, scenario, input, rho_desired);
+        }
+        let base = waypoint_shortcut(checker, config, polys);
+        let cut = partial_shortcut(checker, config, base.clone());
+        let first = self.reference_of(base.clone(), scenario, input, rho_desired.clone())?;
+        if cut == base {
+            return Ok(first);
+        }
+        let Ok(second) = self.reference_of(cut, scenario, input, rho_desired) else {
+            return Ok(first);
+        };
+        let smooth = |p: &Processed| {
+            let n = p.waypoint_times_s.len();
+            crate::smoothness::image_speed_extrema(&p.reference, &p.waypoint_times_s)
+                .ok()
+                .map(|f| {
+                    (
+                        f.extrema,
+                        f.window_ratio,
+                        f.extrema <= 3 + 2 * n && f.window_ratio <= 1.5,
+                    )
+                })
+        };
+        let keep_second = match (smooth(&first), smooth(&second)) {
+            (Some(a), Some(b)) => b.2 || (b.0 <= a.0 && b.1 <= a.1),
+            _ => false,
+        };
+        Ok(
+            if keep_second && second.reference.duration_s < first.reference.duration_s {
+                second
+            } else {
+                first
+            },
+        )
+    }
+
+    /// [`Self::process`] of one smoothed path.
+    fn reference_of(
         &self,
         polys: Vec<Vec<Vec5>>,
         scenario: &str,
