@@ -339,8 +339,8 @@ fn waypoint_shortcut(
             best[j] = c;
             from[j] = Some((j - 1, None));
         }
-        for (k, &(a, b)) in pairs.iter().enumerate() {
-            if let (true, Some((_, t))) = (b == j, &links[k]) {
+        for (k, &(a, _)) in pairs.iter().enumerate().filter(|(_, &(_, b))| b == j) {
+            if let Some((_, t)) = &links[k] {
                 let c = best[a] + t;
                 if c < best[j] - 1e-12 {
                     best[j] = c;
@@ -1028,19 +1028,13 @@ impl PostProcessor<'_, '_> {
             return Ok(first);
         };
         let smooth = |p: &Processed| {
-            let n = p.waypoint_times_s.len();
-            crate::smoothness::image_speed_extrema(&p.reference, &p.waypoint_times_s)
-                .ok()
-                .map(|f| {
-                    (
-                        f.extrema,
-                        f.window_ratio,
-                        f.extrema <= 3 + 2 * n && f.window_ratio <= 1.5,
-                    )
-                })
+            crate::smoothness::image_speed_extrema(&p.reference, &p.waypoint_times_s).ok()
         };
         let keep_second = match (smooth(&first), smooth(&second)) {
-            (Some(a), Some(b)) => b.2 || (b.0 <= a.0 && b.1 <= a.1),
+            (Some(a), Some(b)) => {
+                b.meets_goal(second.waypoint_times_s.len())
+                    || (b.extrema <= a.extrema && b.window_ratio <= a.window_ratio)
+            }
             _ => false,
         };
         Ok(

@@ -24,6 +24,8 @@ pub const WINDOW_S: f64 = 0.25;
 pub const END_GUARD_S: f64 = 0.5;
 /// Time left out either side of each interior path node (s).
 pub const NODE_GUARD_S: f64 = 0.25;
+/// The largest window ratio.
+pub const MAX_WINDOW_RATIO: f64 = 1.5;
 
 /// The figures of one reference (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,6 +41,14 @@ pub struct ImageSpeedFigures {
     pub windows: usize,
     /// Start of the window of the largest ratio (s).
     pub worst_window_s: f64,
+}
+
+impl ImageSpeedFigures {
+    /// The goal (module docs) for a path with `interior_nodes` interior path nodes: at
+    /// most `3 + 2 x interior_nodes` extrema and a window ratio of at most [`MAX_WINDOW_RATIO`].
+    pub fn meets_goal(&self, interior_nodes: usize) -> bool {
+        self.extrema <= 3 + 2 * interior_nodes && self.window_ratio <= MAX_WINDOW_RATIO
+    }
 }
 
 /// The mean image speed of `r`'s features on the 1 ms grid (px/s).

@@ -82,7 +82,7 @@ pub struct Args {
     uncertainty: Vec<f64>,
     /// `[planner] view_samples` of the rows, comma-separated, each in [0, 10000]; a row per value
     /// (0: the roadmap alone; default: the scenario default). Classical IBVS runs on the first.
-    #[arg(long, value_delimiter = ',', value_parser = parse_view_samples, requires = "random")]
+    #[arg(long, value_delimiter = ',', value_parser = |v: &str| model::text::count_in(v, (0, model::scenario::MAX_VIEW_SAMPLES)), requires = "random")]
     view_samples: Vec<usize>,
     /// Also run every row planned with the true intrinsics.
     #[arg(long, requires = "random")]
@@ -132,14 +132,6 @@ fn parse_error(s: &str) -> Result<f64, String> {
 
 fn parse_uncertainty(s: &str) -> Result<f64, String> {
     parse_in(s, 0.0, model::scenario::MAX_INTRINSICS_UNCERTAINTY)
-}
-
-fn parse_view_samples(s: &str) -> Result<usize, String> {
-    let max = model::scenario::MAX_VIEW_SAMPLES;
-    match s.trim().parse::<usize>() {
-        Ok(n) if n <= max => Ok(n),
-        _ => Err(format!("`{s}`: expected a whole number in [0, {max}]")),
-    }
 }
 
 fn parse_noise(s: &str) -> Result<f64, String> {
