@@ -189,6 +189,8 @@ impl Controller {
             resume_mode: first,
             q_cmd: v5(&q_meas),
             qdot_cmd: Vec5::zeros(),
+            qdot_ff: Vec5::zeros(),
+            e_filtered: None,
             last_now_s: None,
             t_run_s: 0.0,
             t_ref_s: 0.0,
@@ -287,6 +289,8 @@ impl Controller {
             st.q_cmd = Vec5::from_fn(|i, _| q[i].clamp(self.robot.lower[i], self.robot.upper[i]));
         }
         st.qdot_cmd = Vec5::zeros();
+        st.qdot_ff = Vec5::zeros();
+        st.e_filtered = None;
         out.command = Command {
             mode: CmdMode::Hold,
             q: a5(&st.q_cmd),
@@ -336,7 +340,10 @@ impl Controller {
         // The law (Eq. 3.29, Eq. 2.24 or terminal): the image-space demand and its interaction.
         let (law, gain) = self.select_law(tracking);
         out.law = law;
-        let sdot = image_demand(&out.e[..n2], &out.s_star_dot[..n2], gain);
+        let e = self.filter_error(st, &out.e, dt);
+        let sdot = image_demand(&e[..n2], &out.s_star_dot[..n2], gain);
+        // zero unless tracking: `reference_at` sets ds*/dt only while s*(t) runs
+        let feed_forward = nalgebra::DVector::from_column_slice(&out.s_star_dot[..n2]);
         let q0 = self.anti_windup(&m.q_meas, st);
         let s_star = &out.s_star[..n2];
         let interaction =
@@ -344,6 +351,7 @@ impl Controller {
         let demand = LawDemand {
             law,
             sdot,
+            feed_forward,
             interaction,
         };
 
@@ -356,7 +364,7 @@ impl Controller {
         out.twist = a6(&step.twist);
         out.twist_unrealised = a6(&step.twist_unrealised);
         // Limits: speed and acceleration by uniform scaling, position by fault.
-        if let Err(f) = self.limit_step(&q0, &step.q, st, dt, &mut out) {
+        if let Err(f) = self.limit_step(&q0, &step, st, dt, &mut out) {
             return self.halt(Halt::Fault(f, Some(m.q_meas)), st, out);
         }
         // The execution guard: the command's motion, braking included, against the scene.
@@ -456,6 +464,8 @@ impl Controller {
             st.q_cmd = q;
         }
         let r = &self.robot.max_velocity;
+        st.qdot_ff = Vec5::zeros();
+        st.e_filtered = None;
         st.qdot_cmd = inp
             .joints
             .map(|j| v5(&j.qdot))
@@ -537,7 +547,7 @@ impl Controller {
     fn limit_step(
         &self,
         q0: &Vec5,
-        q_new: &Vec5,
+        step: &JointStep,
         st: &mut State,
         dt: f64,
         out: &mut Outputs,
@@ -546,8 +556,9 @@ impl Controller {
         if dt <= 0.0 {
             return Ok(()); // nothing to integrate: repeat the last command
         }
-        let mut qdot = (q_new - q0) / dt;
-        if qdot.iter().any(|v| !v.is_finite()) {
+        let mut qdot = (step.q - q0) / dt;
+        let mut ff = step.qdot_feed_forward;
+        if qdot.iter().chain(ff.iter()).any(|v| !v.is_finite()) {
             // a failed SVD gives a NaN pseudo-inverse (`model::linalg`), and so a NaN rate
             return Err(Fault::Numerical);
         }
@@ -557,23 +568,36 @@ impl Controller {
             .fold(0.0, f64::max);
         if sv > 1.0 {
             qdot /= sv;
+            ff /= sv;
             out.limited |= limited::VELOCITY;
         }
-        // Acceleration: limit the change of the commanded velocity, uniformly.
-        let dq = qdot - st.qdot_cmd;
-        let sa = (0..5)
-            .map(|i| dq[i].abs() / (self.cfg.accel_share * r.max_acceleration[i] * dt))
-            .fold(0.0, f64::max);
-        if sa > 1.0 {
-            qdot = st.qdot_cmd + dq / sa;
-            out.limited |= limited::ACCELERATION;
-            // The blend of two in-limit speeds stays in limit; re-check for safety.
-            let sv = (0..5)
-                .map(|i| qdot[i].abs() / r.max_velocity[i])
-                .fold(0.0, f64::max);
-            if sv > 1.0 {
-                qdot /= sv;
+        // Acceleration: limit the change of the commanded velocity, the feed-forward's first.
+        let budget = r.max_acceleration * (self.cfg.accel_share * dt);
+        let d_ff = ff - st.qdot_ff;
+        let d_fb = (qdot - ff) - (st.qdot_cmd - st.qdot_ff);
+        if let Some(share) = feedback_share(&d_ff, &d_fb, &budget) {
+            qdot = st.qdot_cmd + d_ff + d_fb * share;
+            ff = st.qdot_ff + d_ff;
+            if share < 1.0 {
+                out.limited |= limited::ACCELERATION;
             }
+        } else {
+            // the feed-forward alone needs more than the budget: scale the whole change
+            let sa = (0..5)
+                .map(|i| (d_ff[i] + d_fb[i]).abs() / budget[i])
+                .fold(0.0, f64::max);
+            qdot = st.qdot_cmd + (d_ff + d_fb) / sa;
+            ff = st.qdot_ff + d_ff / sa;
+            out.limited |= limited::ACCELERATION;
+        }
+        // Speed again: the feed-forward's change with a share of the feedback's may pass it.
+        let sv = (0..5)
+            .map(|i| qdot[i].abs() / r.max_velocity[i])
+            .fold(0.0, f64::max);
+        if sv > 1.0 {
+            qdot /= sv;
+            ff /= sv;
+            out.limited |= limited::VELOCITY;
         }
         let q = q0 + qdot * dt;
         if !r.within_limits(&q) {
@@ -581,8 +605,35 @@ impl Controller {
         }
         st.q_cmd = q;
         st.qdot_cmd = qdot;
+        st.qdot_ff = ff;
         Ok(())
     }
+}
+
+/// The acceleration limits' share of the feedback (not in the thesis): the largest `s` in
+/// `[0, 1]` with `|d_ff_i + s d_fb_i| <= budget_i` on every joint, or `None` when the
+/// feed-forward's change `d_ff` alone passes the budget. The planned `ds*/dt` fits the limits
+/// (planned at half of them), so under pixel noise the feedback's noise-driven demand gets what
+/// is left instead of starving the feed-forward; scaling the whole change uniformly made
+/// thesis-occlusion at 1 px of noise lag its reference by 15 px.
+fn feedback_share(d_ff: &Vec5, d_fb: &Vec5, budget: &Vec5) -> Option<f64> {
+    let mut share: f64 = 1.0;
+    for i in 0..5 {
+        let room = budget[i] - d_ff[i].abs();
+        if room < 0.0 {
+            return None;
+        }
+        // the side `d_fb` pushes to: room up to `budget - d_ff` above, `budget + d_ff` below
+        let toward = if d_fb[i] >= 0.0 {
+            budget[i] - d_ff[i]
+        } else {
+            budget[i] + d_ff[i]
+        };
+        if d_fb[i].abs() > toward {
+            share = share.min(toward / d_fb[i].abs());
+        }
+    }
+    Some(share)
 }
 
 /// Why a cycle ends without a command.
@@ -610,4 +661,33 @@ fn measured_joints(inp: &Inputs) -> Option<Vec5> {
     inp.joints
         .filter(|j| j.q.iter().all(|v| v.is_finite()))
         .map(|j| v5(&j.q))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_feed_forward_passes_whole_and_the_feedback_takes_what_the_budget_leaves() {
+        let budget = Vec5::repeat(1.0);
+        let d_ff = Vec5::new(0.5, -0.5, 0.0, 0.0, 0.0);
+        // joint 0 has 0.5 of room above, joint 1 1.5 below it: the feedback fits at a quarter
+        let d_fb = Vec5::new(2.0, -1.0, 0.0, 0.0, 0.0);
+        let share = feedback_share(&d_ff, &d_fb, &budget).unwrap();
+        assert!((share - 0.25).abs() < 1e-12, "{share}");
+        let change = d_ff + d_fb * share;
+        assert!(change
+            .iter()
+            .zip(&budget)
+            .all(|(c, b)| c.abs() <= b + 1e-12));
+        // a change inside the budget passes whole
+        assert_eq!(feedback_share(&d_ff, &(d_fb * 0.1), &budget), Some(1.0));
+    }
+
+    #[test]
+    fn a_feed_forward_change_beyond_the_budget_has_no_feedback_share() {
+        let budget = Vec5::repeat(1.0);
+        let d_ff = Vec5::new(0.0, 0.0, 1.5, 0.0, 0.0);
+        assert_eq!(feedback_share(&d_ff, &Vec5::zeros(), &budget), None);
+    }
 }

@@ -27,6 +27,10 @@ pub struct JointStep {
     /// (m/s, rad/s): `r_dot - log(T^-1 FK(q))/dt` (strong), `r_dot - J qdot` (resolved rate),
     /// `I^+ demand - J qdot` (joint space).
     pub twist_unrealised: Twist,
+    /// The first-order joint rates of the feed-forward `ds*/dt` alone (rad/s), through the same
+    /// inverse as the step: the limits give it priority over the feedback
+    /// (`Controller::limit_step`).
+    pub qdot_feed_forward: Vec5,
 }
 
 pub use crate::types::{DAMPING_BAND_PX_PER_RAD, DAMPING_PX_PER_RAD};
@@ -91,20 +95,14 @@ impl Controller {
     ) -> Result<JointStep, Fault> {
         let cfg = &self.cfg;
         match (d.law, cfg.control.kinematics) {
-            (LawUsed::Terminal, _) => self.joint_space(
-                q0,
-                &d.interaction.l,
-                &d.sdot,
-                dt,
-                cfg.terminal_damping_px_per_rad,
-            ),
+            (LawUsed::Terminal, _) => self.joint_space(q0, d, dt, cfg.terminal_damping_px_per_rad),
             (law, Kinematics::JointSpace) => {
                 let mu = if law == LawUsed::Tracking {
                     cfg.damping_px_per_rad
                 } else {
                     0.0
                 };
-                self.joint_space(q0, &d.interaction.l, &d.sdot, dt, mu)
+                self.joint_space(q0, d, dt, mu)
             }
             (_, kin) => {
                 // Eq. 3.29 / 2.24: r_dot = I^+ (-kappa e + ds*/dt).
@@ -114,7 +112,8 @@ impl Controller {
                 if kin == Kinematics::Strong {
                     self.strong_control(d, q0, qdot0, &wanted, dt, flags)
                 } else {
-                    self.resolved_rate(q0, &wanted, dt)
+                    let ff = &*d.interaction.l_pinv * &d.feed_forward;
+                    self.resolved_rate(q0, &wanted, &Twist::from_column_slice(ff.as_slice()), dt)
                 }
             }
         }
@@ -138,26 +137,26 @@ impl Controller {
         let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
         // The joint rates of the twist (first order): exact for the image
         // projection, J^+ of the twist for the literal one.
-        let qd = match cfg.strong_projection {
-            Projection::Euclidean => {
-                pinv(&jd, cfg.pinv_threshold) * DVector::from_column_slice(wanted.as_slice())
-            }
+        // The joint rates of image-space velocities (px/s).
+        let inverse = match cfg.strong_projection {
+            Projection::Euclidean => pinv(&jd, cfg.pinv_threshold) * &*d.interaction.l_pinv,
             // The realisable twist that best makes the demanded image
             // motion: J (I J)^+ (-kappa e + ds*/dt).
             // Eq. 3.29 with a damped (I J)^+: the planned s*(t) under a
             // calibration error may need the camera beyond reach (the
             // stretched elbow), see `damped_pinv`. Classical IBVS (Eq. 2.24)
             // keeps the thesis's plain pseudo-inverse.
-            Projection::Image if d.law == LawUsed::Tracking => {
-                damped_pinv(
-                    &(&*d.interaction.l * &jd),
-                    cfg.damping_px_per_rad,
-                    cfg.damping_band_px_per_rad,
-                ) * &d.sdot
-            }
-            Projection::Image => pinv(&(&*d.interaction.l * &jd), cfg.pinv_threshold) * &d.sdot,
+            Projection::Image if d.law == LawUsed::Tracking => damped_pinv(
+                &(&*d.interaction.l * &jd),
+                cfg.damping_px_per_rad,
+                cfg.damping_band_px_per_rad,
+            ),
+            Projection::Image => pinv(&(&*d.interaction.l * &jd), cfg.pinv_threshold),
         };
+        let qd = &inverse * &d.sdot;
+        let qd_ff = &inverse * &d.feed_forward;
         finite(qd.as_slice())?;
+        finite(qd_ff.as_slice())?;
         let qd = Vec5::from_column_slice(qd.as_slice());
         let mut twist = match cfg.strong_projection {
             Projection::Euclidean => *wanted,
@@ -174,7 +173,9 @@ impl Controller {
         }
         let qd_step = qd / sv.max(1.0); // the joint rates of `twist`
         let first_order = (cfg.strong_projection == Projection::Image).then_some(qd_step);
-        self.strong(q0, qdot0, &twist, wanted, dt, first_order)
+        let mut step = self.strong(q0, qdot0, &twist, wanted, dt, first_order)?;
+        step.qdot_feed_forward = Vec5::from_column_slice(qd_ff.as_slice()) / sv.max(1.0);
+        Ok(step)
     }
 
     /// Strong kinematic control (Eq. 2.32): integrate `twist` on SE(3) from `FK(q0)`, then IK.
@@ -241,21 +242,31 @@ impl Controller {
             q: ik_q,
             twist: *twist,
             twist_unrealised: wanted - realised,
+            qdot_feed_forward: Vec5::zeros(),
         })
     }
 
     /// Resolved-rate control (Eq. 2.31): `qdot = J^+ r_dot`.
-    fn resolved_rate(&self, q0: &Vec5, twist: &Twist, dt: f64) -> Result<JointStep, Fault> {
+    /// `ff` is the feed-forward's part of `twist`.
+    fn resolved_rate(
+        &self,
+        q0: &Vec5,
+        twist: &Twist,
+        ff: &Twist,
+        dt: f64,
+    ) -> Result<JointStep, Fault> {
         let j = self.robot.jacobian_camera(q0);
         let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
         let jp = pinv(&jd, self.cfg.pinv_threshold);
         let qd = &jp * DVector::from_column_slice(twist.as_slice());
+        let qd_ff = &jp * DVector::from_column_slice(ff.as_slice());
         let qdot = Vec5::from_column_slice(qd.as_slice());
         let realised = j * qdot;
         Ok(JointStep {
             q: q0 + qdot * dt,
             twist: *twist,
             twist_unrealised: twist - realised,
+            qdot_feed_forward: Vec5::from_column_slice(qd_ff.as_slice()),
         })
     }
 
@@ -263,27 +274,30 @@ impl Controller {
     fn joint_space(
         &self,
         q0: &Vec5,
-        l: &DMatrix<f64>,
-        demand: &DVector<f64>,
+        d: &LawDemand<'_>,
         dt: f64,
         mu: f64,
     ) -> Result<JointStep, Fault> {
+        let l = &*d.interaction.l;
         let j = self.robot.jacobian_camera(q0);
         let jd = DMatrix::from_column_slice(6, 5, j.as_slice());
         let lj = l * &jd;
-        let qd = if mu > 0.0 {
+        let inverse = if mu > 0.0 {
             damped_pinv(&lj, mu, self.cfg.damping_band_px_per_rad)
         } else {
             pinv(&lj, self.cfg.pinv_threshold)
-        } * demand;
+        };
+        let qd = &inverse * &d.sdot;
+        let qd_ff = &inverse * &d.feed_forward;
         let qdot = Vec5::from_column_slice(qd.as_slice());
         let twist = j * qdot;
-        let wanted = pinv(l, self.cfg.pinv_threshold) * demand;
+        let wanted = pinv(l, self.cfg.pinv_threshold) * &d.sdot;
         let wanted = Twist::from_column_slice(wanted.as_slice());
         Ok(JointStep {
             q: q0 + qdot * dt,
             twist,
             twist_unrealised: wanted - twist,
+            qdot_feed_forward: Vec5::from_column_slice(qd_ff.as_slice()),
         })
     }
 }

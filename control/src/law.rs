@@ -32,6 +32,9 @@ pub(crate) struct LawDemand<'a> {
     pub law: LawUsed,
     /// Image-space velocity demand `-kappa e + ds*/dt` (px/s), `2n`.
     pub sdot: DVector<f64>,
+    /// Its feed-forward `ds*/dt` alone (px/s), `2n`: zero for Eq. 2.24 and the terminal
+    /// regulation.
+    pub feed_forward: DVector<f64>,
     /// `I` and `I^+` of the law (`I*` for the terminal regulation).
     pub interaction: InteractionMatrix<'a>,
 }
@@ -167,6 +170,29 @@ impl Controller {
         out.error_norm_px = norm2.sqrt();
         out.max_error_px = max_err;
         max_err
+    }
+
+    /// The error the law acts on: `e` low-passed with the time constant `[control]
+    /// error_filter_s` (first order, `dt` the integrated step; not in the thesis, whose camera
+    /// ran at 30 frames/s). At 1000 frames/s each frame's pixel noise reaches the joints at
+    /// `kappa / s_min(I J)` rad/s per pixel, so the commanded rate is white noise that rides
+    /// the acceleration limits: thesis-occlusion at 1 px of noise tracked within 13.5 px
+    /// unfiltered and 6.6 px at 5 ms. The logged `e` stays the raw one; a run's first cycle and
+    /// a resume start the filter at the measured error.
+    pub(crate) fn filter_error(
+        &self,
+        st: &mut State,
+        e: &[f64; 2 * MAX_FEATURES],
+        dt: f64,
+    ) -> [f64; 2 * MAX_FEATURES] {
+        let tau = self.cfg.control.error_filter_s;
+        let mut f = st.e_filtered.unwrap_or(*e);
+        let a = if tau > 0.0 { dt / (tau + dt) } else { 1.0 };
+        for (fi, ei) in f.iter_mut().zip(e) {
+            *fi += a * (ei - *fi);
+        }
+        st.e_filtered = Some(f);
+        f
     }
 
     /// Records the largest error of the run and the convergence. A regulating run converges

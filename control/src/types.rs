@@ -484,6 +484,12 @@ pub struct State {
     pub q_cmd: Vec5,
     /// Last commanded velocity (rad/s).
     pub qdot_cmd: Vec5,
+    /// The feed-forward's share of `qdot_cmd` (rad/s): the joint rates of `ds*/dt` alone
+    /// ([`crate::kinematics::JointStep::qdot_feed_forward`]), as the limits left it.
+    pub qdot_ff: Vec5,
+    /// The error the law acts on, low-passed ([`crate::Controller`]'s `filter_error`); `None`
+    /// until the first cycle of a run or after a hold.
+    pub e_filtered: Option<[f64; 2 * MAX_FEATURES]>,
     /// Run clock of the previous cycle (s).
     pub last_now_s: Option<f64>,
     /// Time since start (s).

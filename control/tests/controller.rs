@@ -207,3 +207,51 @@ fn a_failed_svd_faults_as_numerical_and_sends_no_command() {
     assert_eq!(o.command.mode, CmdMode::Hold);
     assert!(o.command.q.iter().all(|v| v.is_finite()));
 }
+
+/// The command after 500 cycles on the reference and one more whose frame puts feature 0
+/// `spike` px off in u, with `[control] error_filter_s = tau`.
+fn command_after_a_spike(tau: f64, spike: f64) -> [f64; 5] {
+    let mut sc = Scenario::resolve("thesis-visibility").unwrap();
+    harness::goal_on_start_branch(&mut sc);
+    sc.control.error_filter_s = tau;
+    let r = joint_line_reference(&sc, 0.0).unwrap();
+    let ctrl = Controller::new(
+        ControllerConfig::from_scenario(&sc),
+        sc.robot.clone(),
+        control::RunReference::from_file(&r, 0).unwrap(),
+    );
+    let mut q: [f64; 5] = sc.q_init.into();
+    let mut st = ctrl.start(q);
+    let mut now = 0.0;
+    for k in 0..=500 {
+        now += 0.001;
+        let mut inp = on_reference(&ctrl, now, st.t_ref_s + 0.001, q);
+        if k == 500 {
+            inp.features.as_mut().unwrap().px[0][0] += spike;
+        }
+        let o = ctrl.update(&inp, &mut st);
+        assert_eq!(o.mode, Mode::Tracking, "cycle {k}");
+        q = o.command.q;
+    }
+    q
+}
+
+#[test]
+fn the_law_acts_on_the_error_low_passed_by_error_filter_s() {
+    // A one-frame error moves the command by a sixth as much through a 5 ms filter at 1 ms
+    // cycles (dt / (tau + dt)) as unfiltered; the spike is small enough for no limit to act.
+    let spike = 1e-3;
+    let moved = |tau: f64| {
+        step_norm(
+            &command_after_a_spike(tau, spike),
+            &command_after_a_spike(tau, 0.0),
+        )
+    };
+    let (raw, filtered) = (moved(0.0), moved(0.005));
+    assert!(raw > 0.0, "the spike must move the command");
+    let ratio = filtered / raw;
+    assert!(
+        (ratio - 1.0 / 6.0).abs() < 0.01,
+        "filtered / raw = {ratio} ({filtered:e} / {raw:e}), expected 1/6"
+    );
+}

@@ -323,7 +323,17 @@ pub struct ControlConfig {
     /// A run starts only if every measured feature is within this distance (px) of the
     /// reference's start image `s*(0)` (tracking law; regulation-only runs start anywhere).
     pub start_tolerance_px: f64,
+    /// Time constant (s) of the first-order low-pass on the error the laws act on (0: none;
+    /// [`ERROR_FILTER_S`]). The log keeps the raw error.
+    pub error_filter_s: f64,
 }
+
+/// Default `[control] error_filter_s` (s): at 5 ms the shipped 1 px noise scenarios track
+/// within half the unfiltered error and the noise-free ones within 0.02 px of it (README,
+/// pixel noise); a fifth of the default gain's 20 ms time constant.
+pub const ERROR_FILTER_S: f64 = 0.005;
+/// Valid `[control] error_filter_s` (s).
+pub const ERROR_FILTER_S_RANGE: (f64, f64) = (0.0, 1.0);
 
 impl Default for ControlConfig {
     fn default() -> Self {
@@ -345,6 +355,7 @@ impl Default for ControlConfig {
             joint_limit_margin_deg: GUARD_JOINT_LIMIT_MARGIN_DEG,
             hang_timeout_ms: HANG_TIMEOUT_MS,
             start_tolerance_px: START_TOLERANCE_PX,
+            error_filter_s: ERROR_FILTER_S,
         }
     }
 }
@@ -1377,6 +1388,11 @@ fn validate_params(
             "control.start_tolerance_px",
             c.start_tolerance_px,
             START_TOLERANCE_PX_RANGE,
+        ),
+        (
+            "control.error_filter_s",
+            c.error_filter_s,
+            ERROR_FILTER_S_RANGE,
         ),
     ] {
         within(ctx, None, k, &[v], (lo, hi))?;

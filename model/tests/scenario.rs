@@ -296,18 +296,19 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
     float("control", "rate_hz", s::CONTROL_RATE_HZ_RANGE);
     float("control", "max_duration_s", s::MAX_DURATION_S_RANGE);
     float("control", "hang_timeout_ms", s::HANG_TIMEOUT_MS_RANGE);
-    let (_, hi) = s::START_TOLERANCE_PX_RANGE;
-    for ok in [0.0, hi] {
-        let at = format!("{GOOD}\n[control]\nstart_tolerance_px = {ok:e}\n");
-        Scenario::from_toml_str(&at, "cap.toml").unwrap_or_else(|e| panic!("{ok}: {e}"));
-    }
-    for bad in [-1e-9, above(hi)] {
-        let e = err(&format!(
-            "{GOOD}\n[control]\nstart_tolerance_px = {bad:e}\n"
-        ))
-        .to_string();
-        assert!(e.contains("control.start_tolerance_px"), "{e}");
-    }
+    // ranges from 0, where a tiny value is valid
+    let from_zero = |key: &str, (_, hi): (f64, f64)| {
+        for ok in [0.0, 1e-300, hi] {
+            let at = format!("{GOOD}\n[control]\n{key} = {ok:e}\n");
+            Scenario::from_toml_str(&at, "cap.toml").unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        for bad in [-1e-9, above(hi), f64::INFINITY] {
+            let e = err(&format!("{GOOD}\n[control]\n{key} = {bad:e}\n")).to_string();
+            assert!(e.contains(&format!("control.{key}")), "{e}");
+        }
+    };
+    from_zero("start_tolerance_px", s::START_TOLERANCE_PX_RANGE);
+    from_zero("error_filter_s", s::ERROR_FILTER_S_RANGE);
     let joints = |key: &str, (lo, hi): (f64, f64)| {
         let row =
             |v: f64| format!("{GOOD}\n[robot]\n{key} = [{v:e}, 100.0, 100.0, 100.0, 100.0]\n");

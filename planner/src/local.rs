@@ -42,7 +42,7 @@
 
 use crate::ik::IkTracker;
 use model::motion::{displacement_bound, lever_arms};
-use model::{se3, Robot, Scene, Vec5, N_JOINTS};
+use model::{se3, Branch, Robot, Scene, Vec5, N_JOINTS};
 use nalgebra::Isometry3;
 
 /// Largest joint step (rad, any joint) between two consecutive IK states of a local path.
@@ -200,7 +200,21 @@ pub struct LocalPlanner<'a> {
     pub scene: &'a Scene,
     /// The margins every checked state keeps (none by default).
     pub margins: Margins,
+    /// The elbow branch every state must meet ([`Robot::branch`]); `None`: each path's first
+    /// state's (the roadmap, which knows no query).
+    pub branch: Option<Branch>,
     ik: IkTracker,
+}
+
+/// The elbow branch of a path from `qa` to `qb`: `qa`'s, or `qb`'s where `qa`'s elbow is
+/// stretched; `None` when both are. Checking each local path against its own first state is not
+/// enough: a path of edges each starting near the stretched elbow can pass onto the other elbow
+/// (thesis-occlusion's 50 000-node path went from +16 deg to -47.6 deg and back to -9 deg, and
+/// its smooth curve was rejected for it).
+pub fn path_branch(robot: &Robot, qa: &Vec5, qb: &Vec5) -> Option<Branch> {
+    [robot.branch(qa), robot.branch(qb)]
+        .into_iter()
+        .find(|b| b.0 != 0)
 }
 
 impl<'a> LocalPlanner<'a> {
@@ -209,6 +223,7 @@ impl<'a> LocalPlanner<'a> {
             robot,
             scene,
             margins: Margins::default(),
+            branch: None,
             ik: IkTracker::new(robot),
         }
     }
@@ -217,6 +232,22 @@ impl<'a> LocalPlanner<'a> {
     pub fn with_margins(mut self, margins: Margins) -> Self {
         self.margins = margins;
         self
+    }
+
+    /// The same planner keeping every state on `branch` (`None`: each path's first state's).
+    pub fn with_branch(mut self, branch: Option<Branch>) -> Self {
+        self.branch = branch;
+        self
+    }
+
+    /// The branch a path from `first` must keep: [`Self::branch`], else `first`'s.
+    pub fn branch_from(&self, first: &Vec5) -> Branch {
+        self.branch.unwrap_or_else(|| self.robot.branch(first))
+    }
+
+    /// True when `q` meets [`Self::branch`] (always without one).
+    pub fn on_branch(&self, q: &Vec5) -> bool {
+        self.branch.is_none_or(|b| self.robot.branch(q).meets(&b))
     }
 
     /// The IK polyline from `qa` to `qb` (both inside the limits): the first vertex is `qa`, the
@@ -247,7 +278,7 @@ impl<'a> LocalPlanner<'a> {
         let mut ds = (MAX_JOINT_STEP / span.max(1e-12)).clamp(MIN_PATH_STEP, 1.0);
         let mut poly = Vec::with_capacity((1.0 / ds) as usize + 2);
         poly.push(*qa);
-        let first_branch = self.robot.branch(qa);
+        let first_branch = self.branch_from(qa);
         let mut s = 0.0;
         let mut q = *qa;
         while s < 1.0 {
@@ -397,15 +428,14 @@ impl<'a> LocalPlanner<'a> {
         Ok(poly)
     }
 
-    /// True when every state of `poly` is on its first state's IK branch
-    /// ([`Robot::branch`]): the controller follows the camera and cannot change it.
+    /// True when every state of `poly` is on one IK branch ([`Robot::branch`]): the planner's
+    /// [`Self::branch`], else its first state's. The controller follows the camera and cannot
+    /// change it.
     pub fn one_branch(&self, poly: &[Vec5]) -> bool {
-        let Some(first) = poly.first().map(|q| self.robot.branch(q)) else {
+        let Some(first) = poly.first().map(|q| self.branch_from(q)) else {
             return true;
         };
-        poly.iter()
-            .skip(1)
-            .all(|q| self.robot.branch(q).meets(&first))
+        poly.iter().all(|q| self.robot.branch(q).meets(&first))
     }
 
     /// The straight line in joint space from `qa` to `qb` (not in the thesis), split into equal

@@ -62,7 +62,7 @@
 //! curvature of the image motion over a few pixels.
 
 use crate::checker::{max_motion, Checker, PathFailure};
-use crate::local::{LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR};
+use crate::local::{path_branch, LocalPlanner, LocalStats, MarginFault, Margins, END_MARGIN_FLOOR};
 use crate::plan::{FailureKind, Plan, PlanError, PlanReport, QueryInput, SearchStats};
 use crate::post::{PostProcessor, TimingOptions};
 use crate::roadmap::Roadmap;
@@ -682,6 +682,11 @@ impl<'a> Planner<'a> {
         let mut node_ok = |i: usize| match node_memo[i] {
             1 => true,
             2 => false,
+            // a node on the other elbow branch: no path through it keeps the path's
+            _ if !checker.lp.on_branch(&self.roadmap.nodes[i]) => {
+                node_memo[i] = 2;
+                false
+            }
             _ => {
                 *node_states += 1;
                 let res = checker.view.check(&self.roadmap.poses[i]).1;
@@ -873,8 +878,8 @@ impl<'a> Planner<'a> {
         let (dir_a, depth_a) = from_target(ends.0);
         let (dir_b, depth_b) = from_target(ends.1);
         let margins = checker.lp.margins;
-        // only the start's IK branch can be reached ([`LocalPlanner::one_branch`])
-        let branch = self.robot.branch(start);
+        // only the path's IK branch can be reached ([`LocalPlanner::one_branch`])
+        let branch = checker.lp.branch_from(start);
         let (mut out, mut draws) = (Vec::new(), 0);
         while out.len() < want && draws < max_draws {
             let batch = VIEW_BATCH.min(max_draws - draws);
@@ -1071,6 +1076,10 @@ impl<'a> Planner<'a> {
             stats.goals_tried += 1;
             let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
             checker.measured = vec![input.q_init, goal.q];
+            // the whole path keeps one elbow branch, not only each local path
+            checker.lp = checker
+                .lp
+                .with_branch(path_branch(self.robot, &input.q_init, &goal.q));
             checker.end_margins = start_margins.min(
                 &margins
                     .at_end(self.robot, self.scene, &goal.q)
