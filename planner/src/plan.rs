@@ -89,7 +89,8 @@ pub struct SearchStats {
     /// Intrinsics hypotheses every path state passed besides the estimate (the corners of the
     /// uncertainty set, [`crate::uncertainty`]).
     pub hypotheses: usize,
-    /// Corners of the set no homography decomposition explains (not needed, module docs).
+    /// Corners of the set the measured images rule out: no homography decomposition explains
+    /// them, or they predict `q_init` or the goal occluded (`View::drop_contradicted`).
     pub hypotheses_dropped: usize,
     /// The query's candidate nodes: the roadmap nodes its ends' link search may try (the `5k`
     /// nearest within `2D` of `q_init` and of the goal), for the last goal tried.

@@ -562,12 +562,15 @@ fn tally<K: std::fmt::Display>(why: &HashMap<K, usize>) -> String {
 }
 
 impl<'a> Planner<'a> {
-    /// The checker of one goal's reconstruction, with the corners of the uncertainty set; returns
-    /// how many corners no decomposition explains.
+    /// The checker of one goal's reconstruction, with the corners of the uncertainty set that the
+    /// measured images at `q_init` (camera pose `b_t_i`) and at `goal` allow; returns how many
+    /// corners were dropped (no decomposition explains them, or they predict a measured end
+    /// occluded, [`View::drop_contradicted`]).
     fn checker(
         &self,
         recon: &Reconstruction,
         b_t_i: &Isometry3<f64>,
+        goal: &Vec5,
         input: &QueryInput,
     ) -> (Checker<'a>, usize) {
         let set = IntrinsicsBox {
@@ -576,7 +579,7 @@ impl<'a> Planner<'a> {
         };
         let (hypotheses, dropped) =
             Hypothesis::corners(&set, recon, &input.s_init, &input.s_desired);
-        let checker = Checker {
+        let mut checker = Checker {
             lp: LocalPlanner::new(self.robot, self.scene)
                 .with_margins(Margins::from_config(self.config)),
             view: View::new(
@@ -593,7 +596,10 @@ impl<'a> Planner<'a> {
             measured: vec![],
             end_margins: Margins::from_config(self.config),
         };
-        (checker, dropped)
+        let contradicted = checker
+            .view
+            .drop_contradicted(&[*b_t_i, self.robot.fk(goal)]);
+        (checker, dropped + contradicted)
     }
 
     /// Links of `q` to its nearest roadmap nodes; `forward` = from `q` to the node.
@@ -1074,7 +1080,7 @@ impl<'a> Planner<'a> {
                 first_error = None;
             }
             stats.goals_tried += 1;
-            let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, input);
+            let (mut checker, dropped) = self.checker(&goal.recon, &b_t_i, &goal.q, input);
             checker.measured = vec![input.q_init, goal.q];
             // the whole path keeps one elbow branch, not only each local path
             checker.lp = checker

@@ -204,6 +204,32 @@ impl View {
         self
     }
 
+    /// Drops the hypotheses the measured images contradict, and returns how many: at a measured
+    /// camera pose `b_t_k` (`q_init`'s, the goal's) the image shows every feature unoccluded, so
+    /// intrinsics under which an obstacle's image meets the target's there (no margin) cannot
+    /// have taken it, as a corner no decomposition explains cannot ([`Hypothesis::new`]). Without
+    /// this, a corner of the 5 % set that predicted the goal of `case-no-path-0` occluded closed
+    /// every edge out of it.
+    pub fn drop_contradicted(&mut self, measured: &[Isometry3<f64>]) -> usize {
+        let before = self.alternatives.len();
+        let alternatives = std::mem::take(&mut self.alternatives);
+        self.alternatives = alternatives
+            .into_iter()
+            .filter(|alt| !measured.iter().any(|b_t_k| self.contradicts(alt, b_t_k)))
+            .collect();
+        before - self.alternatives.len()
+    }
+
+    /// True when `alt` predicts an obstacle over the target at the measured pose `b_t_k`.
+    fn contradicts(&self, alt: &Alternative, b_t_k: &Isometry3<f64>) -> bool {
+        let g = self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i));
+        self.pose_under(alt, &g).is_some_and(|pose| {
+            let p = self.predict_with(&alt.est, &pose);
+            p.min_margin > f64::NEG_INFINITY
+                && self.occluder_within(&alt.est, &pose, &p.px, 0.0).is_some()
+        })
+    }
+
     /// How many hypotheses besides the nominal one a path state must pass.
     pub fn hypotheses(&self) -> usize {
         self.alternatives.len()
@@ -400,6 +426,17 @@ impl View {
         b_t_k: &Isometry3<f64>,
         target_px: &[Point2<f64>],
     ) -> Option<usize> {
+        self.occluder_within(est, b_t_k, target_px, self.occlusion_margin_px)
+    }
+
+    /// [`Self::occluder_with`] with the occlusion margin `m` (px).
+    fn occluder_within(
+        &self,
+        est: &Estimate,
+        b_t_k: &Isometry3<f64>,
+        target_px: &[Point2<f64>],
+        m: f64,
+    ) -> Option<usize> {
         if self.boxes.is_empty() {
             return None;
         }
@@ -422,7 +459,6 @@ impl View {
                     .map(|m| est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
             );
             let hull = convex_hull(&pts2);
-            let m = self.occlusion_margin_px;
             let hit = if self.geometric_verification {
                 target_px.iter().any(|p| point_near_convex(&hull, p, m))
             } else {

@@ -132,11 +132,14 @@ fn framed_goal_is_not_connectable() {
         ),
         "{e}"
     );
-    // the frame (obstacles 1-4) is what hides the target on every way out
+    // the frame (obstacles 1-4) hides the target on every way out: the reason names it, or (the
+    // `no_path` form, which lists the roadmap nodes next to the search) says no link leaves the
+    // goal
     assert!(
         (1..=4).any(|i| e
             .message
-            .contains(&format!("obstacle {i} occludes the target"))),
+            .contains(&format!("obstacle {i} occludes the target")))
+            || e.message.contains("q_goal (0 links)"),
         "{e}"
     );
 }

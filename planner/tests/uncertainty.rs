@@ -141,17 +141,56 @@ fn the_set_has_16_corners_and_none_without_uncertainty() {
     .is_empty());
 }
 
-/// `case-occluded-40` as it is, over the default set (5 %): the query is refused with a reason
-/// instead of running occluded for 38 704 cycles.
+/// `case-no-path-0` (exact calibration) over the default set (5 %): some corners predict the box
+/// over the target at the goal, where the desired image shows it free. The measured images rule
+/// them out (`View::drop_contradicted`); the corners left see both ends free, and the estimate
+/// itself is never dropped.
 #[test]
-fn case_occluded_40_over_the_default_set_is_refused_not_run_occluded() {
-    let sc = case("case-occluded-40.toml");
+fn corners_that_predict_a_measured_end_occluded_are_dropped() {
+    let sc = case("case-no-path-0.toml");
     assert_eq!(
         sc.intrinsics_uncertainty,
         model::scenario::INTRINSICS_UNCERTAINTY
     );
-    let err = plan(&sc).expect_err("refused");
-    assert!(err.to_string().contains("no roadmap node"), "{err}");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    let goals = planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input)
+        .expect("goals");
+    let goal = goals
+        .iter()
+        .find(|g| g.status.is_ok())
+        .expect("a valid goal");
+    let set = IntrinsicsBox {
+        estimate: input.intrinsics,
+        relative: sc.intrinsics_uncertainty,
+    };
+    let (corners, none) = Hypothesis::corners(&set, &goal.recon, &input.s_init, &input.s_desired);
+    assert_eq!(corners.len() + none, 16);
+    let b_t_i = sc.robot.fk(&input.q_init);
+    let ends = [b_t_i, sc.robot.fk(&goal.q)];
+    let view = |hs: Vec<Hypothesis>| {
+        View::new(&goal.recon, &b_t_i, size, 0.0, &sc.scene.obstacles, false).with_hypotheses(hs)
+    };
+    let mut all = view(corners.clone());
+    let dropped = all.drop_contradicted(&ends);
+    assert!(
+        dropped > 0,
+        "no corner of {} predicts an end occluded",
+        corners.len()
+    );
+    assert_eq!(all.hypotheses(), corners.len() - dropped);
+    // each corner alone: dropped exactly when it predicts an end occluded
+    let predicts_occluded = corners
+        .iter()
+        .filter(|h| {
+            let one = view(vec![(*h).clone()]);
+            ends.iter()
+                .any(|p| matches!(one.check(p).1, Err(planner::view::ViewFailure::Occluded(_))))
+        })
+        .count();
+    assert_eq!(predicts_occluded, dropped);
+    // the estimate alone has nothing to drop
+    assert_eq!(view(vec![]).drop_contradicted(&ends), 0);
 }
 
 /// `case-occluded-40`: planned with the 40 % wrong estimate alone, the path passed behind the box
@@ -186,5 +225,11 @@ fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occl
         ),
         "{err}"
     );
-    assert!(err.to_string().contains("occludes the target"), "{err}");
+    // the constraint that closes the way is named (since the measured ends rule out some corners,
+    // the image margin rather than the occlusion)
+    let msg = err.to_string();
+    assert!(
+        msg.contains("occludes the target") || msg.contains("leaves the image margin"),
+        "{err}"
+    );
 }

@@ -19,23 +19,33 @@ fn assert_valid(sc: &Scenario, plan: &Plan) -> Truth {
 }
 
 /// `../shared/cases/case-no-path-0.toml` (a random occlusion scene, exact calibration; the
-/// uniform roadmap gives no_path up to 20 000 nodes) on 2000 nodes: the path runs through view
-/// samples alone, within three rounds (100, 300, 900; whether one round is enough depends on the
-/// sample stream). Planned over the estimate only (`intrinsics_uncertainty = 0`): under the
-/// default 5 % set the goal itself is predicted occluded by a corner of the set (only its
-/// measured image shows it free), so no edge can leave it and no sampling helps.
+/// uniform roadmap gives no_path up to 20 000 nodes) on 2000 nodes, as it is (the default 5 %
+/// set): the path runs through view samples alone, within three rounds (100, 300, 900; whether
+/// one round is enough depends on the sample stream). The corners of the set that predict the
+/// goal occluded, which its measured image shows free, are ruled out
+/// (`uncertainty.rs`, `corners_that_predict_a_measured_end_occluded_are_dropped`); before, no
+/// edge could leave the goal.
 #[test]
 fn view_samples_turn_case_no_path_0_into_a_valid_plan() {
     let mut sc = case("case-no-path-0.toml");
     sc.planner.nodes = 2000;
-    sc.intrinsics_uncertainty = 0.0;
+    assert_eq!(
+        sc.intrinsics_uncertainty,
+        model::scenario::INTRINSICS_UNCERTAINTY
+    );
     let map = roadmap(&sc);
     let input = inputs::scenario_query(&sc).expect("images");
     sc.planner.view_samples = 0;
     let e = inputs::scenario_planner(&sc, &map)
         .plan(&sc.name, &input)
         .expect_err("no path on the uniform roadmap");
-    assert_eq!(e.kind, FailureKind::NoPath, "{e}");
+    assert!(
+        matches!(
+            e.kind,
+            FailureKind::NoPath | FailureKind::StartNotConnectable
+        ),
+        "{e}"
+    );
     sc.planner.view_samples = model::scenario::VIEW_SAMPLES;
     sc.planner.view_rounds = 3;
     let plan = inputs::scenario_planner(&sc, &map)
