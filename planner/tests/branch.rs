@@ -51,6 +51,44 @@ fn a_local_path_onto_the_other_elbow_branch_is_refused() {
     assert!(lp.connect(&a, &other, &mut st).is_err());
 }
 
+/// Edges that each start at the stretched elbow (branch 0, which meets both) can chain from the
+/// elbow up onto the elbow down; the query's branch (`path_branch`, the start's) refuses the
+/// second edge and every node off it. thesis-occlusion's 50 000-node path went so from +16 deg
+/// to -47.6 deg and back, and its smooth curve was rejected for it.
+#[test]
+fn a_chain_of_edges_through_the_stretched_elbow_keeps_the_path_branch() {
+    let robot = Robot::crs_a255(0.008);
+    let scene = Scene::new(vec![], None);
+    let mut st = LocalStats::default();
+    let up = deg([10.0, 30.0, 40.0, -40.0, 5.0]);
+    let stretched = deg([15.0, 35.0, 2.0, -40.0, 0.0]);
+    let down = deg([20.0, 40.0, -40.0, -40.0, -5.0]);
+    assert_eq!(
+        [up, stretched, down].map(|q| robot.branch(&q)),
+        [Branch(1), Branch(0), Branch(-1)]
+    );
+    // each edge on its own first state's branch: both pass
+    let lp = LocalPlanner::new(&robot, &scene);
+    assert!(lp.joint_line(&up, &stretched, &mut st).is_ok());
+    assert!(lp.joint_line(&stretched, &down, &mut st).is_ok());
+    // the path from `up` to a goal beyond keeps `up`'s branch
+    let branch = planner::local::path_branch(&robot, &up, &stretched);
+    assert_eq!(branch, Some(Branch(1)));
+    let lp = lp.with_branch(branch);
+    assert!(lp.joint_line(&up, &stretched, &mut st).is_ok());
+    assert!(lp.joint_line(&stretched, &down, &mut st).is_err());
+    assert!(lp.on_branch(&stretched) && !lp.on_branch(&down));
+    // a stretched start takes the goal's branch; both stretched, none
+    assert_eq!(
+        planner::local::path_branch(&robot, &stretched, &down),
+        Some(Branch(-1))
+    );
+    assert_eq!(
+        planner::local::path_branch(&robot, &stretched, &stretched),
+        None
+    );
+}
+
 /// An end inside the clearance margin by less than half keeps 90 % of its own clearance on its
 /// paths; one under half is refused.
 #[test]
