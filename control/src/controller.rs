@@ -562,15 +562,18 @@ impl Controller {
             // a failed SVD gives a NaN pseudo-inverse (`model::linalg`), and so a NaN rate
             return Err(Fault::Numerical);
         }
-        // Speed (never exceeded): scale uniformly.
-        let sv = (0..5)
-            .map(|i| qdot[i].abs() / r.max_velocity[i])
-            .fold(0.0, f64::max);
-        if sv > 1.0 {
-            qdot /= sv;
-            ff /= sv;
-            out.limited |= limited::VELOCITY;
-        }
+        // Speed (never exceeded): scale uniformly, the feed-forward's share with it.
+        let to_speed = |qdot: &mut Vec5, ff: &mut Vec5, flags: &mut u8| {
+            let sv = (0..5)
+                .map(|i| qdot[i].abs() / r.max_velocity[i])
+                .fold(0.0, f64::max);
+            if sv > 1.0 {
+                *qdot /= sv;
+                *ff /= sv;
+                *flags |= limited::VELOCITY;
+            }
+        };
+        to_speed(&mut qdot, &mut ff, &mut out.limited);
         // Acceleration: limit the change of the commanded velocity, the feed-forward's first.
         let budget = r.max_acceleration * (self.cfg.accel_share * dt);
         let d_ff = ff - st.qdot_ff;
@@ -591,14 +594,7 @@ impl Controller {
             out.limited |= limited::ACCELERATION;
         }
         // Speed again: the feed-forward's change with a share of the feedback's may pass it.
-        let sv = (0..5)
-            .map(|i| qdot[i].abs() / r.max_velocity[i])
-            .fold(0.0, f64::max);
-        if sv > 1.0 {
-            qdot /= sv;
-            ff /= sv;
-            out.limited |= limited::VELOCITY;
-        }
+        to_speed(&mut qdot, &mut ff, &mut out.limited);
         let q = q0 + qdot * dt;
         if !r.within_limits(&q) {
             return Err(Fault::JointLimit);

@@ -9,9 +9,14 @@ use harness::{joint_line_reference, regulation_reference};
 use model::Scenario;
 
 fn setup(gain: f64) -> (Scenario, Controller, model::Reference) {
+    setup_with(|sc| sc.control.gain = gain)
+}
+
+/// thesis-visibility on its start's elbow branch, changed by `edit`, with a joint-line reference.
+fn setup_with(edit: impl FnOnce(&mut Scenario)) -> (Scenario, Controller, model::Reference) {
     let mut sc = Scenario::resolve("thesis-visibility").unwrap();
     harness::goal_on_start_branch(&mut sc);
-    sc.control.gain = gain;
+    edit(&mut sc);
     let r = joint_line_reference(&sc, 0.0).unwrap();
     let ctrl = Controller::new(
         ControllerConfig::from_scenario(&sc),
@@ -211,15 +216,7 @@ fn a_failed_svd_faults_as_numerical_and_sends_no_command() {
 /// The command after 500 cycles on the reference and one more whose frame puts feature 0
 /// `spike` px off in u, with `[control] error_filter_s = tau`.
 fn command_after_a_spike(tau: f64, spike: f64) -> [f64; 5] {
-    let mut sc = Scenario::resolve("thesis-visibility").unwrap();
-    harness::goal_on_start_branch(&mut sc);
-    sc.control.error_filter_s = tau;
-    let r = joint_line_reference(&sc, 0.0).unwrap();
-    let ctrl = Controller::new(
-        ControllerConfig::from_scenario(&sc),
-        sc.robot.clone(),
-        control::RunReference::from_file(&r, 0).unwrap(),
-    );
+    let (sc, ctrl, _) = setup_with(|sc| sc.control.error_filter_s = tau);
     let mut q: [f64; 5] = sc.q_init.into();
     let mut st = ctrl.start(q);
     let mut now = 0.0;

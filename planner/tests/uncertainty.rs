@@ -83,6 +83,19 @@ fn a_path_planned_over_the_set_passes_under_1000_samples_of_it_and_its_corners()
     assert!(checked >= 1000 * states.len(), "{checked} checks");
 }
 
+/// The first goal candidate that passes its checks.
+fn first_valid_goal(
+    sc: &model::Scenario,
+    input: &planner::QueryInput,
+) -> planner::query::GoalCandidate {
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, input)
+        .expect("goals")
+        .into_iter()
+        .find(|g| g.status.is_ok())
+        .expect("a valid goal")
+}
+
 /// The nominal hypothesis gives back the planned camera: the pose that shows the planned image
 /// under the estimate is the planned pose.
 #[test]
@@ -90,12 +103,7 @@ fn the_estimate_as_a_hypothesis_sees_what_the_nominal_view_sees() {
     let sc = model::Scenario::resolve("thesis-occlusion").expect("scenario");
     let input = inputs::scenario_query(&sc).expect("images");
     let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input)
-        .expect("goals");
-    let goal = goals
-        .iter()
-        .find(|g| g.status.is_ok())
-        .expect("a valid goal");
+    let goal = first_valid_goal(&sc, &input);
     let h = Hypothesis::new(
         input.intrinsics,
         &goal.recon,
@@ -154,12 +162,7 @@ fn corners_that_predict_a_measured_end_occluded_are_dropped() {
     );
     let input = inputs::scenario_query(&sc).expect("images");
     let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input)
-        .expect("goals");
-    let goal = goals
-        .iter()
-        .find(|g| g.status.is_ok())
-        .expect("a valid goal");
+    let goal = first_valid_goal(&sc, &input);
     let set = IntrinsicsBox {
         estimate: input.intrinsics,
         relative: sc.intrinsics_uncertainty,
