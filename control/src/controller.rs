@@ -564,9 +564,7 @@ impl Controller {
         }
         // Speed (never exceeded): scale uniformly, the feed-forward's share with it.
         let to_speed = |qdot: &mut Vec5, ff: &mut Vec5, flags: &mut u8| {
-            let sv = (0..5)
-                .map(|i| qdot[i].abs() / r.max_velocity[i])
-                .fold(0.0, f64::max);
+            let sv = qdot.component_div(&r.max_velocity).amax();
             if sv > 1.0 {
                 *qdot /= sv;
                 *ff /= sv;
@@ -586,9 +584,7 @@ impl Controller {
             }
         } else {
             // the feed-forward alone needs more than the budget: scale the whole change
-            let sa = (0..5)
-                .map(|i| (d_ff[i] + d_fb[i]).abs() / budget[i])
-                .fold(0.0, f64::max);
+            let sa = (d_ff + d_fb).component_div(&budget).amax();
             qdot = st.qdot_cmd + (d_ff + d_fb) / sa;
             ff = st.qdot_ff + d_ff / sa;
             out.limited |= limited::ACCELERATION;
@@ -615,8 +611,7 @@ impl Controller {
 fn feedback_share(d_ff: &Vec5, d_fb: &Vec5, budget: &Vec5) -> Option<f64> {
     let mut share: f64 = 1.0;
     for i in 0..5 {
-        let room = budget[i] - d_ff[i].abs();
-        if room < 0.0 {
+        if d_ff[i].abs() > budget[i] {
             return None;
         }
         // the side `d_fb` pushes to: room up to `budget - d_ff` above, `budget + d_ff` below

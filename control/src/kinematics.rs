@@ -164,9 +164,7 @@ impl Controller {
         };
         // Scale the twist to the speed limits before integrating, so IK
         // never has to jump (the step is limited again after IK).
-        let sv = (0..5)
-            .map(|i| qd[i].abs() / self.robot.max_velocity[i])
-            .fold(0.0, f64::max);
+        let sv = qd.component_div(&self.robot.max_velocity).amax();
         if sv > 1.0 {
             twist /= sv;
             *flags |= limited::VELOCITY;

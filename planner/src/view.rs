@@ -212,18 +212,19 @@ impl View {
     /// every edge out of it.
     pub fn drop_contradicted(&mut self, measured: &[Isometry3<f64>]) -> usize {
         let before = self.alternatives.len();
+        let images: Vec<Matrix3<f64>> = measured.iter().map(|p| self.homography_of(p)).collect();
         let alternatives = std::mem::take(&mut self.alternatives);
         self.alternatives = alternatives
             .into_iter()
-            .filter(|alt| !measured.iter().any(|b_t_k| self.contradicts(alt, b_t_k)))
+            .filter(|alt| !images.iter().any(|g| self.contradicts(alt, g)))
             .collect();
         before - self.alternatives.len()
     }
 
-    /// True when `alt` predicts an obstacle over the target at the measured pose `b_t_k`.
-    fn contradicts(&self, alt: &Alternative, b_t_k: &Isometry3<f64>) -> bool {
-        let g = self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i));
-        self.pose_under(alt, &g).is_some_and(|pose| {
+    /// True when `alt` predicts an obstacle over the target at the measured state whose image's
+    /// homography is `g` ([`Self::homography_of`]).
+    fn contradicts(&self, alt: &Alternative, g: &Matrix3<f64>) -> bool {
+        self.pose_under(alt, g).is_some_and(|pose| {
             let p = self.predict_with(&alt.est, &pose);
             p.min_margin > f64::NEG_INFINITY
                 && self.occluder_within(&alt.est, &pose, &p.px, 0.0).is_some()
@@ -342,6 +343,12 @@ impl View {
         }
     }
 
+    /// The pixel homography from the initial image to the planned image at `b_t_k` (Eq. 3.5), the
+    /// same for every hypothesis.
+    fn homography_of(&self, b_t_k: &Isometry3<f64>) -> Matrix3<f64> {
+        self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i))
+    }
+
     /// The camera pose that shows the planned image, whose pixel homography from the initial image
     /// is `g` (Eq. 3.5), under hypothesis `alt` ([`crate::uncertainty`], step 2).
     fn pose_under(&self, alt: &Alternative, g: &Matrix3<f64>) -> Option<Isometry3<f64>> {
@@ -358,8 +365,7 @@ impl View {
             if self.alternatives.is_empty() {
                 return Ok(());
             }
-            // the planned image's homography, the same for every hypothesis
-            let g = self.recon.homography_at(&(b_t_k.inverse() * self.b_t_i));
+            let g = self.homography_of(b_t_k);
             for alt in &self.alternatives {
                 let Some(pose) = self.pose_under(alt, &g) else {
                     return Err(ViewFailure::Behind);
