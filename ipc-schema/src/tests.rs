@@ -483,20 +483,38 @@ fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
     Ipc::builder(&p, "owner").exclusive().create().unwrap();
 }
 
-/// A new folder for a lock file.
-fn lock_dir(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "{tag}-{}-{}",
-        std::process::id(),
-        clock::monotonic_ns()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
+struct TmpDir(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for TmpDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        self.0.as_ref().expect("a live temp dir").path()
+    }
+}
+
+impl Drop for TmpDir {
+    fn drop(&mut self) {
+        if let Some(d) = self.0.take() {
+            if std::thread::panicking() {
+                eprintln!("kept {} of the failed test", d.keep().display());
+            }
+        }
+    }
+}
+
+/// A fresh temporary directory, `<tmp>/<tag>-XXXXXX`.
+fn tmpdir(tag: &str) -> TmpDir {
+    let d = tempfile::Builder::new()
+        .prefix(&format!("{tag}-"))
+        .tempdir()
+        .expect("temp dir");
+    TmpDir(Some(d))
 }
 
 #[test]
 fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
-    let dir = lock_dir("vservo-lock");
+    let dir = tmpdir("vservo-lock");
     let path = dir.join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     held.write_note("pid 42").unwrap();
@@ -506,12 +524,11 @@ fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
     assert!(supervise::FileLock::try_take(&path).unwrap().is_none());
     drop(held);
     assert!(supervise::FileLock::try_take(&path).unwrap().is_some());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
-    let dir = lock_dir("vservo-lockwait");
+    let dir = tmpdir("vservo-lockwait");
     let path = dir.join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     // a stuck holder: the wait gives up (it blocked forever before)
@@ -527,7 +544,6 @@ fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
     let got = supervise::FileLock::wait_at_most(&path, std::time::Duration::from_secs(60));
     assert!(got.unwrap().is_some());
     releaser.join().unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -567,12 +583,7 @@ fn of_eight_exclusive_nodes_started_at_once_exactly_one_is_created() {
 #[test]
 fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
     use std::os::unix::fs::PermissionsExt;
-    let dir = std::env::temp_dir().join(format!(
-        "vservo-shm-{}-{}",
-        std::process::id(),
-        clock::monotonic_ns()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpdir("vservo-shm");
     let old = std::time::SystemTime::now() - Duration::from_secs(10);
     let make = |name: &str, mode: u32, bytes: &[u8], modified: std::time::SystemTime| {
         let p = dir.join(name);
@@ -616,7 +627,6 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
         1
     );
     assert!(!hung.exists() && done.exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The reference id's test vector, as `ipc-schema/README.md` documents it for foreign clients.

@@ -222,11 +222,35 @@ fn resum(b: &mut [u8]) {
     b[n..].copy_from_slice(&s);
 }
 
+/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
+struct TmpDir(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for TmpDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        self.0.as_ref().expect("a live temp dir").path()
+    }
+}
+
+impl Drop for TmpDir {
+    fn drop(&mut self) {
+        if let Some(d) = self.0.take() {
+            if std::thread::panicking() {
+                eprintln!("kept {} of the failed test", d.keep().display());
+            }
+        }
+    }
+}
+
 #[test]
 fn roadmap_file_round_trip_and_corruption() {
     let (sc, p, map) = small_map();
-    let dir = std::env::temp_dir().join(format!("vservo-planner-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = TmpDir(Some(
+        tempfile::Builder::new()
+            .prefix("vservo-planner-test-")
+            .tempdir()
+            .expect("temp dir"),
+    ));
     let path = dir.join("map.rmap");
     map.save(&path).unwrap();
     let back = Roadmap::load(&path, &sc.robot, &sc.scene, &p).unwrap();
@@ -314,7 +338,6 @@ fn roadmap_file_round_trip_and_corruption() {
         .unwrap_err()
         .to_string()
         .contains("truncated"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The same with the real PRMCONSTRAINT (view and occlusion checks of every configuration) of

@@ -7,17 +7,36 @@ use runlog::reader::{read_log, read_log_bytes, Topics};
 use runlog::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
 use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use runlog::CycleRecord;
-use std::path::PathBuf;
+use std::path::Path;
 use std::time::Duration;
 
-fn tmpdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "vservo-log-{tag}-{}-{}",
-        std::process::id(),
-        ipc_schema::clock::monotonic_ns()
-    ));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
+struct TmpDir(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for TmpDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.as_ref().expect("a live temp dir").path()
+    }
+}
+
+impl Drop for TmpDir {
+    fn drop(&mut self) {
+        if let Some(d) = self.0.take() {
+            if std::thread::panicking() {
+                eprintln!("kept {} of the failed test", d.keep().display());
+            }
+        }
+    }
+}
+
+/// A fresh temporary directory, `<tmp>/vservo-log-<tag>-XXXXXX`.
+fn tmpdir(tag: &str) -> TmpDir {
+    let d = tempfile::Builder::new()
+        .prefix(&format!("vservo-log-{tag}-"))
+        .tempdir()
+        .expect("temp dir");
+    TmpDir(Some(d))
 }
 
 /// Records of a real closed-loop run (2 s of thesis-visibility).
@@ -56,7 +75,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     let dir = tmpdir("complete");
     let w = LogWriter::start(
         &LogConfig {
-            dir: dir.clone(),
+            dir: dir.to_path_buf(),
             ..LogConfig::default()
         },
         run_info(&sc, &r),
@@ -106,7 +125,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     let empty_dir = tmpdir("empty");
     let w = LogWriter::start(
         &LogConfig {
-            dir: empty_dir,
+            dir: empty_dir.to_path_buf(),
             ..LogConfig::default()
         },
         run_info(&sc, &r),
@@ -153,7 +172,7 @@ fn a_file_cut_short_reads_up_to_the_last_flush() {
     let (sc, r, recs) = records(2000);
     let dir = tmpdir("cut");
     let cfg = LogConfig {
-        dir: dir.clone(),
+        dir: dir.to_path_buf(),
         flush_interval: Duration::from_millis(100),
         ..LogConfig::default()
     };
@@ -187,7 +206,7 @@ fn the_size_cap_starts_new_files() {
     let (sc, r, recs) = records(3000);
     let dir = tmpdir("cap");
     let cfg = LogConfig {
-        dir: dir.clone(),
+        dir: dir.to_path_buf(),
         flush_interval: Duration::from_millis(20),
         max_bytes: 30_000,
         ..LogConfig::default()
@@ -217,7 +236,7 @@ fn realtime_never_blocks_and_counts_drops() {
     let (sc, r, recs) = records(500);
     let dir = tmpdir("drop");
     let cfg = LogConfig {
-        dir: dir.clone(),
+        dir: dir.to_path_buf(),
         capacity: 16,
         ..LogConfig::default()
     };
@@ -285,7 +304,7 @@ fn a_version_3_file_carries_the_scene_and_poses_in_unix_time() {
     let t0 = info.start_unix_ns;
     let w = LogWriter::start(
         &LogConfig {
-            dir: dir.clone(),
+            dir: dir.to_path_buf(),
             ..LogConfig::default()
         },
         info,
@@ -362,5 +381,4 @@ fn read_errors_name_the_file_and_what_failed() {
     assert_eq!(e.to_string(), "the log holds no reference.json attachment");
     let e = runlog::summary::RunContext::from_log(&empty).unwrap_err();
     assert!(matches!(e, ReadError::NoRunContext), "{e:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -230,7 +230,6 @@ fn sysusers_and_tmpfiles_make_the_user_group_and_directories_in_a_temporary_root
         std::fs::read("/etc/passwd").unwrap_or_default(),
         host_passwd
     );
-    std::fs::remove_dir_all(&r).ok();
 }
 
 #[test]

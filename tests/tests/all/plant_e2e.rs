@@ -54,7 +54,8 @@ fn wiggle(q0: &Vec5, k: u64) -> (Vec5, Vec5) {
 fn plant_lockstep_10000_cycles_without_loss_or_reordering() {
     let sc = scenario();
     let p = Prefix::unique("plant-10k");
-    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     let mut c = Commander::connect(&p, "commander").unwrap();
     const N: u64 = 10_000;
     for k in 0..N {
@@ -91,6 +92,7 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
     let sc = scenario();
     let p = Prefix::unique("plant-repro");
     let seed_s = seed.to_string();
+    let plant_dir = tmpdir("plant");
     let plant = Proc::plant(
         &p,
         "lockstep",
@@ -102,7 +104,7 @@ fn lockstep_run_hash(seed: u64, n: u64) -> u64 {
             "--encoder-counts",
             "4096",
         ],
-        &tmpdir("plant"),
+        &plant_dir,
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -145,7 +147,8 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
     // the commander first
     let p = Prefix::unique("plant-order-a");
     let mut c = Commander::connect(&p, "commander").unwrap();
-    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     for k in 0..100 {
         let t = next(&mut c, &plant);
         assert_eq!(t.state.header.tick, k);
@@ -154,7 +157,7 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
     drop(plant);
     // the plant first: it repeats tick 0 until the commander answers
     let p = Prefix::unique("plant-order-b");
-    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     std::thread::sleep(Duration::from_millis(300));
     let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..100 {
@@ -171,7 +174,8 @@ fn plant_lockstep_starts_whichever_process_comes_first() {
 fn plant_watchdog_holds_the_arm_when_commands_stop_lockstep() {
     let sc = scenario();
     let p = Prefix::unique("plant-wd-ls");
-    let plant = Proc::plant(&p, "lockstep", &["--watchdog-ms", "20"], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let plant = Proc::plant(&p, "lockstep", &["--watchdog-ms", "20"], &plant_dir);
     let mut c = Commander::connect(&p, "commander").unwrap();
     let mut qd = Vec5::zeros();
     qd[4] = 0.5;
@@ -208,7 +212,8 @@ fn plant_watchdog_holds_the_arm_when_commands_stop_realtime() {
     use ipc_schema::{Ipc, JointState, PlantStatus};
     let sc = scenario();
     let p = Prefix::unique("plant-wd-rt");
-    let plant = Proc::plant(&p, "realtime", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let plant = Proc::plant(&p, "realtime", &[], &plant_dir);
     let ipc = Ipc::builder(&p, "commander")
         .cleanup_stale(false)
         .create()
@@ -277,11 +282,12 @@ fn plant_reports_occluded_and_outside_features() {
     let mid = (eye + sc.target_corners_m[0].coords) / 2.0;
     let bx = format!("{},{},{},0.005,0.005,0.005", mid.x, mid.y, mid.z);
     let p = Prefix::unique("plant-flags");
+    let plant_dir = tmpdir("plant");
     let plant = Proc::plant(
         &p,
         "lockstep",
         &["--unplanned-box-at", "0", "--unplanned-box", &bx],
-        &tmpdir("plant"),
+        &plant_dir,
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     let t = next(&mut c, &plant);
@@ -323,7 +329,8 @@ fn plant_reports_occluded_and_outside_features() {
 fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
     let sc = scenario();
     let p = Prefix::unique("plant-reject");
-    let plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     let mut c = Commander::connect(&p, "commander").unwrap();
     let t0 = next(&mut c, &plant);
     let q0 = t0.state.q;
@@ -370,7 +377,8 @@ fn plant_rejects_nan_out_of_limit_and_invalid_commands() {
 fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     let sc = scenario();
     let p = Prefix::unique("plant-kill");
-    let mut plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let mut plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     let mut c = Commander::connect(&p, "commander").unwrap();
     for k in 0..50 {
         next(&mut c, &plant);
@@ -380,7 +388,7 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
     let st = plant.wait_exit(WAIT).expect("the plant did not die");
     assert!(!st.success());
     // a new plant on the same prefix: it cleans the dead one's resources and works
-    let plant2 = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let plant2 = Proc::plant(&p, "lockstep", &[], &plant_dir);
     c.reset().unwrap();
     for k in 0..50 {
         let t = next(&mut c, &plant2);
@@ -398,7 +406,8 @@ fn plant_killed_with_sigkill_restarts_on_the_same_prefix() {
 #[test]
 fn plant_sigterm_exits_cleanly() {
     let p = Prefix::unique("plant-term");
-    let mut plant = Proc::plant(&p, "realtime", &[], &tmpdir("plant"));
+    let plant_dir = tmpdir("plant");
+    let mut plant = Proc::plant(&p, "realtime", &[], &plant_dir);
     let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGTERM);
@@ -408,7 +417,7 @@ fn plant_sigterm_exits_cleanly() {
     assert_eq!(cleanup_stale(&p).unwrap().dead, 0);
     // SIGINT too
     let p = Prefix::unique("plant-int");
-    let mut plant = Proc::plant(&p, "lockstep", &[], &tmpdir("plant"));
+    let mut plant = Proc::plant(&p, "lockstep", &[], &plant_dir);
     let mut c = Commander::connect(&p, "listener").unwrap();
     next(&mut c, &plant);
     plant.signal(libc::SIGINT);
@@ -454,11 +463,12 @@ fn plant_faults_from_flags_and_from_the_control_service() {
     use ipc_schema::{FaultInjection, FaultKind, Ipc};
     let sc = scenario();
     let p = Prefix::unique("plant-faults");
+    let plant_dir = tmpdir("plant");
     let plant = Proc::plant(
         &p,
         "lockstep",
         &["--drop-features-at", "0.010", "--drop-features-ticks", "3"],
-        &tmpdir("plant"),
+        &plant_dir,
     );
     let mut c = Commander::connect(&p, "commander").unwrap();
     next(&mut c, &plant);

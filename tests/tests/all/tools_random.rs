@@ -145,8 +145,9 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
             );
         }
     }
+    let views_dir = tmpdir("random-views");
     let table = vservo_ok(&["eval", "--merge", &{
-        let f = tmpdir("random-views").join("v.jsonl");
+        let f = views_dir.join("v.jsonl");
         std::fs::write(&f, &out).unwrap();
         f.to_str().unwrap().to_string()
     }]);
