@@ -226,7 +226,7 @@ pub struct PlannerConfig {
 /// Default `[planner] view_samples`, chosen by measurement (README).
 pub const VIEW_SAMPLES: usize = 100;
 /// Default `[planner] view_rounds`, chosen by measurement (README).
-pub const VIEW_ROUNDS: usize = 2;
+pub const VIEW_ROUNDS: usize = 3;
 /// Largest `[planner] view_rounds`.
 pub const MAX_VIEW_ROUNDS: usize = 10;
 /// Default `[planner] view_cone_deg` (deg), chosen by measurement (README).
@@ -478,6 +478,9 @@ pub struct Scenario {
     /// ([`crate::camera::IntrinsicsBox`]): along the path a state must pass the view constraints
     /// for every intrinsics of the set. `[estimate] intrinsics_uncertainty`, in `[0, 0.5]`.
     pub intrinsics_uncertainty: f64,
+    /// When no path holds over the whole uncertainty set, the planner plans with the estimate
+    /// alone and its report says so (`[estimate] uncertainty_fallback`, default true).
+    pub uncertainty_fallback: bool,
     /// Target corners in the base frame; only the plant and the checks read them.
     pub target_corners_m: Vec<Point3<f64>>,
     pub scene: Scene,
@@ -582,6 +585,10 @@ fn default_uncertainty() -> f64 {
     INTRINSICS_UNCERTAINTY
 }
 
+fn default_uncertainty_fallback() -> bool {
+    UNCERTAINTY_FALLBACK
+}
+
 /// Largest `[planner] nodes`.
 pub const MAX_NODES: usize = 1_000_000;
 /// Largest `[planner] neighbors_build` and `neighbors_query`.
@@ -604,6 +611,8 @@ pub const JOINT_ACCEL_DEG_S2_RANGE: (f64, f64) = (0.1, 100_000.0);
 pub const INTRINSICS_UNCERTAINTY: f64 = 0.05;
 /// Largest `[estimate] intrinsics_uncertainty`.
 pub const MAX_INTRINSICS_UNCERTAINTY: f64 = 0.5;
+/// Default `[estimate] uncertainty_fallback` (chosen by measurement, README).
+pub const UNCERTAINTY_FALLBACK: bool = true;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -618,6 +627,8 @@ struct RawEstimate {
     plan_with_true_intrinsics: bool,
     #[serde(default = "default_uncertainty")]
     intrinsics_uncertainty: f64,
+    #[serde(default = "default_uncertainty_fallback")]
+    uncertainty_fallback: bool,
     #[serde(default)]
     fx_px: Option<f64>,
     #[serde(default)]
@@ -636,6 +647,7 @@ impl Default for RawEstimate {
             d_star_m: None,
             plan_with_true_intrinsics: false,
             intrinsics_uncertainty: INTRINSICS_UNCERTAINTY,
+            uncertainty_fallback: UNCERTAINTY_FALLBACK,
             fx_px: None,
             fy_px: None,
             cx_px: None,
@@ -694,6 +706,26 @@ impl Ctx<'_> {
             .filter(|&b| b == b'\n')
             .count()
             + 1
+    }
+
+    /// The dotted key whose value holds `offset` (`table.key`), from the line's `key =` and the
+    /// nearest table header above it; empty when that line has no key (inside a multi-line value).
+    fn key_at(&self, offset: usize) -> String {
+        let before = &self.text[..offset.min(self.text.len())];
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        let Some((key, _)) = before[line_start..].split_once('=') else {
+            return String::new();
+        };
+        let key = key.trim().trim_matches('"');
+        let table = before[..line_start].lines().rev().find_map(|l| {
+            let l = l.trim();
+            l.starts_with('[')
+                .then(|| l.trim_matches(|c| c == '[' || c == ']').trim().to_string())
+        });
+        match table {
+            Some(t) if !t.is_empty() => format!("{t}.{key}"),
+            _ => key.to_string(),
+        }
     }
 
     fn err(
@@ -830,7 +862,7 @@ impl Scenario {
             ScenarioError {
                 file: origin.to_string(),
                 line,
-                key: String::new(),
+                key: e.span().map_or_else(String::new, |s| ctx.key_at(s.start)),
                 message: e.message().to_string(),
             }
         })?;
@@ -1104,6 +1136,7 @@ impl Scenario {
             d_star_override_m: est.d_star_m,
             plan_with_true_intrinsics: est.plan_with_true_intrinsics,
             intrinsics_uncertainty: est.intrinsics_uncertainty,
+            uncertainty_fallback: est.uncertainty_fallback,
             target_corners_m: corners,
             scene,
             q_init,

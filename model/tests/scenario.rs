@@ -100,6 +100,8 @@ fn wrong_array_length() {
 fn wrong_type_or_value() {
     let e = err(&GOOD.replace("fx_px = 1240.0", "fx_px = \"big\""));
     assert!(e.line.is_some(), "{e}");
+    // a value of the wrong type names its key, from the line and its table
+    assert_eq!(e.key, "camera.fx_px", "{e}");
     let e = err(&GOOD.replace("fx_px = 1240.0", "fx_px = -1240.0"));
     assert_eq!(e.key, "camera.fx_px");
     let e = err(&GOOD.replace("[task]", "[control]\nlaw = \"pid\"\n[task]"));
@@ -244,6 +246,26 @@ fn plan_with_true_intrinsics_is_read() {
     let s = Scenario::from_toml_str(&t, "e.toml").unwrap();
     assert!(s.plan_with_true_intrinsics);
     assert!((s.estimated_intrinsics.fx - 1240.0 * 1.4).abs() < 1e-9);
+}
+
+#[test]
+fn uncertainty_fallback_is_on_by_default_and_read_as_a_bool() {
+    let s = Scenario::from_toml_str(GOOD, "g.toml").unwrap();
+    assert!(s.uncertainty_fallback);
+    let with = |v: &str| {
+        GOOD.replace(
+            "[target]",
+            &format!("[estimate]\nuncertainty_fallback = {v}\n[target]"),
+        )
+    };
+    let s = Scenario::from_toml_str(&with("false"), "f.toml").unwrap();
+    assert!(!s.uncertainty_fallback);
+    let e = err(&with("\"no\""));
+    assert!(
+        e.key.contains("uncertainty_fallback") || e.message.contains("uncertainty_fallback"),
+        "{e}"
+    );
+    assert!(e.line.is_some(), "{e}");
 }
 
 /// Every capped size and rate accepts its cap and refuses the next value above it, naming the key,

@@ -149,6 +149,7 @@ fn main() {
             intrinsics: sc.estimated_intrinsics,
             d_star: s2.estimated_d_star(),
             intrinsics_uncertainty: planner::inputs::planning_uncertainty(&sc),
+            uncertainty_fallback: sc.uncertainty_fallback,
         };
         match planner.plan(&sc.name, &input) {
             Ok(p) => {

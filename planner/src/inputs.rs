@@ -79,6 +79,7 @@ pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
         intrinsics: planning_intrinsics(sc),
         d_star: sc.estimated_d_star(),
         intrinsics_uncertainty: planning_uncertainty(sc),
+        uncertainty_fallback: sc.uncertainty_fallback,
     })
 }
 

@@ -21,6 +21,9 @@ pub struct QueryInput {
     /// Relative uncertainty of `intrinsics` the path is planned over
     /// ([`model::camera::IntrinsicsBox`]); 0 plans with the estimate alone.
     pub intrinsics_uncertainty: f64,
+    /// When no path holds over the set, plan with the estimate alone
+    /// ([`PlanReport::uncertainty_held`] is then 0).
+    pub uncertainty_fallback: bool,
 }
 
 /// Why a query failed.
@@ -166,6 +169,24 @@ pub struct PlanReport {
     /// The camera's travel against the straight line between the ends.
     pub camera_path: crate::post::CameraPath,
     pub search: SearchStats,
+    /// The relative intrinsics uncertainty the path holds over: the query's
+    /// `intrinsics_uncertainty`, or 0 when no path held over the set and the query fell back to
+    /// the estimate alone ([`QueryInput::uncertainty_fallback`]).
+    pub uncertainty_held: f64,
+}
+
+impl PlanReport {
+    /// The warning a user sees when the query asked for `asked` intrinsics uncertainty and the
+    /// path holds over less (it fell back to the estimate alone); `None` otherwise.
+    pub fn fallback_warning(asked: f64, held: f64) -> Option<String> {
+        (held < asked).then(|| {
+            format!(
+                "warning: no path holds over the {} % intrinsics uncertainty set; this one keeps \
+                 the view constraints under the estimate alone ([estimate] uncertainty_fallback)",
+                100.0 * asked
+            )
+        })
+    }
 }
 
 /// A plan: the reference file and its report.

@@ -985,8 +985,48 @@ impl<'a> Planner<'a> {
         (out, draws)
     }
 
-    /// Plans a reference for `input` (module docs). `scenario` names the reference.
+    /// Plans a reference for `input` (module docs). `scenario` names the reference. When no path
+    /// holds over the intrinsics uncertainty set and `input.uncertainty_fallback`, it plans again
+    /// with the estimate alone (not in the thesis): such a path keeps its constraints under the
+    /// estimate only, which `PlanReport::uncertainty_held` = 0 says. Collisions do not depend on
+    /// the intrinsics, so the fallback loosens only the view constraints. When both fail, the
+    /// estimate's failure is returned, naming the set's.
     pub fn plan(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
+        let over_set = self.plan_once(scenario, input);
+        let u = input.intrinsics_uncertainty;
+        match over_set {
+            Err(set_err)
+                if input.uncertainty_fallback
+                    && u > 0.0
+                    && set_err.kind != FailureKind::InvalidInput =>
+            {
+                let estimate_only = QueryInput {
+                    intrinsics_uncertainty: 0.0,
+                    ..input.clone()
+                };
+                match self.plan_once(scenario, &estimate_only) {
+                    Ok(mut plan) => {
+                        plan.report.query_ms += set_err.query_ms;
+                        Ok(plan)
+                    }
+                    Err(mut e) => {
+                        e.message = format!(
+                            "{} (with the estimate alone; over the {} % intrinsics set: {})",
+                            e.message,
+                            100.0 * u,
+                            set_err.kind.code()
+                        );
+                        e.query_ms += set_err.query_ms;
+                        Err(e)
+                    }
+                }
+            }
+            r => r,
+        }
+    }
+
+    /// One query over `input`'s uncertainty set ([`Self::plan`]).
+    fn plan_once(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
         let t0 = Instant::now();
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let with_time = |mut e: PlanError| {
@@ -1314,6 +1354,7 @@ impl<'a> Planner<'a> {
                 goal_image_error_px: goal.image_error_px,
                 camera_path: out.camera_path,
                 search: stats,
+                uncertainty_held: input.intrinsics_uncertainty,
             };
             return Ok(Plan {
                 reference: out.reference,

@@ -36,6 +36,12 @@ fn a_path_planned_over_the_set_passes_under_1000_samples_of_it_and_its_corners()
     let input = inputs::scenario_query(&sc).expect("images");
     let plan = plan(&sc).expect("thesis-occlusion plans at 1 %");
     assert_eq!(plan.report.search.hypotheses, 16, "{:?}", plan.report);
+    // it holds over the set, so the report warns of nothing
+    assert_eq!(plan.report.uncertainty_held, 0.01);
+    assert_eq!(
+        planner::PlanReport::fallback_warning(0.01, plan.report.uncertainty_held),
+        None
+    );
 
     let set = IntrinsicsBox {
         estimate: input.intrinsics,
@@ -204,6 +210,8 @@ fn corners_that_predict_a_measured_end_occluded_are_dropped() {
 fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occluded() {
     let mut sc = case("case-occluded-40.toml");
     sc.intrinsics_uncertainty = 0.3;
+    // the set's own verdict (the fallback would plan with the estimate alone, which runs occluded)
+    sc.uncertainty_fallback = false;
     let truth = sc.camera.intrinsics;
     let k = sc.estimated_intrinsics;
     for (t, e) in [
@@ -234,5 +242,47 @@ fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occl
     assert!(
         msg.contains("occludes the target") || msg.contains("leaves the image margin"),
         "{err}"
+    );
+}
+
+/// `case-occluded-40` leaves no path over a set that holds its truth (`u = 0.3`, the test above).
+/// With `uncertainty_fallback` the query plans with the estimate alone: the same path as at
+/// `u = 0`, reported as holding over no uncertainty, with the warning a user sees. Without it the
+/// query is refused.
+#[test]
+fn a_query_whose_set_leaves_no_path_falls_back_to_the_estimate_and_says_so() {
+    let mut sc = case("case-occluded-40.toml");
+    sc.intrinsics_uncertainty = 0.3;
+    let map = common::roadmap(&sc);
+    let plan_with = |sc: &model::Scenario| {
+        let input = inputs::scenario_query(sc).expect("images");
+        inputs::scenario_planner(sc, &map).plan(&sc.name, &input)
+    };
+
+    sc.uncertainty_fallback = false;
+    let Err(refused) = plan_with(&sc) else {
+        panic!("a path over the 30 % set");
+    };
+    assert_ne!(
+        refused.kind,
+        planner::FailureKind::InvalidInput,
+        "{refused}"
+    );
+
+    sc.uncertainty_fallback = true;
+    let fell_back = plan_with(&sc).expect("the estimate alone plans");
+    assert_eq!(fell_back.report.uncertainty_held, 0.0);
+    assert_eq!(fell_back.report.search.hypotheses, 0, "the estimate alone");
+    let warning = planner::PlanReport::fallback_warning(0.3, fell_back.report.uncertainty_held)
+        .expect("a warning");
+    assert!(warning.contains("30 %"), "{warning}");
+
+    sc.intrinsics_uncertainty = 0.0;
+    let nominal = plan_with(&sc).expect("plans at u = 0");
+    assert_eq!(fell_back.path, nominal.path);
+    assert_eq!(nominal.report.uncertainty_held, 0.0);
+    assert_eq!(
+        planner::PlanReport::fallback_warning(0.0, nominal.report.uncertainty_held),
+        None
     );
 }

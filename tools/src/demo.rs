@@ -367,6 +367,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         info.plan_s
     ));
+    if let Some(w) = info.fallback_warning(planner::inputs::planning_uncertainty(&sc)) {
+        say(&w);
+    }
     std::fs::write(dir.join("reference.json"), reference.to_json())?;
     std::fs::write(dir.join("scenario.toml"), &sc.text)?;
     let wire = daemon::reference::to_wire(&reference).map_err(|e| anyhow::anyhow!("{e}"))?;

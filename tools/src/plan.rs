@@ -118,6 +118,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             write_reference(&args.out, &plan.reference)?;
             maybe_publish(&args, &plan.reference)?;
             let r = &plan.report;
+            let asked = input.intrinsics_uncertainty;
+            if let Some(w) = planner::PlanReport::fallback_warning(asked, r.uncertainty_held) {
+                eprintln!("{w}");
+            }
             if args.flags.json {
                 println!(
                     "{}",
@@ -158,6 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "view_samples": r.search.view_samples,
                         "view_samples_connected": r.search.view_samples_connected,
                         "view_edges": r.search.view_edges,
+                        "uncertainty_held": r.uncertainty_held,
                         "out": args.out.display().to_string(),
                     })
                 );

@@ -38,6 +38,15 @@ pub struct PlanInfo {
     pub figures: Option<PlanFigures>,
 }
 
+impl PlanInfo {
+    /// The planner's warning when the path holds over less than the `asked` intrinsics
+    /// uncertainty ([`planner::PlanReport::fallback_warning`]).
+    pub fn fallback_warning(&self, asked: f64) -> Option<String> {
+        let held = self.figures.as_ref()?.uncertainty_held;
+        planner::PlanReport::fallback_warning(asked, held)
+    }
+}
+
 /// A plan's figures for the benchmark's JSON lines (from [`planner::PlanReport`]): the
 /// reference's length, the camera's travel against the straight line, how many of the query's
 /// candidate roadmap nodes saw the target, and the view samples it added.
@@ -52,6 +61,9 @@ pub struct PlanFigures {
     pub candidate_nodes: usize,
     pub candidate_nodes_visible: usize,
     pub view_samples: usize,
+    /// The intrinsics uncertainty the path holds over (0 when the planner fell back to the
+    /// estimate alone, [`planner::PlanReport::uncertainty_held`]).
+    pub uncertainty_held: f64,
 }
 
 impl PlanFigures {
@@ -66,6 +78,7 @@ impl PlanFigures {
             candidate_nodes: r.search.candidate_nodes,
             candidate_nodes_visible: r.search.candidate_nodes_visible,
             view_samples: r.search.view_samples,
+            uncertainty_held: r.uncertainty_held,
         }
     }
 }
