@@ -2,9 +2,12 @@
 //! view model of one reconstruction and the step rule of PRMCONSTRAINT (Algorithm 5). The query
 //! and the post-processing both check paths through it; it knows nothing of either.
 //!
-//! Every segment of a joint polyline is split in joint space until no feature moves more than
+//! Every segment of a joint polyline is split in joint space until no feature, and no vertex of
+//! an obstacle box in or near the image ([`View::obstacle_px`]), moves more than
 //! [`Checker::step_px`] between two checked states; every checked state must pass
-//! [`View::check`]. See [`crate::query`] for why this bounds the margin between checks.
+//! [`View::check`]. See [`crate::query`] for why this bounds the margin between checks. The
+//! thesis's rule (Algorithm 5) bounds the features alone: a box nearer the camera than the target
+//! moves faster in the image, and could hide a corner between two checked states.
 
 use crate::local::{LocalFailure, LocalPlanner, LocalStats, Margins};
 use crate::view::{View, ViewFailure};
@@ -37,16 +40,19 @@ pub enum PathFailure {
     View(ViewFailure),
 }
 
-/// Largest distance between corresponding features of two images (px).
+/// Largest distance between corresponding points of two images (px); a `NaN` point (not
+/// imaged, [`View::obstacle_px`]) is skipped.
 pub fn max_motion(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(p, q)| (p - q).norm())
+        .filter(|d| !d.is_nan())
         .fold(0.0, f64::max)
 }
 
 impl<'a> Checker<'a> {
-    /// The view check of one state.
+    /// The view check of one state: the points of the step rule (the features, then the
+    /// obstacles' vertices) and the smallest margin.
     fn state(&self, q: &Vec5, states: &mut u64) -> Result<(Vec<Point2<f64>>, f64), ViewFailure> {
         *states += 1;
         let pose = self.lp.robot.fk(q);
@@ -56,7 +62,9 @@ impl<'a> Checker<'a> {
             self.view.check(&pose)
         };
         res?;
-        Ok((pred.px, pred.min_margin))
+        let mut px = pred.px;
+        px.extend(self.view.obstacle_px(&pose));
+        Ok((px, pred.min_margin))
     }
 
     /// PRMCONSTRAINT's view part on a joint polyline (module docs): the smallest margin seen.

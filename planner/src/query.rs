@@ -52,8 +52,10 @@
 //!
 //! ## PRMCONSTRAINT (Algorithm 5), on every configuration of the local path
 //! The local path's IK polyline is recomputed (it is deterministic), and every segment is split
-//! in joint space until no feature moves more than `fov_margin_px / 2` (at least 1 px) between two
-//! checked states; every checked state must pass [`View::check`]: all features inside the image
+//! in joint space until no feature, and no vertex of an obstacle box in or near the image, moves
+//! more than `fov_margin_px / 2` (at least 1 px) between two checked states (the thesis bounds the
+//! features alone, which lets a box nearer than the target hide a corner between two checked
+//! states: [`crate::checker`]); every checked state must pass [`View::check`]: all features inside the image
 //! by `fov_margin_px`, in front of the camera and of the target plane, and no occlusion. The
 //! roadmap's edges were collision-checked at build time; the query's own edges (to `q_init`,
 //! `q_goal`, shortcuts, the smoothed path) are collision-checked here with the same exact scheme.

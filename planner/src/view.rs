@@ -343,6 +343,35 @@ impl View {
         }
     }
 
+    /// The image of every obstacle box's 8 vertices at the camera pose `b_t_k`, under the
+    /// estimate, for the step rule ([`crate::checker`]): a box nearer the camera than the target
+    /// moves faster in the image than the features, so the features' motion alone does not bound
+    /// how far its silhouette moves between two checked states. A vertex behind the near plane,
+    /// or projecting more than one image size beyond the border, is `NaN` (it cannot set the
+    /// step: [`crate::checker::max_motion`] skips it).
+    pub fn obstacle_px(&self, b_t_k: &Isometry3<f64>) -> Vec<Point2<f64>> {
+        let inv = b_t_k.inverse();
+        let (w, h) = (self.width, self.height);
+        let nan = Point2::new(f64::NAN, f64::NAN);
+        self.boxes
+            .iter()
+            .flat_map(|b| b.vertices.iter())
+            .map(|v| {
+                let m = inv * v;
+                if m.z < Z_NEAR {
+                    return nan;
+                }
+                let p = self.est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
+                let near = (-w..=2.0 * w).contains(&p.x) && (-h..=2.0 * h).contains(&p.y);
+                if near {
+                    p
+                } else {
+                    nan
+                }
+            })
+            .collect()
+    }
+
     /// The pixel homography from the initial image to the planned image at `b_t_k` (Eq. 3.5), the
     /// same for every hypothesis.
     fn homography_of(&self, b_t_k: &Isometry3<f64>) -> Matrix3<f64> {

@@ -234,3 +234,21 @@ fn bad_input_is_an_error_not_a_panic() {
         FailureKind::StartInvalid
     );
 }
+
+/// `random-occlusion-1001-11` (tuning seed, exact calibration): the box stands nearer the camera
+/// than the target, so its image moves faster than the features. With the step rule on the
+/// features alone, the scene planned a path that passed every checked state and still hid a
+/// corner between two of them: 28 occluded ticks in this ground-truth check, and the run was
+/// occluded at 3.79 s while tracking within 0.003 px. The step now bounds the motion of the box's
+/// vertices too: the scene's only gap is refused, and no plan of it is occluded.
+#[test]
+fn a_box_nearer_than_the_target_cannot_hide_a_corner_between_two_checked_states() {
+    let sc = common::case("random-occlusion-1001-11.toml");
+    match plan(&sc) {
+        Ok(p) => {
+            let truth = check_truth(&sc, &p.reference);
+            assert_eq!(truth.occluded_ticks, 0, "{truth:?}");
+        }
+        Err(e) => assert_eq!(e.kind, FailureKind::NoPath, "{e}"),
+    }
+}

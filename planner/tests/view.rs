@@ -131,3 +131,37 @@ fn geometric_verification_checks_the_features_only() {
         Err(ViewFailure::Occluded(0))
     );
 }
+
+/// The step rule's points (`View::obstacle_px`): a box at half the target's depth moves twice
+/// as far in the image as the target's features when the camera slides sideways, which is why
+/// the step between checked states bounds the box's vertices too (`planner::checker`). Vertices
+/// behind the camera are not imaged and do not set the step.
+#[test]
+fn a_box_at_half_the_target_s_depth_moves_twice_as_far_in_the_image() {
+    use planner::checker::max_motion;
+    // beside the line of sight, so no state is occluded
+    let v = view(&[boxed([0.25, 0.0, 0.25], [0.01, 0.01, 0.01])], false);
+    let (a, b) = (
+        Isometry3::identity(),
+        Isometry3::translation(0.01, 0.0, 0.0),
+    );
+    let features = max_motion(&v.predict(&a).px, &v.predict(&b).px);
+    assert!((features - 1000.0 * 0.01 / 0.5).abs() < 1e-9, "{features}");
+    let (oa, ob) = (v.obstacle_px(&a), v.obstacle_px(&b));
+    assert_eq!(oa.len(), 8);
+    let box_motion = max_motion(&oa, &ob);
+    // the box's vertices lie at 0.24-0.26 m: each moves 10 mm * 1000 px / Z
+    assert!(
+        (box_motion - 1000.0 * 0.01 / 0.24).abs() < 1e-9,
+        "{box_motion} px against the features' {features} px"
+    );
+    assert!(
+        box_motion > 2.0 * features * 0.99,
+        "{box_motion} vs {features}"
+    );
+
+    // a box behind the camera has no image and leaves the step to the features
+    let v = view(&[boxed([0.0, 0.0, -0.3], [0.01, 0.01, 0.01])], false);
+    assert!(v.obstacle_px(&a).iter().all(|p| p.x.is_nan()));
+    assert_eq!(max_motion(&v.obstacle_px(&a), &v.obstacle_px(&b)), 0.0);
+}

@@ -139,6 +139,12 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
             }
         }
         if let Some(p) = l.get("plan") {
+            // the set's uncertainty, or 0 when the query fell back to the estimate alone
+            let held = p["uncertainty_held"].as_f64().expect("uncertainty_held");
+            assert!(
+                held == 0.0 || Some(held) == l["intrinsics_uncertainty"].as_f64(),
+                "{l}"
+            );
             assert!(
                 p["camera_path_m"].as_f64().unwrap()
                     >= p["straight_line_m"].as_f64().unwrap() - 1e-9
@@ -152,5 +158,8 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
         f.to_str().unwrap().to_string()
     }]);
     assert!(table.contains("view samples 0") && table.contains("view samples 100"));
-    assert!(table.contains("| planned |"), "{table}");
+    assert!(
+        table.contains("| planned (with the estimate alone) |"),
+        "{table}"
+    );
 }

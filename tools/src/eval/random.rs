@@ -265,13 +265,14 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
 }
 
 /// The plans' table (issue 14 items 1 and 2): per (kind, row) of the planned law, how many
-/// scenes got a plan, the median share of the query's candidate roadmap nodes that saw the
+/// scenes got a plan (and how many of those hold over the estimate alone: the query's
+/// uncertainty set left no path, `[estimate] uncertainty_fallback`), the median share of the query's candidate roadmap nodes that saw the
 /// target, and over the plans the reference's duration and the camera's travel (distance and
 /// turn) over the straight line between its ends (p50 / p95; the distance ratio only where the
 /// ends are 1 cm apart or more).
 fn plan_table(groups: &BTreeMap<(String, String), Vec<&RunLine>>) -> String {
     let mut out = String::from(
-        "\n| kind | row | planned | candidates seeing the target (p50) | view samples (p50) | duration p50 / p95 (s) | camera path / straight p50 / p95 | turn / straight p50 / p95 |\n|---|---|---|---|---|---|---|---|\n",
+        "\n| kind | row | planned (with the estimate alone) | candidates seeing the target (p50) | view samples (p50) | duration p50 / p95 (s) | camera path / straight p50 / p95 | turn / straight p50 / p95 |\n|---|---|---|---|---|---|---|---|\n",
     );
     let f = |x: Option<f64>, d: usize| x.map_or("-".into(), |x| format!("{x:.d$}"));
     for ((kind, row), v) in groups {
@@ -279,6 +280,17 @@ fn plan_table(groups: &BTreeMap<(String, String), Vec<&RunLine>>) -> String {
             continue;
         }
         let plans: Vec<&PlanFigures> = v.iter().filter_map(|l| l.plan.as_ref()).collect();
+        let alone = v
+            .iter()
+            .filter(|l| {
+                // planned with the true intrinsics, a query plans over no set
+                !l.plan_with_true_intrinsics
+                    && l.plan
+                        .as_ref()
+                        .and_then(|p| p.uncertainty_held)
+                        .is_some_and(|held| held < l.intrinsics_uncertainty)
+            })
+            .count();
         let mut share: Vec<f64> = plans
             .iter()
             .filter(|p| p.candidate_nodes > 0)
@@ -297,7 +309,7 @@ fn plan_table(groups: &BTreeMap<(String, String), Vec<&RunLine>>) -> String {
             .map(|p| p.camera_turn_deg / p.straight_line_deg)
             .collect();
         out += &format!(
-            "| {kind} | {row} | {}/{} | {} | {} | {} / {} | {} / {} | {} / {} |\n",
+            "| {kind} | {row} | {}/{} ({alone}) | {} | {} | {} / {} | {} / {} | {} / {} |\n",
             plans.len(),
             v.len(),
             f(pct(&mut share, 0.5), 3),

@@ -42,7 +42,7 @@ impl PlanInfo {
     /// The planner's warning when the path holds over less than the `asked` intrinsics
     /// uncertainty ([`planner::PlanReport::fallback_warning`]).
     pub fn fallback_warning(&self, asked: f64) -> Option<String> {
-        let held = self.figures.as_ref()?.uncertainty_held;
+        let held = self.figures.as_ref()?.uncertainty_held?;
         planner::PlanReport::fallback_warning(asked, held)
     }
 }
@@ -62,8 +62,10 @@ pub struct PlanFigures {
     pub candidate_nodes_visible: usize,
     pub view_samples: usize,
     /// The intrinsics uncertainty the path holds over (0 when the planner fell back to the
-    /// estimate alone, [`planner::PlanReport::uncertainty_held`]).
-    pub uncertainty_held: f64,
+    /// estimate alone, [`planner::PlanReport::uncertainty_held`]); absent in lines written
+    /// before it was reported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty_held: Option<f64>,
 }
 
 impl PlanFigures {
@@ -78,7 +80,7 @@ impl PlanFigures {
             candidate_nodes: r.search.candidate_nodes,
             candidate_nodes_visible: r.search.candidate_nodes_visible,
             view_samples: r.search.view_samples,
-            uncertainty_held: r.uncertainty_held,
+            uncertainty_held: Some(r.uncertainty_held),
         }
     }
 }
