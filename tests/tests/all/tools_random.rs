@@ -41,6 +41,10 @@ fn the_random_benchmark_is_reproducible_replays_its_failures_and_merges_its_shar
         "5000",
         "--errors",
         "0.2",
+        // planning with the estimate alone: what this test checks does not need the set, whose
+        // failing queries (and their fallback) cost most of its time
+        "--uncertainty",
+        "0",
         "--cache-dir",
         cache,
     ];
