@@ -483,39 +483,19 @@ fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
     Ipc::builder(&p, "owner").exclusive().create().unwrap();
 }
 
-/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
-struct TmpDir(Option<tempfile::TempDir>);
-
-impl std::ops::Deref for TmpDir {
-    type Target = std::path::Path;
-    fn deref(&self) -> &std::path::Path {
-        self.0.as_ref().expect("a live temp dir").path()
-    }
-}
-
-impl Drop for TmpDir {
-    fn drop(&mut self) {
-        if let Some(d) = self.0.take() {
-            if std::thread::panicking() {
-                eprintln!("kept {} of the failed test", d.keep().display());
-            }
-        }
-    }
-}
-
-/// A fresh temporary directory, `<tmp>/<tag>-XXXXXX`.
-fn tmpdir(tag: &str) -> TmpDir {
+/// A fresh temporary directory, `<tmp>/<tag>-XXXXXX`, removed when dropped.
+fn tmpdir(tag: &str) -> tempfile::TempDir {
     let d = tempfile::Builder::new()
         .prefix(&format!("{tag}-"))
         .tempdir()
         .expect("temp dir");
-    TmpDir(Some(d))
+    d
 }
 
 #[test]
 fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
     let dir = tmpdir("vservo-lock");
-    let path = dir.join("x.lock");
+    let path = dir.path().join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     held.write_note("pid 42").unwrap();
     held.write_note("pid 7").unwrap();
@@ -529,7 +509,7 @@ fn a_file_lock_is_refused_while_held_and_free_once_dropped() {
 #[test]
 fn a_held_lock_is_waited_for_at_most_the_timeout_and_taken_once_free() {
     let dir = tmpdir("vservo-lockwait");
-    let path = dir.join("x.lock");
+    let path = dir.path().join("x.lock");
     let held = supervise::FileLock::try_take(&path).unwrap().expect("free");
     // a stuck holder: the wait gives up (it blocked forever before)
     let t = std::time::Duration::from_millis(50);
@@ -586,7 +566,7 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
     let dir = tmpdir("vservo-shm");
     let old = std::time::SystemTime::now() - Duration::from_secs(10);
     let make = |name: &str, mode: u32, bytes: &[u8], modified: std::time::SystemTime| {
-        let p = dir.join(name);
+        let p = dir.path().join(name);
         std::fs::write(&p, bytes).unwrap();
         let f = std::fs::File::options().write(true).open(&p).unwrap();
         f.set_modified(modified).unwrap();
@@ -600,7 +580,8 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
     let data = make("iox2_abc_4.data", 0o200, b"", old);
     let other = make("other_5.dynamic", 0o200, b"", old);
     let dynamic = conn::Unfinished::DynamicConfig;
-    let removed = conn::remove_unfinished_in(&dir, dynamic, "iox2_", Duration::from_millis(100));
+    let removed =
+        conn::remove_unfinished_in(dir.path(), dynamic, "iox2_", Duration::from_millis(100));
     assert_eq!(removed, 1);
     assert!(!dead.exists());
     for kept in [&ready, &full, &data, &other] {
@@ -614,7 +595,7 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
         std::time::SystemTime::now(),
     );
     assert_eq!(
-        conn::remove_unfinished_in(&dir, dynamic, "iox2_", Duration::from_millis(100)),
+        conn::remove_unfinished_in(dir.path(), dynamic, "iox2_", Duration::from_millis(100)),
         1
     );
     assert!(!young.exists());
@@ -623,7 +604,7 @@ fn unfinished_service_files_of_a_dead_creator_are_removed_and_nothing_else() {
     let done = make("iox2_fed.service", 0o400, b"{}", old);
     let stat = conn::Unfinished::StaticConfig;
     assert_eq!(
-        conn::remove_unfinished_in(&dir, stat, "iox2_", Duration::from_millis(100)),
+        conn::remove_unfinished_in(dir.path(), stat, "iox2_", Duration::from_millis(100)),
         1
     );
     assert!(!hung.exists() && done.exists());

@@ -222,36 +222,14 @@ fn resum(b: &mut [u8]) {
     b[n..].copy_from_slice(&s);
 }
 
-/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
-struct TmpDir(Option<tempfile::TempDir>);
-
-impl std::ops::Deref for TmpDir {
-    type Target = std::path::Path;
-    fn deref(&self) -> &std::path::Path {
-        self.0.as_ref().expect("a live temp dir").path()
-    }
-}
-
-impl Drop for TmpDir {
-    fn drop(&mut self) {
-        if let Some(d) = self.0.take() {
-            if std::thread::panicking() {
-                eprintln!("kept {} of the failed test", d.keep().display());
-            }
-        }
-    }
-}
-
 #[test]
 fn roadmap_file_round_trip_and_corruption() {
     let (sc, p, map) = small_map();
-    let dir = TmpDir(Some(
-        tempfile::Builder::new()
-            .prefix("vservo-planner-test-")
-            .tempdir()
-            .expect("temp dir"),
-    ));
-    let path = dir.join("map.rmap");
+    let dir = tempfile::Builder::new()
+        .prefix("vservo-planner-test-")
+        .tempdir()
+        .expect("temp dir");
+    let path = dir.path().join("map.rmap");
     map.save(&path).unwrap();
     let back = Roadmap::load(&path, &sc.robot, &sc.scene, &p).unwrap();
     assert_eq!(back.nodes, map.nodes);
@@ -330,7 +308,7 @@ fn roadmap_file_round_trip_and_corruption() {
     assert!(Roadmap::from_bytes(&bytes, &robot, &sc.scene, &p).is_err());
     // a missing file
     assert!(matches!(
-        Roadmap::load(&dir.join("none.rmap"), &sc.robot, &sc.scene, &p),
+        Roadmap::load(&dir.path().join("none.rmap"), &sc.robot, &sc.scene, &p),
         Err(RoadmapFileError::Read { .. })
     ));
     // every message is readable

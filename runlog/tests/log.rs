@@ -7,36 +7,15 @@ use runlog::reader::{read_log, read_log_bytes, Topics};
 use runlog::record::{records_hash, EventRecord, PoseInFrame, CYCLE_SCHEMA};
 use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use runlog::CycleRecord;
-use std::path::Path;
 use std::time::Duration;
 
-/// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
-struct TmpDir(Option<tempfile::TempDir>);
-
-impl std::ops::Deref for TmpDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        self.0.as_ref().expect("a live temp dir").path()
-    }
-}
-
-impl Drop for TmpDir {
-    fn drop(&mut self) {
-        if let Some(d) = self.0.take() {
-            if std::thread::panicking() {
-                eprintln!("kept {} of the failed test", d.keep().display());
-            }
-        }
-    }
-}
-
 /// A fresh temporary directory, `<tmp>/vservo-log-<tag>-XXXXXX`.
-fn tmpdir(tag: &str) -> TmpDir {
+fn tmpdir(tag: &str) -> tempfile::TempDir {
     let d = tempfile::Builder::new()
         .prefix(&format!("vservo-log-{tag}-"))
         .tempdir()
         .expect("temp dir");
-    TmpDir(Some(d))
+    d
 }
 
 /// Records of a real closed-loop run (2 s of thesis-visibility).
@@ -75,7 +54,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     let dir = tmpdir("complete");
     let w = LogWriter::start(
         &LogConfig {
-            dir: dir.to_path_buf(),
+            dir: dir.path().to_path_buf(),
             ..LogConfig::default()
         },
         run_info(&sc, &r),
@@ -125,7 +104,7 @@ fn a_finished_file_is_complete_and_holds_every_record() {
     let empty_dir = tmpdir("empty");
     let w = LogWriter::start(
         &LogConfig {
-            dir: empty_dir.to_path_buf(),
+            dir: empty_dir.path().to_path_buf(),
             ..LogConfig::default()
         },
         run_info(&sc, &r),
@@ -172,7 +151,7 @@ fn a_file_cut_short_reads_up_to_the_last_flush() {
     let (sc, r, recs) = records(2000);
     let dir = tmpdir("cut");
     let cfg = LogConfig {
-        dir: dir.to_path_buf(),
+        dir: dir.path().to_path_buf(),
         flush_interval: Duration::from_millis(100),
         ..LogConfig::default()
     };
@@ -182,7 +161,7 @@ fn a_file_cut_short_reads_up_to_the_last_flush() {
     }
     std::thread::sleep(Duration::from_millis(400));
     // what a SIGKILL now would leave on disk
-    let snapshot = std::fs::read(dir.join("test-run_000.mcap")).unwrap();
+    let snapshot = std::fs::read(dir.path().join("test-run_000.mcap")).unwrap();
     for rec in &recs[1000..] {
         w.cycle(rec.clone());
     }
@@ -206,7 +185,7 @@ fn the_size_cap_starts_new_files() {
     let (sc, r, recs) = records(3000);
     let dir = tmpdir("cap");
     let cfg = LogConfig {
-        dir: dir.to_path_buf(),
+        dir: dir.path().to_path_buf(),
         flush_interval: Duration::from_millis(20),
         max_bytes: 30_000,
         ..LogConfig::default()
@@ -236,7 +215,7 @@ fn realtime_never_blocks_and_counts_drops() {
     let (sc, r, recs) = records(500);
     let dir = tmpdir("drop");
     let cfg = LogConfig {
-        dir: dir.to_path_buf(),
+        dir: dir.path().to_path_buf(),
         capacity: 16,
         ..LogConfig::default()
     };
@@ -304,7 +283,7 @@ fn a_version_3_file_carries_the_scene_and_poses_in_unix_time() {
     let t0 = info.start_unix_ns;
     let w = LogWriter::start(
         &LogConfig {
-            dir: dir.to_path_buf(),
+            dir: dir.path().to_path_buf(),
             ..LogConfig::default()
         },
         info,
@@ -349,7 +328,7 @@ fn a_version_3_file_carries_the_scene_and_poses_in_unix_time() {
 fn read_errors_name_the_file_and_what_failed() {
     use runlog::ReadError;
     let dir = tmpdir("errors");
-    let missing = dir.join("missing.mcap");
+    let missing = dir.path().join("missing.mcap");
     let e = read_log(&missing, Topics::ALL).unwrap_err();
     assert!(matches!(e, ReadError::Io { .. }), "{e:?}");
     assert!(
@@ -358,7 +337,7 @@ fn read_errors_name_the_file_and_what_failed() {
         "{e}"
     );
 
-    let junk = dir.join("junk.mcap");
+    let junk = dir.path().join("junk.mcap");
     std::fs::write(&junk, b"hello").unwrap();
     let want = format!(
         "{}: not an MCAP file (no MCAP magic at the start)",
