@@ -23,6 +23,9 @@ fn occlusion_with(shelf: Option<&str>, nodes: usize) -> Scenario {
     };
     let mut sc = Scenario::from_toml_str(&text, "failures").expect("valid scenario");
     sc.planner.nodes = nodes;
+    // the refusals over the scenario's 1 % set, not the estimate's second pass (tested in
+    // uncertainty.rs), which doubled this file's time
+    sc.uncertainty_fallback = false;
     sc
 }
 
