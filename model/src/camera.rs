@@ -57,6 +57,12 @@ impl Intrinsics {
         Point2::new(self.fx * m.x + self.cx, self.fy * m.y + self.cy)
     }
 
+    /// Pixel of a camera-frame point `M` (Eq. 2.1-2.6, `p = C M / Z`). No test of the sign of `Z`:
+    /// the callers decide what a point behind the camera means.
+    pub fn project(&self, p_c: &Point3<f64>) -> Point2<f64> {
+        self.denormalize(&Point2::new(p_c.x / p_c.z, p_c.y / p_c.z))
+    }
+
     /// Back-projection ray direction of a pixel, `m = C^-1 p` in homogeneous form (unnormalised,
     /// z = 1; Eq. 2.6, 2.20).
     pub fn ray(&self, p: &Point2<f64>) -> Vector3<f64> {
@@ -126,8 +132,7 @@ impl Camera {
         if p_c.z <= 1e-9 {
             return None;
         }
-        let m = Point2::new(p_c.x / p_c.z, p_c.y / p_c.z);
-        Some((self.intrinsics.denormalize(&m), p_c.z))
+        Some((self.intrinsics.project(p_c), p_c.z))
     }
 
     /// Distance (px) of a pixel inside the image border: positive inside, negative outside.

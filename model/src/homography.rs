@@ -572,7 +572,7 @@ impl Reconstruction {
             .iter()
             .map(|m| {
                 let mk = k_t_i * m;
-                let px = self.k.denormalize(&Point2::new(mk.x / mk.z, mk.y / mk.z));
+                let px = self.k.project(&mk);
                 (px, mk.z / self.d_star)
             })
             .collect()

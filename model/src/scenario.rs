@@ -213,6 +213,12 @@ pub struct PlannerConfig {
     /// Rounds of view sampling at most while no path is found, each drawing 3 times more samples
     /// than the last (the first draws `view_samples`).
     pub view_rounds: usize,
+    /// The work a query may spend, in checked states (not in the thesis): no further goal branch
+    /// or view-sampling round starts once its states reach this, and the query fails `no_path`
+    /// saying so. A count, not a clock, so a scenario plans the same way on every machine. The
+    /// fallback to the estimate alone (`[estimate] uncertainty_fallback`) spends what the pass
+    /// over the set left.
+    pub max_query_states: u64,
     /// Half-angle (deg) of the cone about the reconstructed target's normal, apex at its
     /// centroid, in which the view samples' cameras are drawn.
     pub view_cone_deg: f64,
@@ -229,6 +235,10 @@ pub const VIEW_SAMPLES: usize = 100;
 pub const VIEW_ROUNDS: usize = 3;
 /// Largest `[planner] view_rounds`.
 pub const MAX_VIEW_ROUNDS: usize = 10;
+/// Default `[planner] max_query_states`, chosen by measurement (README).
+pub const MAX_QUERY_STATES: u64 = 10_000_000;
+/// Range of `[planner] max_query_states`.
+pub const QUERY_STATES_RANGE: (u64, u64) = (1_000, 10_000_000_000);
 /// Default `[planner] view_cone_deg` (deg), chosen by measurement (README).
 pub const VIEW_CONE_DEG: f64 = 85.0;
 /// Default `[planner] view_depth_m` (m), chosen by measurement (README).
@@ -265,6 +275,7 @@ impl Default for PlannerConfig {
             min_clearance_m: PLANNER_MIN_CLEARANCE_M,
             view_samples: VIEW_SAMPLES,
             view_rounds: VIEW_ROUNDS,
+            max_query_states: MAX_QUERY_STATES,
             view_cone_deg: VIEW_CONE_DEG,
             view_depth_m: VIEW_DEPTH_M,
             view_below_share: VIEW_BELOW_SHARE,
@@ -794,11 +805,11 @@ fn within(
 }
 
 /// Checks that the count `v` of `key` lies in `[lo, hi]`.
-fn count_within(
+fn count_within<T: PartialOrd + Copy + std::fmt::Display>(
     ctx: &Ctx,
     key: &str,
-    v: usize,
-    (lo, hi): (usize, usize),
+    v: T,
+    (lo, hi): (T, T),
 ) -> Result<(), ScenarioError> {
     if !(lo..=hi).contains(&v) {
         return Err(ctx.err(
@@ -1523,6 +1534,12 @@ fn validate_params(
         "planner.view_rounds",
         p.view_rounds,
         (1, MAX_VIEW_ROUNDS),
+    )?;
+    count_within(
+        ctx,
+        "planner.max_query_states",
+        p.max_query_states,
+        QUERY_STATES_RANGE,
     )?;
     within(
         ctx,

@@ -68,7 +68,7 @@ fn look_at(eye: &Point3<f64>, aim: &Point3<f64>, roll: f64) -> Isometry3<f64> {
 }
 
 fn project(m: &Point3<f64>) -> Point2<f64> {
-    k().denormalize(&Point2::new(m.x / m.z, m.y / m.z))
+    k().project(m)
 }
 
 fn inside(p: &Point2<f64>) -> bool {

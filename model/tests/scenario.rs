@@ -350,7 +350,8 @@ fn sizes_and_rates_accept_their_caps_and_refuse_the_next_value_above() {
 
 /// The view samples' depth range must be `[min, max]` with `min <= max`, and their count is capped.
 #[test]
-fn a_reversed_view_depth_range_and_too_many_view_samples_or_rounds_are_refused_with_their_keys() {
+fn a_reversed_view_depth_range_and_out_of_range_view_samples_rounds_or_state_budget_are_refused_with_their_keys(
+) {
     let e = err(&format!("{GOOD}\n[planner]\nview_depth_m = [0.5, 0.2]\n")).to_string();
     assert!(
         e.contains("planner.view_depth_m") && e.contains("min <= max"),
@@ -366,6 +367,13 @@ fn a_reversed_view_depth_range_and_too_many_view_samples_or_rounds_are_refused_w
         e.contains("planner.view_rounds") && e.contains("[1, 10]"),
         "{e}"
     );
+    let e = err(&format!("{GOOD}\n[planner]\nmax_query_states = 999\n")).to_string();
+    assert!(
+        e.contains("planner.max_query_states") && e.contains("[1000, 10000000000]"),
+        "{e}"
+    );
+    let e = err(&format!("{GOOD}\n[planner]\nmax_query_states = -5\n")).to_string();
+    assert!(e.contains("planner.max_query_states"), "{e}");
 }
 
 /// Every number of the file has a range (issue: hardening): 1e300, finite, is refused in each

@@ -65,6 +65,8 @@ pub struct PlanError {
     pub message: String,
     /// Time spent before failing (ms).
     pub query_ms: f64,
+    /// Configurations checked before failing, every pass (`[planner] max_query_states`).
+    pub checked_states: u64,
 }
 
 impl PlanError {
@@ -74,6 +76,7 @@ impl PlanError {
             kind,
             message: message.into(),
             query_ms: 0.0,
+            checked_states: 0,
         }
     }
 }
@@ -176,10 +179,16 @@ pub struct PlanReport {
 }
 
 impl PlanReport {
+    /// Whether a path that holds over the `held` intrinsics uncertainty was planned by the
+    /// fallback to the estimate alone when the `asked` set left none.
+    pub fn fell_back(asked: f64, held: f64) -> bool {
+        held < asked
+    }
+
     /// The warning a user sees when the query asked for `asked` intrinsics uncertainty and the
     /// path holds over less (it fell back to the estimate alone); `None` otherwise.
     pub fn fallback_warning(asked: f64, held: f64) -> Option<String> {
-        (held < asked).then(|| {
+        Self::fell_back(asked, held).then(|| {
             format!(
                 "warning: no path holds over the {} % intrinsics uncertainty set; this one keeps \
                  the view constraints under the estimate alone ([estimate] uncertainty_fallback)",

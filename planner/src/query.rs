@@ -49,6 +49,12 @@
 //!    live in the query only: the roadmap and its file stay target-independent.
 //!    [`SearchStats`] reports the candidate nodes, how many see the target, and the samples drawn,
 //!    kept and connected.
+//! 5. **Budget** (not in the thesis): once the query has checked `max_query_states`
+//!    configurations (both passes of [`Planner::plan`] together), no further goal branch or
+//!    view-sampling round starts, and the query fails `no_path` with the states spent and the
+//!    tries done ([`PlanError::checked_states`]). It is a count, not a clock, so the same scenario
+//!    plans the same way on every machine; the round under way ends first, so the states may pass
+//!    the budget by one round's work.
 //!
 //! ## PRMCONSTRAINT (Algorithm 5), on every configuration of the local path
 //! The local path's IK polyline is recomputed (it is deterministic), and every segment is split
@@ -992,26 +998,31 @@ impl<'a> Planner<'a> {
     /// with the estimate alone (not in the thesis): such a path keeps its constraints under the
     /// estimate only, which `PlanReport::uncertainty_held` = 0 says. Collisions do not depend on
     /// the intrinsics, so the fallback loosens only the view constraints. When both fail, the
-    /// estimate's failure is returned, naming the set's.
+    /// estimate's failure is returned, naming the set's. Both passes share one budget of
+    /// `[planner] max_query_states` checked states: a set's pass that spent it all is not
+    /// followed by the fallback.
     pub fn plan(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
-        let over_set = self.plan_once(scenario, input);
+        let over_set = self.plan_once(scenario, input, 0);
         let u = input.intrinsics_uncertainty;
         match over_set {
             Err(set_err)
                 if input.uncertainty_fallback
                     && u > 0.0
-                    && set_err.kind != FailureKind::InvalidInput =>
+                    && set_err.kind != FailureKind::InvalidInput
+                    && set_err.checked_states < self.config.max_query_states =>
             {
                 let estimate_only = QueryInput {
                     intrinsics_uncertainty: 0.0,
                     ..input.clone()
                 };
-                match self.plan_once(scenario, &estimate_only) {
+                match self.plan_once(scenario, &estimate_only, set_err.checked_states) {
                     Ok(mut plan) => {
                         plan.report.query_ms += set_err.query_ms;
+                        plan.report.search.checked_states += set_err.checked_states;
                         Ok(plan)
                     }
                     Err(mut e) => {
+                        e.checked_states += set_err.checked_states;
                         e.message = format!(
                             "{} (with the estimate alone; over the {} % intrinsics set: {})",
                             e.message,
@@ -1027,8 +1038,14 @@ impl<'a> Planner<'a> {
         }
     }
 
-    /// One query over `input`'s uncertainty set ([`Self::plan`]).
-    fn plan_once(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
+    /// One pass of a query over `input`'s uncertainty set ([`Self::plan`]), after earlier passes
+    /// checked `spent_before` states of the query's budget (`[planner] max_query_states`).
+    fn plan_once(
+        &self,
+        scenario: &str,
+        input: &QueryInput,
+        spent_before: u64,
+    ) -> Result<Plan, PlanError> {
         let t0 = Instant::now();
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
         let with_time = |mut e: PlanError| {
@@ -1113,10 +1130,17 @@ impl<'a> Planner<'a> {
         } else {
             &[false]
         };
+        let budget = self.config.max_query_states;
+        // once the pass's checked states reach the budget, no goal branch or round starts
+        let mut spent_after: Option<usize> = None;
         for (k, goal, with_views) in passes
             .iter()
             .flat_map(|&v| tries.iter().enumerate().map(move |(k, &g)| (k, g, v)))
         {
+            if spent_before + stats.checked_states >= budget {
+                spent_after = Some(stats.goals_tried);
+                break;
+            }
             if with_views && k == 0 {
                 // the pass with view samples is the fuller attempt: its failure is reported
                 first_error = None;
@@ -1209,6 +1233,14 @@ impl<'a> Planner<'a> {
                     (None, true) => self.search(&checker, &graph, &mut search),
                 };
                 if result.is_some() || rounds_left == 0 {
+                    break;
+                }
+                let spent = spent_before
+                    + stats.checked_states
+                    + search.node_states
+                    + search.states
+                    + states;
+                if spent >= budget {
                     break;
                 }
                 if views.is_some() {
@@ -1365,9 +1397,20 @@ impl<'a> Planner<'a> {
                 reconstruction: goal.recon.clone(),
             });
         }
-        Err(with_time(first_error.unwrap_or_else(|| {
-            fail(FailureKind::GoalUnreachable, "no goal candidate to try")
-        })))
+        let mut e = first_error
+            .unwrap_or_else(|| fail(FailureKind::GoalUnreachable, "no goal candidate to try"));
+        if spent_before + stats.checked_states >= budget {
+            let tried = spent_after.unwrap_or(stats.goals_tried);
+            let of = passes.len() * tries.len();
+            e.message = format!(
+                "{}; the query stopped after {} checked states, its budget ([planner] \
+                 max_query_states = {budget}), with {tried} of {of} goal tries done",
+                e.message,
+                spent_before + stats.checked_states
+            );
+        }
+        e.checked_states = stats.checked_states;
+        Err(with_time(e))
     }
 }
 

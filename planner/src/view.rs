@@ -327,7 +327,7 @@ impl View {
         let mut min_margin = f64::INFINITY;
         for p in &est.points_b {
             let m = inv * p;
-            let pix = est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
+            let pix = est.k.project(&m);
             if m.z > 0.0 {
                 min_margin = min_margin.min(self.border_margin(&pix));
             } else {
@@ -361,7 +361,7 @@ impl View {
                 if m.z < Z_NEAR {
                     return nan;
                 }
-                let p = self.est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z));
+                let p = self.est.k.project(&m);
                 let near = (-w..=2.0 * w).contains(&p.x) && (-h..=2.0 * h).contains(&p.y);
                 if near {
                     p
@@ -489,10 +489,7 @@ impl View {
                 continue;
             }
             pts2.clear();
-            pts2.extend(
-                pts3.iter()
-                    .map(|m| est.k.denormalize(&Point2::new(m.x / m.z, m.y / m.z))),
-            );
+            pts2.extend(pts3.iter().map(|m| est.k.project(m)));
             let hull = convex_hull(&pts2);
             let hit = if self.geometric_verification {
                 target_px.iter().any(|p| point_near_convex(&hull, p, m))

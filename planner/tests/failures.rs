@@ -71,6 +71,33 @@ fn beam_between_start_and_goal_is_no_path() {
     // the reason names the beam (obstacle 0) as what hides the target on the way
     assert!(e.message.contains("obstacle 0 occludes the target"), "{e}");
     assert!(e.query_ms > 0.0);
+    assert!(e.checked_states > 0, "{e:?}");
+    assert!(!e.message.contains("max_query_states"), "{e}");
+
+    // The same query with a quarter of that work as its budget stops early, says so, and spends
+    // the same every time (a count, not a clock).
+    sc.planner.max_query_states = (e.checked_states / 4).max(1000);
+    let short = plan(&sc).expect_err("walled off");
+    eprintln!("{short}");
+    assert_eq!(short.kind, FailureKind::NoPath, "{short}");
+    assert!(
+        short.message.contains(&format!(
+            "its budget ([planner] max_query_states = {})",
+            sc.planner.max_query_states
+        )),
+        "{short}"
+    );
+    assert!(
+        short.checked_states >= sc.planner.max_query_states,
+        "{short:?}"
+    );
+    assert!(
+        short.checked_states < e.checked_states,
+        "{short:?} vs {e:?}"
+    );
+    let again = plan(&sc).expect_err("walled off");
+    assert_eq!(again.checked_states, short.checked_states);
+    assert_eq!(again.message, short.message);
 }
 
 /// Four thin plates 6 cm in front of the camera at q_goal, framing its view of the target with a

@@ -276,6 +276,26 @@ fn a_query_whose_set_leaves_no_path_falls_back_to_the_estimate_and_says_so() {
     let warning = planner::PlanReport::fallback_warning(0.3, fell_back.report.uncertainty_held)
         .expect("a warning");
     assert!(warning.contains("30 %"), "{warning}");
+    // the two passes' work together: the set's refusal, then the estimate's plan
+    assert!(
+        fell_back.report.search.checked_states > refused.checked_states,
+        "{} vs {}",
+        fell_back.report.search.checked_states,
+        refused.checked_states
+    );
+
+    // The passes share one budget: a set's pass that spent it all is not followed by the
+    // fallback, and the refusal names the budget.
+    let mut tight = sc.clone();
+    tight.planner.max_query_states = refused.checked_states.max(1000);
+    let Err(spent) = plan_with(&tight) else {
+        panic!("no budget left for the fallback");
+    };
+    assert!(spent.message.contains("max_query_states"), "{spent}");
+    assert!(
+        !spent.message.contains("with the estimate alone"),
+        "{spent}"
+    );
 
     sc.intrinsics_uncertainty = 0.0;
     let nominal = plan_with(&sc).expect("plans at u = 0");

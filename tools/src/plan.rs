@@ -154,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "expanded": r.search.expanded,
                         "edges_checked": r.search.edges_checked,
                         "edges_failed": r.search.edges_failed,
+                        "checked_states": r.search.checked_states,
                         "start_links": r.search.start_links,
                         "goal_links": r.search.goal_links,
                         "candidate_nodes": r.search.candidate_nodes,
@@ -206,6 +207,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "duration_s": 0.0,
                         "min_fov_margin_px": null,
                         "query_ms": e.query_ms,
+                        "checked_states": e.checked_states,
                     })
                 );
             }

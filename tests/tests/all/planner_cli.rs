@@ -326,6 +326,8 @@ fn walled_off_scenario_reports_no_path() {
     for k in ["path_nodes", "samples", "duration_s", "query_ms"] {
         assert!(!p[k].is_null(), "{k}: {p}");
     }
+    // the work the refusal cost, the count `[planner] max_query_states` bounds
+    assert!(p["checked_states"].as_u64().is_some_and(|n| n > 0), "{p}");
     assert!(stderr(&o).contains("no plan: no_path"), "{}", stderr(&o));
     assert!(!out.0.exists(), "no reference without a plan");
 }

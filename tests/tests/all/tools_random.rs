@@ -19,7 +19,9 @@ fn keyed(v: &[Value]) -> BTreeMap<String, Value> {
     v.iter()
         .map(|l| {
             let mut l = l.clone();
+            // the clocks differ between runs; everything else, checked_states included, may not
             l.as_object_mut().unwrap().remove("wall_s");
+            l.as_object_mut().unwrap().remove("plan_s");
             (format!("{} {} {}", l["kind"], l["scene"], l["row"]), l)
         })
         .collect()
@@ -142,6 +144,12 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
                 assert_eq!(p["view_samples"], 0, "{l}");
             }
         }
+        // a planned row reports the query's work, found or not
+        assert!(
+            l["checked_states"].as_u64().expect("checked_states") > 0,
+            "{l}"
+        );
+        assert!(l["plan_s"].as_f64().expect("plan_s") > 0.0, "{l}");
         if let Some(p) = l.get("plan") {
             // the set's uncertainty, or 0 when the query fell back to the estimate alone
             let held = p["uncertainty_held"].as_f64().expect("uncertainty_held");

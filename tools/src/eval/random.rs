@@ -77,6 +77,12 @@ pub struct RunLine {
     pub final_error_mean_px: Option<f64>,
     pub collisions: u64,
     pub wall_s: f64,
+    /// The planning's own wall time (s) and configurations checked, found or not; absent for
+    /// the classical law and in lines written before they were reported.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checked_states: Option<u64>,
     /// The plan's figures, when the planner found a path.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<PlanFigures>,
@@ -232,6 +238,11 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                     final_error_mean_px: s.and_then(|s| s.final_error_mean_px),
                     collisions: s.map_or(0, |s| s.collisions),
                     wall_s: r.wall_s,
+                    plan_s: r
+                        .plan
+                        .as_ref()
+                        .and_then(|p| p.checked_states.map(|_| p.plan_s)),
+                    checked_states: r.plan.as_ref().and_then(|p| p.checked_states),
                     plan: r.plan.as_ref().and_then(|p| p.figures.clone()),
                 };
                 println!("{}", serde_json::to_string(&line)?);
@@ -288,7 +299,9 @@ fn plan_table(groups: &BTreeMap<(String, String), Vec<&RunLine>>) -> String {
                     && l.plan
                         .as_ref()
                         .and_then(|p| p.uncertainty_held)
-                        .is_some_and(|held| held < l.intrinsics_uncertainty)
+                        .is_some_and(|held| {
+                            planner::PlanReport::fell_back(l.intrinsics_uncertainty, held)
+                        })
             })
             .count();
         let mut share: Vec<f64> = plans

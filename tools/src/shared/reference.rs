@@ -36,6 +36,10 @@ pub struct PlanInfo {
     /// The plan's figures, when it found one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub figures: Option<PlanFigures>,
+    /// Configurations the query checked, every pass, found or not (`[planner]
+    /// max_query_states`); absent without a query.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checked_states: Option<u64>,
 }
 
 impl PlanInfo {
@@ -102,6 +106,7 @@ pub fn prepare_reference(
             plan_s: t0.elapsed().as_secs_f64(),
             failure,
             figures: None,
+            checked_states: None,
         };
         return Ok(match r {
             Ok(r) => (Some(r), info(None)),
@@ -120,6 +125,7 @@ pub fn prepare_reference(
                 plan_s: t0.elapsed().as_secs_f64(),
                 failure: Some(format!("roadmap_failed: {e}")),
                 figures: None,
+                checked_states: None,
             };
             return Ok((None, info));
         }
@@ -134,13 +140,16 @@ pub fn prepare_reference(
         plan_s: t0.elapsed().as_secs_f64(),
         failure: None,
         figures: None,
+        checked_states: None,
     };
     match res {
         Ok(p) => {
             info.figures = Some(PlanFigures::of(&p.report));
+            info.checked_states = Some(p.report.search.checked_states);
             Ok((Some(inputs::controller_reference(sc, p.reference)), info))
         }
         Err(e) => {
+            info.checked_states = Some(e.checked_states);
             info.failure = Some(e.to_string());
             Ok((None, info))
         }
