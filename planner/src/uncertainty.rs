@@ -30,7 +30,7 @@
 use model::camera::IntrinsicsBox;
 use model::homography::{self, Reconstruction};
 use model::Intrinsics;
-use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// One intrinsics hypothesis: `C` and the reconstruction the measured images give under it.
 #[derive(Debug, Clone)]
@@ -109,8 +109,7 @@ pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry
         return None;
     }
     // orthogonal Procrustes: the rotation closest to mapping (a, b, n) to (ha, hb, hn) / lambda
-    let m = ha / lambda * a.transpose() + hb / lambda * b.transpose() + hn * n.transpose();
-    let r = model::linalg::nearest_rotation(&m)?;
+    let r = procrustes_in_plane(&ha, &hb, &hn, &a, &b, n)?;
     let t = (h * n / lambda - r * n) * d;
     if !t.iter().all(|x| x.is_finite()) {
         return None;
@@ -121,10 +120,80 @@ pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry
     ))
 }
 
+/// The rotation nearest `M = [pa, pb, pn] [a, b, n]^T` (Frobenius; [`model::linalg::nearest_rotation`]
+/// of `M`) for right-handed orthonormal `(a, b, n)` and a unit `pn` along `pa x pb`, in closed
+/// form: `M = [e1, e2, pn] diag(A, 1) [a, b, n]^T` with `e1 = pa / |pa|`, `e2 = pn x e1` and
+/// `A` 2 x 2 with `det A > 0`, so the problem leaves `pn` alone and is the planar Procrustes
+/// problem of `A`: the turn `atan2(A21 - A12, A11 + A22)` about `pn`. It replaced the 3 x 3 SVD,
+/// a third of a query's time over the set (perf on random-occlusion-1001-21).
+fn procrustes_in_plane(
+    pa: &Vector3<f64>,
+    pb: &Vector3<f64>,
+    pn: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    n: &Vector3<f64>,
+) -> Option<Rotation3<f64>> {
+    let e1 = pa.try_normalize(1e-12)?;
+    let e2 = pn.cross(&e1);
+    // A = [[e1.pa, e1.pb], [e2.pa, e2.pb]], e2.pa = 0
+    let theta = (-e1.dot(pb)).atan2(pa.norm() + e2.dot(pb));
+    let (s, c) = theta.sin_cos();
+    let (ra, rb) = (e1 * c + e2 * s, e2 * c - e1 * s);
+    let r = ra * a.transpose() + rb * b.transpose() + pn * n.transpose();
+    r.iter()
+        .all(|v| v.is_finite())
+        .then(|| Rotation3::from_matrix_unchecked(r))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Rotation3;
+
+    /// The closed form is the SVD's answer on perturbed homographies: scaled, sheared, and far
+    /// from a rigid motion (the set's corners at 40 % error give such `H`).
+    #[test]
+    fn the_planar_procrustes_closed_form_is_the_nearest_rotation_of_the_svd() {
+        let mut worst: f64 = 0.0;
+        for i in 0..200 {
+            let f = |k: u32| ((i * 7 + k * 13) as f64 * 0.618_034).fract() - 0.5;
+            let n = Vector3::new(f(1), f(2), 1.0 + f(3)).normalize();
+            let axis = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
+                Vector3::x()
+            } else if n.y.abs() <= n.z.abs() {
+                Vector3::y()
+            } else {
+                Vector3::z()
+            };
+            let a = n.cross(&axis).normalize();
+            let b = n.cross(&a);
+            let r0 = Rotation3::from_euler_angles(3.0 * f(4), 3.0 * f(5), 3.0 * f(6));
+            let shear = Matrix3::new(
+                1.0 + f(7),
+                0.8 * f(8),
+                f(9),
+                0.8 * f(10),
+                1.0 + f(11),
+                f(12),
+                f(13),
+                f(14),
+                1.0 + f(15),
+            );
+            let h = r0.matrix() * shear * (2.0 + f(16));
+            let (ha, hb) = (h * a, h * b);
+            let hn = ha.cross(&hb).normalize();
+            let lambda = 0.5 * (ha.norm() + hb.norm());
+            let m = ha / lambda * a.transpose() + hb / lambda * b.transpose() + hn * n.transpose();
+            let svd = model::linalg::nearest_rotation(&m).expect("svd");
+            let closed = procrustes_in_plane(&(ha / lambda), &(hb / lambda), &hn, &a, &b, &n)
+                .expect("closed form");
+            worst = worst.max((svd.matrix() - closed.matrix()).amax());
+            let rtr = closed.matrix().transpose() * closed.matrix();
+            assert!((rtr - Matrix3::identity()).amax() < 1e-12);
+            assert!((closed.matrix().determinant() - 1.0).abs() < 1e-12);
+        }
+        assert!(worst < 1e-9, "{worst}");
+    }
 
     #[test]
     fn the_plane_pose_recovers_a_rigid_motion_from_its_homography() {
