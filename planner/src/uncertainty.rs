@@ -92,16 +92,7 @@ impl Hypothesis {
 /// `kT_i` with `h ~ lambda (R + t n^T / d)` for the unit plane normal `n` at distance `d` in
 /// `F_i` (module docs, step 2).
 pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry3<f64>> {
-    // a unit direction in the plane: n crossed with the axis least aligned with it
-    let axis = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
-        Vector3::x()
-    } else if n.y.abs() <= n.z.abs() {
-        Vector3::y()
-    } else {
-        Vector3::z()
-    };
-    let a = n.cross(&axis).try_normalize(1e-12)?;
-    let b = n.cross(&a);
+    let (a, b) = plane_basis(n)?;
     let (ha, hb) = (h * a, h * b);
     let lambda = 0.5 * (ha.norm() + hb.norm());
     let hn = ha.cross(&hb).try_normalize(1e-12)?;
@@ -118,6 +109,20 @@ pub fn plane_pose(h: &Matrix3<f64>, n: &Vector3<f64>, d: f64) -> Option<Isometry
         Translation3::from(t),
         UnitQuaternion::from_rotation_matrix(&r),
     ))
+}
+
+/// Two unit directions `(a, b)` in the plane of the unit normal `n`, with `(a, b, n)`
+/// right-handed: `a` is `n` crossed with the axis least aligned with it.
+fn plane_basis(n: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let axis = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
+        Vector3::x()
+    } else if n.y.abs() <= n.z.abs() {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    let a = n.cross(&axis).try_normalize(1e-12)?;
+    Some((a, n.cross(&a)))
 }
 
 /// The rotation nearest `M = [pa, pb, pn] [a, b, n]^T` (Frobenius; [`model::linalg::nearest_rotation`]
@@ -158,15 +163,7 @@ mod tests {
         for i in 0..200 {
             let f = |k: u32| ((i * 7 + k * 13) as f64 * 0.618_034).fract() - 0.5;
             let n = Vector3::new(f(1), f(2), 1.0 + f(3)).normalize();
-            let axis = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
-                Vector3::x()
-            } else if n.y.abs() <= n.z.abs() {
-                Vector3::y()
-            } else {
-                Vector3::z()
-            };
-            let a = n.cross(&axis).normalize();
-            let b = n.cross(&a);
+            let (a, b) = plane_basis(&n).expect("a unit normal");
             let r0 = Rotation3::from_euler_angles(3.0 * f(4), 3.0 * f(5), 3.0 * f(6));
             let shear = Matrix3::new(
                 1.0 + f(7),
