@@ -593,15 +593,10 @@ pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     if p.len() < 3 {
         return p;
     }
-    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
-    for pass in 0..2 {
+    // one chain over the points in the given order: the lower hull forward, the upper backward
+    fn chain<'a>(hull: &mut Vec<Point2<f64>>, points: impl Iterator<Item = &'a Point2<f64>>) {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Point2<f64>>> = if pass == 0 {
-            Box::new(p.iter())
-        } else {
-            Box::new(p.iter().rev())
-        };
-        for q in iter {
+        for q in points {
             while hull.len() >= start + 2
                 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
             {
@@ -611,6 +606,9 @@ pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
         }
         hull.pop();
     }
+    let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * p.len());
+    chain(&mut hull, p.iter());
+    chain(&mut hull, p.iter().rev());
     if hull.len() < 2 {
         // all collinear: keep the extremes
         return vec![p[0], p[p.len() - 1]];
@@ -631,21 +629,20 @@ pub fn separated_by(a: &[Point2<f64>], b: &[Point2<f64>], margin: f64) -> bool {
     if a.is_empty() || b.is_empty() {
         return true;
     }
-    let axes = |poly: &[Point2<f64>]| -> Vec<nalgebra::Vector2<f64>> {
+    // the edge normals of a hull (one for a segment, none for a point), without allocating: this
+    // runs for every obstacle at every checked state and hypothesis
+    fn axes(poly: &[Point2<f64>]) -> impl Iterator<Item = nalgebra::Vector2<f64>> + '_ {
         let n = poly.len();
-        if n < 2 {
-            return Vec::new();
-        }
-        let m = if n == 2 { 1 } else { n };
-        (0..m)
-            .map(|i| {
-                let e = poly[(i + 1) % n] - poly[i];
-                nalgebra::Vector2::new(e.y, -e.x) // (u, v)^perp = (v, -u)
-            })
-            .collect()
-    };
-    let mut all = axes(a);
-    all.extend(axes(b));
+        let m = match n {
+            0 | 1 => 0,
+            2 => 1,
+            _ => n,
+        };
+        (0..m).map(move |i| {
+            let e = poly[(i + 1) % n] - poly[i];
+            nalgebra::Vector2::new(e.y, -e.x) // (u, v)^perp = (v, -u)
+        })
+    }
     if a.len() < 2 && b.len() < 2 {
         return if margin > 0.0 {
             (a[0] - b[0]).norm() > margin
@@ -653,18 +650,19 @@ pub fn separated_by(a: &[Point2<f64>], b: &[Point2<f64>], margin: f64) -> bool {
             a[0] != b[0]
         };
     }
-    if a.len() == 2 && b.len() == 2 {
-        // two segments: their directions too
-        all.push(a[1] - a[0]);
-        all.push(b[1] - b[0]);
-    }
-    all.iter().any(|axis| {
+    // two segments: their directions too
+    let segments = (a.len() == 2 && b.len() == 2)
+        .then(|| [a[1] - a[0], b[1] - b[0]])
+        .into_iter()
+        .flatten();
+    let mut all = axes(a).chain(axes(b)).chain(segments);
+    all.any(|axis| {
         let len = axis.norm();
         if !(len > 0.0) {
             return false;
         }
-        let (amin, amax) = interval(a, axis);
-        let (bmin, bmax) = interval(b, axis);
+        let (amin, amax) = interval(a, &axis);
+        let (bmin, bmax) = interval(b, &axis);
         let gap = margin * len; // the margin in the axis's (unnormalised) units
         amin > bmax + gap || amax < bmin - gap // Eq. 3.11
     })
