@@ -1131,14 +1131,12 @@ impl<'a> Planner<'a> {
             &[false]
         };
         let budget = self.config.max_query_states;
-        // once the pass's checked states reach the budget, no goal branch or round starts
-        let mut spent_after: Option<usize> = None;
         for (k, goal, with_views) in passes
             .iter()
             .flat_map(|&v| tries.iter().enumerate().map(move |(k, &g)| (k, g, v)))
         {
+            // once the query's checked states reach the budget, no goal branch or round starts
             if spent_before + stats.checked_states >= budget {
-                spent_after = Some(stats.goals_tried);
                 break;
             }
             if with_views && k == 0 {
@@ -1400,7 +1398,7 @@ impl<'a> Planner<'a> {
         let mut e = first_error
             .unwrap_or_else(|| fail(FailureKind::GoalUnreachable, "no goal candidate to try"));
         if spent_before + stats.checked_states >= budget {
-            let tried = spent_after.unwrap_or(stats.goals_tried);
+            let tried = stats.goals_tried;
             let of = passes.len() * tries.len();
             e.message = format!(
                 "{}; the query stopped after {} checked states, its budget ([planner] \
