@@ -483,7 +483,7 @@ fn a_second_exclusive_node_of_a_role_is_refused_naming_the_first() {
     Ipc::builder(&p, "owner").exclusive().create().unwrap();
 }
 
-/// A fresh temporary directory, `<tmp>/<tag>-XXXXXX`, removed when dropped.
+/// A fresh temporary directory, `<tmp>/<tag>-<random suffix>`, removed when dropped.
 fn tmpdir(tag: &str) -> tempfile::TempDir {
     let d = tempfile::Builder::new()
         .prefix(&format!("{tag}-"))

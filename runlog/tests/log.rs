@@ -9,7 +9,7 @@ use runlog::writer::{LogConfig, LogWriter, RunInfo};
 use runlog::CycleRecord;
 use std::time::Duration;
 
-/// A fresh temporary directory, `<tmp>/vservo-log-<tag>-XXXXXX`.
+/// A fresh temporary directory, `<tmp>/vservo-log-<tag>-<random suffix>`.
 fn tmpdir(tag: &str) -> tempfile::TempDir {
     let d = tempfile::Builder::new()
         .prefix(&format!("vservo-log-{tag}-"))

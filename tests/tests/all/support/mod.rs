@@ -23,7 +23,7 @@ pub fn bin(name: &str) -> PathBuf {
 /// A temporary directory, removed when dropped, kept (and named on stderr) if the test fails.
 pub struct TmpDir(Option<tempfile::TempDir>);
 
-/// A fresh temporary directory, `<tmp>/vservo-<tag>-XXXXXX`: keep the guard alive as long as
+/// A fresh temporary directory, `<tmp>/vservo-<tag>-<random suffix>`: keep the guard alive as long as
 /// anything (a child process, a later read) uses the directory. Mode 755, not tempfile's 700:
 /// the access tests run a binary in it as another user.
 pub fn tmpdir(tag: &str) -> TmpDir {
