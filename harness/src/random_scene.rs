@@ -126,6 +126,8 @@ pub struct Row {
     pub view_samples: usize,
     /// Classical IBVS (Eq. 2.24) instead of the tracking law.
     pub classical: bool,
+    /// `[estimate] calibration_probe_deg` (0: no calibration).
+    pub calibration_probe_deg: f64,
 }
 
 impl Row {
@@ -146,6 +148,7 @@ impl Row {
         intrinsics_uncertainty: model::scenario::INTRINSICS_UNCERTAINTY,
         view_samples: model::scenario::VIEW_SAMPLES,
         classical: false,
+        calibration_probe_deg: 0.0,
     };
 }
 
@@ -157,6 +160,7 @@ pub fn with_row(toml: &str, row: &Row) -> String {
         .replace("@UNCERTAINTY@", &format!("{}", row.intrinsics_uncertainty))
         .replace("@VIEWSAMPLES@", &format!("{}", row.view_samples))
         .replace("@LAW@", row.law())
+        .replace("@PROBE@", &format!("{}", row.calibration_probe_deg))
 }
 
 struct Cam {
@@ -347,6 +351,7 @@ noise_px = @NOISE@
 intrinsics_error = @ERROR@
 plan_with_true_intrinsics = @PLANTRUE@
 intrinsics_uncertainty = @UNCERTAINTY@
+calibration_probe_deg = @PROBE@
 
 [target]
 corners_m = [{corners_txt}]

@@ -492,6 +492,10 @@ pub struct Scenario {
     /// When no path holds over the whole uncertainty set, the planner plans with the estimate
     /// alone and its report says so (`[estimate] uncertainty_fallback`, default true).
     pub uncertainty_fallback: bool,
+    /// Joint step (rad) of the probe motions that calibrate the intrinsics before planning
+    /// (`[estimate] calibration_probe_deg`, in `[0, 10]` deg; 0, the default, calibrates
+    /// nothing and planner and controller use `estimated_intrinsics`). Not in the thesis.
+    pub calibration_probe_rad: f64,
     /// Target corners in the base frame; only the plant and the checks read them.
     pub target_corners_m: Vec<Point3<f64>>,
     pub scene: Scene,
@@ -622,6 +626,8 @@ pub const JOINT_ACCEL_DEG_S2_RANGE: (f64, f64) = (0.1, 100_000.0);
 pub const INTRINSICS_UNCERTAINTY: f64 = 0.05;
 /// Largest `[estimate] intrinsics_uncertainty`.
 pub const MAX_INTRINSICS_UNCERTAINTY: f64 = 0.5;
+/// Valid `[estimate] calibration_probe_deg` (0 = no calibration).
+pub const CALIBRATION_PROBE_DEG_RANGE: (f64, f64) = (0.0, 10.0);
 /// Default `[estimate] uncertainty_fallback` (chosen by measurement, README).
 pub const UNCERTAINTY_FALLBACK: bool = true;
 
@@ -641,6 +647,8 @@ struct RawEstimate {
     #[serde(default = "default_uncertainty_fallback")]
     uncertainty_fallback: bool,
     #[serde(default)]
+    calibration_probe_deg: f64,
+    #[serde(default)]
     fx_px: Option<f64>,
     #[serde(default)]
     fy_px: Option<f64>,
@@ -659,6 +667,7 @@ impl Default for RawEstimate {
             plan_with_true_intrinsics: false,
             intrinsics_uncertainty: INTRINSICS_UNCERTAINTY,
             uncertainty_fallback: UNCERTAINTY_FALLBACK,
+            calibration_probe_deg: 0.0,
             fx_px: None,
             fy_px: None,
             cx_px: None,
@@ -1079,6 +1088,11 @@ impl Scenario {
                 (-0.99, 10.0),
             ),
             ("estimate.d_star_error", est.d_star_error, (-0.99, 10.0)),
+            (
+                "estimate.calibration_probe_deg",
+                est.calibration_probe_deg,
+                CALIBRATION_PROBE_DEG_RANGE,
+            ),
             ("estimate.fx_px", k.fx, FOCAL_PX_RANGE),
             ("estimate.fy_px", k.fy, FOCAL_PX_RANGE),
             ("estimate.cx_px", k.cx, PIXEL_RANGE),
@@ -1148,6 +1162,7 @@ impl Scenario {
             plan_with_true_intrinsics: est.plan_with_true_intrinsics,
             intrinsics_uncertainty: est.intrinsics_uncertainty,
             uncertainty_fallback: est.uncertainty_fallback,
+            calibration_probe_rad: est.calibration_probe_deg.to_radians(),
             target_corners_m: corners,
             scene,
             q_init,

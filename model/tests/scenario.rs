@@ -249,6 +249,27 @@ fn plan_with_true_intrinsics_is_read() {
 }
 
 #[test]
+fn calibration_is_off_by_default_and_its_probe_step_is_read_in_degrees_within_its_range() {
+    let s = Scenario::from_toml_str(GOOD, "g.toml").unwrap();
+    assert_eq!(s.calibration_probe_rad, 0.0);
+    let with = |v: &str| {
+        GOOD.replace(
+            "[target]",
+            &format!("[estimate]\ncalibration_probe_deg = {v}\n[target]"),
+        )
+    };
+    let s = Scenario::from_toml_str(&with("3"), "c.toml").unwrap();
+    assert!((s.calibration_probe_rad - 3f64.to_radians()).abs() < 1e-15);
+    for bad in ["10.5", "-1", "nan"] {
+        let e = err(&with(bad)).to_string();
+        assert!(
+            e.contains("estimate.calibration_probe_deg") && e.contains("[0, 10]"),
+            "{bad}: {e}"
+        );
+    }
+}
+
+#[test]
 fn uncertainty_fallback_is_on_by_default_and_read_as_a_bool() {
     let s = Scenario::from_toml_str(GOOD, "g.toml").unwrap();
     assert!(s.uncertainty_fallback);
@@ -409,6 +430,7 @@ fn every_number_has_a_range_and_1e300_is_refused_with_its_key() {
         ("camera", "latency_frames", "100000"),
         ("estimate", "intrinsics_error", "1e300"),
         ("estimate", "d_star_error", "1e300"),
+        ("estimate", "calibration_probe_deg", "1e300"),
         ("estimate", "fx_px", "1e300"),
         ("estimate", "d_star_m", "1e-300"),
         ("scene", "floor_z_m", "1e300"),

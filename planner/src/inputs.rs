@@ -5,12 +5,20 @@
 //! **true** camera at `q_init` and `q_goal`, as the plant does. The query itself
 //! ([`crate::query`]) receives only these pixels.
 
+use crate::calibrate::{self, Calibration, CalibrationError, Probe};
+use crate::local::{LocalPlanner, LocalStats, Margins};
 use crate::plan::QueryInput;
 use crate::post::TimingOptions;
 use crate::query::Planner;
 use crate::roadmap::Roadmap;
-use model::Scenario;
-use nalgebra::Point2;
+use model::{Intrinsics, Scenario};
+use nalgebra::{Point2, Point3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// Camera frames averaged into each probe image: 0.1 s at the scenarios' 1 kHz, so the pixel
+/// noise of a probe is the camera's over 10.
+pub const PROBE_FRAMES: u32 = 100;
 
 /// The pixels of the target's corners.
 pub type Image = Vec<Point2<f64>>;
@@ -69,6 +77,84 @@ pub fn scenario_images(sc: &Scenario) -> Result<(Image, Image), InputError> {
     ))
 }
 
+/// The intrinsics planner and controller believe, and how they were found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The calibration's when it succeeded, else the scenario's `[estimate]`.
+    pub intrinsics: Intrinsics,
+    /// `None` when the scenario asks for no calibration; the failure when the probes could not
+    /// calibrate (the scenario's estimate is then used).
+    pub calibration: Option<Result<Calibration, CalibrationError>>,
+}
+
+/// The probes of a scenario's calibration ([`calibrate::probe_configurations`]): each probe
+/// configuration that the arm reaches from `q_init` on the joint line under the planner's end
+/// margins and the exact collision check, and where the true camera sees every corner inside the
+/// image, unoccluded. Each image is the true one plus the camera's noise averaged over [`PROBE_FRAMES`]
+/// frames (seeded by `[plant] seed`), as is the initial image returned with them.
+pub fn scenario_probes(sc: &Scenario) -> (Image, Vec<Probe>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sc.plant.seed ^ 0xca1b_0000);
+    let sigma = sc.camera_noise_px / f64::from(PROBE_FRAMES).sqrt();
+    let mut seen = |q: &model::Vec5| -> Option<Image> {
+        let eye = Point3::from(sc.robot.fk(q).translation.vector);
+        sc.true_image(q)
+            .into_iter()
+            .zip(&sc.target_corners_m)
+            .map(|((p, _), corner)| {
+                let p = p.filter(|p| sc.camera.border_margin(p) > 0.0)?;
+                if sc.scene.occluder(&eye, corner).is_some() {
+                    return None;
+                }
+                let (a, b): (f64, f64) = (
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                );
+                Some(Point2::new(p.x + sigma * a, p.y + sigma * b))
+            })
+            .collect()
+    };
+    let Some(s_init) = seen(&sc.q_init) else {
+        return (Vec::new(), Vec::new());
+    };
+    let Ok(margins) = Margins::from_config(&sc.planner).at_end(&sc.robot, &sc.scene, &sc.q_init)
+    else {
+        return (s_init, Vec::new());
+    };
+    let lp = LocalPlanner::new(&sc.robot, &sc.scene).with_margins(margins);
+    let probes = calibrate::probe_configurations(&sc.q_init, sc.calibration_probe_rad)
+        .into_iter()
+        .filter(|q| {
+            lp.joint_line(&sc.q_init, q, &mut LocalStats::default())
+                .is_ok()
+        })
+        .filter_map(|q| {
+            Some(Probe {
+                q,
+                image: seen(&q)?,
+            })
+        })
+        .collect();
+    (s_init, probes)
+}
+
+/// The intrinsics of a scenario ([`Estimate`]): calibrated from its probes when `[estimate]
+/// calibration_probe_deg` > 0, else its `[estimate]`.
+pub fn scenario_estimate(sc: &Scenario) -> Estimate {
+    let prior = sc.estimated_intrinsics;
+    if !(sc.calibration_probe_rad > 0.0) {
+        return Estimate {
+            intrinsics: prior,
+            calibration: None,
+        };
+    }
+    let (s_init, probes) = scenario_probes(sc);
+    let c = calibrate::calibrate(&sc.robot, &sc.q_init, &s_init, &probes, &prior);
+    Estimate {
+        intrinsics: c.as_ref().map_or(prior, |c| c.intrinsics),
+        calibration: Some(c),
+    }
+}
+
 /// The query of a scenario: its images, `q_init`, the estimated intrinsics and `d^*`.
 pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
     let (s_init, s_desired) = scenario_images(sc)?;
@@ -95,13 +181,13 @@ pub fn scenario_planner<'a>(sc: &'a Scenario, roadmap: &'a Roadmap) -> Planner<'
     }
 }
 
-/// The intrinsics the planner predicts images with: the estimate, or the true ones when the
-/// scenario says `[estimate] plan_with_true_intrinsics = true`.
+/// The intrinsics the planner predicts images with: the estimate ([`scenario_estimate`]), or
+/// the true ones when the scenario says `[estimate] plan_with_true_intrinsics = true`.
 pub fn planning_intrinsics(sc: &Scenario) -> model::Intrinsics {
     if sc.plan_with_true_intrinsics {
         sc.camera.intrinsics
     } else {
-        sc.estimated_intrinsics
+        scenario_estimate(sc).intrinsics
     }
 }
 
@@ -116,9 +202,9 @@ pub fn planning_uncertainty(sc: &Scenario) -> f64 {
 }
 
 /// Makes a planned reference the controller's: it carries the intrinsics the controller servoes
-/// with (the scenario's estimate), whatever the planner predicted with.
+/// with (the estimate, [`scenario_estimate`]), whatever the planner predicted with.
 pub fn controller_reference(sc: &Scenario, mut r: model::Reference) -> model::Reference {
-    let k = sc.estimated_intrinsics;
+    let k = scenario_estimate(sc).intrinsics;
     r.estimated_intrinsics = [k.fx, k.fy, k.cx, k.cy];
     r
 }

@@ -17,6 +17,7 @@
 // `!(x > 0.0)` is deliberate throughout: it is true for NaN, which must fail a check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod calibrate;
 pub mod checker;
 pub mod file;
 pub mod ik;

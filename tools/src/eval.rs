@@ -84,6 +84,11 @@ pub struct Args {
     /// (0: the roadmap alone; default: the scenario default). Classical IBVS runs on the first.
     #[arg(long, value_delimiter = ',', value_parser = |v: &str| model::text::count_in(v, (0, model::scenario::MAX_VIEW_SAMPLES)), requires = "random")]
     view_samples: Vec<usize>,
+    /// `[estimate] calibration_probe_deg` of the rows, comma-separated, each in [0, 10]; a row
+    /// per value (0, the default: no calibration; else the arm probes joints 1, 4 and 5 by
+    /// +-this many degrees at q_init and the planner and controller use the intrinsics found).
+    #[arg(long, value_delimiter = ',', default_value = "0", value_parser = parse_probe, requires = "random")]
+    calibration_probe_deg: Vec<f64>,
     /// Also run every row planned with the true intrinsics.
     #[arg(long, requires = "random")]
     plan_true_intrinsics: bool,
@@ -132,6 +137,11 @@ fn parse_error(s: &str) -> Result<f64, String> {
 
 fn parse_uncertainty(s: &str) -> Result<f64, String> {
     parse_in(s, 0.0, model::scenario::MAX_INTRINSICS_UNCERTAINTY)
+}
+
+fn parse_probe(s: &str) -> Result<f64, String> {
+    let (lo, hi) = model::scenario::CALIBRATION_PROBE_DEG_RANGE;
+    parse_in(s, lo, hi)
 }
 
 fn parse_noise(s: &str) -> Result<f64, String> {
@@ -551,6 +561,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 args.view_samples.clone()
             },
+            calibration_probes_deg: args.calibration_probe_deg.clone(),
             plan_true: args.plan_true_intrinsics,
             classical: args.classical,
             camera: args.camera,

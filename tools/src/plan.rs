@@ -80,6 +80,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     args.iceoryx2.init()?;
     let sc = args.flags.resolve()?;
     let input = inputs::scenario_query(&sc)?;
+    if let Some(c) = crate::shared::reference::CalibrationSummary::of(&sc) {
+        let [fx, fy, cx, cy] = c.intrinsics_px;
+        match (&c.failure, c.rms_px) {
+            (Some(why), _) => eprintln!(
+                "calibration failed ({} probes): {why}; planning with the [estimate] intrinsics",
+                c.probes
+            ),
+            (None, rms) => eprintln!(
+                "calibration: {} probes give fx {fx:.2}, fy {fy:.2}, cx {cx:.2}, cy {cy:.2} px \
+                 (RMS {:.3} px)",
+                c.probes,
+                rms.unwrap_or(f64::NAN)
+            ),
+        }
+    }
 
     if args.regulation_only {
         let r = regulation_only(&sc, &input)?;

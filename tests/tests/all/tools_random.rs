@@ -175,3 +175,47 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
         "{table}"
     );
 }
+
+/// `--calibration-probe-deg 0,3` at 20 % intrinsics error: a row per value on the same scenes;
+/// the calibrated row reports its probes and the intrinsics it found, which are the true ones
+/// (noise-free probes), and the other row reports no calibration.
+#[test]
+fn calibration_rows_report_the_intrinsics_their_probes_found() {
+    let cache = root().join("target/test-cache/random");
+    let out = vservo_ok(&[
+        "eval",
+        "--random",
+        "2",
+        "--seed",
+        "5",
+        "--kind",
+        "visibility",
+        "--nodes",
+        "2000",
+        "--errors",
+        "0.2",
+        "--calibration-probe-deg",
+        "0,3",
+        "--cache-dir",
+        cache.to_str().unwrap(),
+    ]);
+    let v = lines(&out);
+    assert_eq!(v.len(), 4, "2 scenes, 2 rows");
+    for l in &v {
+        let deg = l["calibration_probe_deg"]
+            .as_f64()
+            .expect("calibration_probe_deg");
+        let row = l["row"].as_str().unwrap();
+        if deg == 0.0 {
+            assert!(l.get("calibration").is_none(), "{l}");
+            assert!(!row.contains("calibrated"), "{l}");
+            continue;
+        }
+        assert!(row.contains("calibrated (3 deg probes)"), "{l}");
+        let c = &l["calibration"];
+        assert!(c["probes"].as_u64().expect("probes") >= 2, "{l}");
+        assert!(c["error_vs_true"].as_f64().expect("error") < 1e-6, "{l}");
+        assert!(c["rms_px"].as_f64().expect("rms") < 1e-6, "{l}");
+        assert_eq!(c["intrinsics_px"].as_array().map(Vec::len), Some(4), "{l}");
+    }
+}

@@ -37,6 +37,8 @@ pub struct RandomArgs {
     pub uncertainties: Vec<f64>,
     /// `[planner] view_samples` of the rows.
     pub view_samples: Vec<usize>,
+    /// `[estimate] calibration_probe_deg` of the rows.
+    pub calibration_probes_deg: Vec<f64>,
     pub plan_true: bool,
     pub classical: bool,
     pub camera: CameraModel,
@@ -64,6 +66,12 @@ pub struct RunLine {
     /// `[planner] view_samples` the scene was planned with.
     #[serde(default = "default_view_samples")]
     pub view_samples: usize,
+    /// `[estimate] calibration_probe_deg` (0: no calibration).
+    #[serde(default)]
+    pub calibration_probe_deg: f64,
+    /// What the calibration gave, when the row calibrates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::shared::reference::CalibrationSummary>,
     pub law: String,
     /// Proposals the generator drew for this scene (1 = none rejected).
     pub proposals: u32,
@@ -101,10 +109,15 @@ struct Varies {
 
 fn row_label(row: &Row, varies: Varies) -> String {
     format!(
-        "{}, error {}, noise {} px{}{}{}",
+        "{}, error {}, noise {} px{}{}{}{}",
         row.law(),
         row.intrinsics_error,
         row.noise_px,
+        if row.calibration_probe_deg > 0.0 {
+            format!(", calibrated ({} deg probes)", row.calibration_probe_deg)
+        } else {
+            String::new()
+        },
         if varies.uncertainty {
             format!(", uncertainty {}", row.intrinsics_uncertainty)
         } else {
@@ -174,7 +187,11 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
     for &intrinsics_error in &a.errors {
         for &noise_px in &a.noise {
             for &intrinsics_uncertainty in &a.uncertainties {
-                for &view_samples in &a.view_samples {
+                for (&view_samples, &calibration_probe_deg) in a
+                    .view_samples
+                    .iter()
+                    .flat_map(|v| a.calibration_probes_deg.iter().map(move |c| (v, c)))
+                {
                     let row = Row {
                         intrinsics_error,
                         noise_px,
@@ -182,6 +199,7 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                         intrinsics_uncertainty,
                         view_samples,
                         classical: false,
+                        calibration_probe_deg,
                     };
                     rows.push(row);
                     if a.plan_true {
@@ -229,6 +247,8 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                     plan_with_true_intrinsics: row.plan_with_true_intrinsics,
                     intrinsics_uncertainty: row.intrinsics_uncertainty,
                     view_samples: row.view_samples,
+                    calibration_probe_deg: row.calibration_probe_deg,
+                    calibration: r.plan.as_ref().and_then(|p| p.calibration.clone()),
                     law: row.law().into(),
                     proposals: g.proposals,
                     outcome: r.outcome.clone(),
@@ -249,7 +269,7 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                 if let (false, Some(dir)) = (success, &a.out) {
                     let text = with_row(&g.toml, row);
                     let name = format!(
-                        "{}-{:.0}{}{}.toml",
+                        "{}-{:.0}{}{}{}.toml",
                         sc.name,
                         row.intrinsics_error * 100.0,
                         if varies.uncertainty {
@@ -259,6 +279,11 @@ pub fn run(a: &RandomArgs) -> anyhow::Result<()> {
                         },
                         if varies.view_samples {
                             format!("-v{}", row.view_samples)
+                        } else {
+                            String::new()
+                        },
+                        if row.calibration_probe_deg > 0.0 {
+                            format!("-c{}", row.calibration_probe_deg)
                         } else {
                             String::new()
                         }

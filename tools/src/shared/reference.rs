@@ -40,6 +40,46 @@ pub struct PlanInfo {
     /// max_query_states`); absent without a query.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub checked_states: Option<u64>,
+    /// The intrinsics calibration (`[estimate] calibration_probe_deg`); absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<CalibrationSummary>,
+}
+
+/// What the probes' calibration gave ([`planner::inputs::scenario_estimate`]).
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct CalibrationSummary {
+    /// Probes used (those the arm could reach and that saw every corner).
+    pub probes: usize,
+    /// fx, fy, cx, cy (px) the controller and planner use: the calibration's, or the prior's when
+    /// it failed.
+    pub intrinsics_px: [f64; 4],
+    /// Largest relative difference of those from the scenario's true camera.
+    pub error_vs_true: f64,
+    /// RMS reprojection error of the fit (px); absent when it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_px: Option<f64>,
+    /// Why it failed (the prior is then used).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+}
+
+impl CalibrationSummary {
+    /// The summary of `sc`'s calibration, `None` when it asks for none.
+    pub fn of(sc: &Scenario) -> Option<CalibrationSummary> {
+        let est = inputs::scenario_estimate(sc);
+        let c = est.calibration?;
+        let (k, t) = (est.intrinsics, sc.camera.intrinsics);
+        let (used, truth) = ([k.fx, k.fy, k.cx, k.cy], [t.fx, t.fy, t.cx, t.cy]);
+        Some(CalibrationSummary {
+            probes: inputs::scenario_probes(sc).1.len(),
+            intrinsics_px: used,
+            error_vs_true: (0..4)
+                .map(|i| (used[i] / truth[i] - 1.0).abs())
+                .fold(0.0, f64::max),
+            rms_px: c.as_ref().ok().map(|c| c.rms_px),
+            failure: c.err().map(|e| e.to_string()),
+        })
+    }
 }
 
 impl PlanInfo {
@@ -97,6 +137,7 @@ pub fn prepare_reference(
 ) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
     let t0 = Instant::now();
     let input = inputs::scenario_query(sc)?;
+    let calibration = CalibrationSummary::of(sc);
     if sc.control.law == Law::Classical {
         let r = regulation_only(sc, &input);
         let info = |failure| PlanInfo {
@@ -107,6 +148,7 @@ pub fn prepare_reference(
             failure,
             figures: None,
             checked_states: None,
+            calibration: calibration.clone(),
         };
         return Ok(match r {
             Ok(r) => (Some(r), info(None)),
@@ -126,6 +168,7 @@ pub fn prepare_reference(
                 failure: Some(format!("roadmap_failed: {e}")),
                 figures: None,
                 checked_states: None,
+                calibration,
             };
             return Ok((None, info));
         }
@@ -141,6 +184,7 @@ pub fn prepare_reference(
         failure: None,
         figures: None,
         checked_states: None,
+        calibration,
     };
     match res {
         Ok(p) => {
