@@ -23,6 +23,16 @@
 use model::{Intrinsics, Robot, Vec5};
 use nalgebra::{DMatrix, DVector, Isometry3, Point2, Point3};
 
+/// Depths a triangulated corner may have (m): a table-top cell.
+const MIN_DEPTH_M: f64 = 0.01;
+const MAX_DEPTH_M: f64 = 10.0;
+/// Depth of a corner the motions do not triangulate when no other corner is (m).
+const NOMINAL_DEPTH_M: f64 = 0.5;
+/// Largest relative standard deviation of an intrinsic accepted: the fit's
+/// [`Calibration::relative_sigma_per_px`] times its RMS residual, at least [`NOISE_FLOOR_PX`].
+pub const MAX_RELATIVE_STD: f64 = 0.01;
+/// The least pixel noise [`MAX_RELATIVE_STD`] assumes, however well the probes fit.
+pub const NOISE_FLOOR_PX: f64 = 0.05;
 /// Most Levenberg-Marquardt iterations.
 pub const MAX_ITERATIONS: usize = 100;
 /// Fewest probes [`calibrate`] accepts: two independent motions leave 2 `n` (`n` >= 4)
@@ -54,6 +64,9 @@ pub struct Calibration {
     pub prior_rms_px: f64,
     pub iterations: usize,
     pub probes: usize,
+    /// Largest standard deviation of an intrinsic, relative, per pixel of reprojection noise
+    /// (the fit's Gauss-Newton covariance).
+    pub relative_sigma_per_px: f64,
 }
 
 /// Why [`calibrate`] gave no intrinsics.
@@ -71,6 +84,13 @@ pub enum CalibrationError {
     NotFinite,
     #[error("the motions do not fix the intrinsics (singular normal equations)")]
     Degenerate,
+    #[error(
+        "the motions fix an intrinsic only to {:.2}% (one standard deviation; at most {:.2}% \
+         accepted)",
+        std * 100.0,
+        MAX_RELATIVE_STD * 100.0
+    )]
+    Unobservable { std: f64 },
     #[error(
         "the fit leaves {rms_px:.2} px RMS reprojection error (at most {MAX_RMS_PX} px accepted)"
     )]
@@ -127,9 +147,11 @@ impl Problem<'_> {
     }
 
     /// Depth of each corner under the intrinsics `k` by linear triangulation over the probes
-    /// (least squares along the initial ray), or `None` when one is not in front.
-    fn triangulate(&self, k: &Intrinsics) -> Option<Vec<f64>> {
-        (0..self.s_init.len())
+    /// (least squares along the initial ray). A corner the motions do not triangulate (they
+    /// hardly translate the camera, or it lands behind) takes the median of the others, or
+    /// [`NOMINAL_DEPTH_M`]: rotations fix the intrinsics whatever the depths.
+    fn triangulate(&self, k: &Intrinsics) -> Vec<f64> {
+        let z: Vec<Option<f64>> = (0..self.s_init.len())
             .map(|j| {
                 let m = k.ray(&self.s_init[j]);
                 let (mut num, mut den) = (0.0, 0.0);
@@ -146,9 +168,55 @@ impl Problem<'_> {
                     }
                 }
                 let z = num / den;
-                (z.is_finite() && z > 1e-3).then_some(z)
+                (z.is_finite() && (MIN_DEPTH_M..=MAX_DEPTH_M).contains(&z)).then_some(z)
             })
-            .collect()
+            .collect();
+        let mut known: Vec<f64> = z.iter().flatten().copied().collect();
+        known.sort_by(f64::total_cmp);
+        let fill = known
+            .get(known.len() / 2)
+            .copied()
+            .unwrap_or(NOMINAL_DEPTH_M);
+        z.into_iter().map(|z| z.unwrap_or(fill)).collect()
+    }
+
+    /// Forward-difference Jacobian of [`Self::residuals`] at `x` (`r` its residuals); the
+    /// intrinsics' columns are left 0 unless `free_intrinsics`.
+    fn jacobian(&self, x: &DVector<f64>, r: &DVector<f64>, free_intrinsics: bool) -> DMatrix<f64> {
+        let mut jac = DMatrix::zeros(r.len(), x.len());
+        for c in 0..x.len() {
+            if c < 4 && !free_intrinsics {
+                continue;
+            }
+            let h = 1e-7;
+            let mut xh = x.clone();
+            xh[c] += h;
+            jac.set_column(c, &((self.residuals(&xh) - r) / h));
+        }
+        jac
+    }
+
+    /// The largest standard deviation of an intrinsic (relative) per pixel of reprojection
+    /// noise at `x`, the depths eliminated (Schur complement of the normal equations); `None`
+    /// when the motions leave an intrinsic unfixed.
+    fn relative_sigma_per_px(&self, x: &DVector<f64>) -> Option<f64> {
+        let r = self.residuals(x);
+        let jtj = {
+            let j = self.jacobian(x, &r, true);
+            j.transpose() * j
+        };
+        let nz = x.len() - 4;
+        let a = jtj.view((0, 0), (4, 4)).into_owned();
+        let b = jtj.view((0, 4), (4, nz)).into_owned();
+        let mut d = jtj.view((4, 4), (nz, nz)).into_owned();
+        let scale = d.diagonal().amax().max(1e-300);
+        for i in 0..nz {
+            d[(i, i)] += 1e-9 * scale;
+        }
+        let schur = a - &b * d.cholesky()?.solve(&b.transpose());
+        let cov = schur.cholesky()?.inverse();
+        let s = cov.diagonal().amax().sqrt();
+        s.is_finite().then_some(s)
     }
 
     fn rms(r: &DVector<f64>) -> f64 {
@@ -165,16 +233,7 @@ impl Problem<'_> {
         let mut iterations = 0;
         for _ in 0..MAX_ITERATIONS {
             iterations += 1;
-            let mut jac = DMatrix::zeros(r.len(), nx);
-            for c in 0..nx {
-                if c < 4 && !free_intrinsics {
-                    continue;
-                }
-                let h = 1e-7;
-                let mut xh = x.clone();
-                xh[c] += h;
-                jac.set_column(c, &((self.residuals(&xh) - &r) / h));
-            }
+            let jac = self.jacobian(&x, &r, free_intrinsics);
             let jtj = jac.transpose() * &jac;
             let g = jac.transpose() * &r;
             let mut improved = false;
@@ -250,9 +309,7 @@ pub fn calibrate(
         images: probes.iter().map(|p| p.image.as_slice()).collect(),
         prior: *prior,
     };
-    let depths = problem
-        .triangulate(prior)
-        .ok_or(CalibrationError::Degenerate)?;
+    let depths = problem.triangulate(prior);
     let mut x0 = DVector::zeros(4 + s_init.len());
     for (j, z) in depths.iter().enumerate() {
         x0[4 + j] = z.ln();
@@ -262,6 +319,13 @@ pub fn calibrate(
     let (x, rms_px, iterations) = problem.solve(x_prior, true);
     if !rms_px.is_finite() || x.iter().any(|v| !v.is_finite()) {
         return Err(CalibrationError::Degenerate);
+    }
+    let sigma = problem
+        .relative_sigma_per_px(&x)
+        .ok_or(CalibrationError::Degenerate)?;
+    let std = sigma * rms_px.max(NOISE_FLOOR_PX);
+    if std > MAX_RELATIVE_STD {
+        return Err(CalibrationError::Unobservable { std });
     }
     if rms_px > MAX_RMS_PX {
         return Err(CalibrationError::Residual { rms_px });
@@ -276,14 +340,16 @@ pub fn calibrate(
         prior_rms_px,
         iterations,
         probes: probes.len(),
+        relative_sigma_per_px: sigma,
     })
 }
 
-/// The probe configurations around `q_init`: joints 1, 4 and 5 (waist, wrist pitch, wrist roll)
-/// each by `+-step_rad`, in that order. The waist and the pitch turn the camera about two axes
-/// across the optical axis, the roll about it.
+/// The probe configurations around `q_init`: each joint by `+-step_rad`, in joint order. The
+/// waist, the pitch and the roll turn the camera about three axes, but a camera looking straight
+/// down has the waist's along its optical axis, as is the roll's: the shoulder and the elbow then
+/// add the translations that fix the other focal length.
 pub fn probe_configurations(q_init: &Vec5, step_rad: f64) -> Vec<Vec5> {
-    [0usize, 3, 4]
+    [0usize, 1, 2, 3, 4]
         .iter()
         .flat_map(|&i| {
             [1.0, -1.0].map(|s| {
@@ -321,7 +387,7 @@ mod tests {
     }
 
     #[test]
-    fn six_probes_recover_intrinsics_twenty_percent_off_to_a_thousandth() {
+    fn ten_probes_recover_intrinsics_twenty_percent_off_to_a_thousandth() {
         let (robot, q, pts, k) = setup();
         let s_init = image(&robot, &k, &q, &pts);
         let probes: Vec<Probe> = probe_configurations(&q, 3f64.to_radians())
@@ -360,6 +426,31 @@ mod tests {
         ];
         let e = calibrate(&robot, &q, &s_init, &probes, &k).unwrap_err();
         assert_eq!(e, CalibrationError::Degenerate);
+    }
+
+    #[test]
+    fn rolling_about_the_optical_axis_alone_leaves_the_focal_length_unfixed_and_is_refused() {
+        let (robot, q, pts, k) = setup();
+        let s_init = image(&robot, &k, &q, &pts);
+        let probes: Vec<Probe> = [5.0f64, -5.0, 10.0]
+            .iter()
+            .map(|d| {
+                let mut qk = q;
+                qk[4] += d.to_radians();
+                Probe {
+                    q: qk,
+                    image: image(&robot, &k, &qk, &pts),
+                }
+            })
+            .collect();
+        let e = calibrate(&robot, &q, &s_init, &probes, &k.scaled(0.2)).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CalibrationError::Degenerate | CalibrationError::Unobservable { .. }
+            ),
+            "{e}"
+        );
     }
 
     #[test]

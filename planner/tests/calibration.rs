@@ -42,7 +42,7 @@ fn probes_recover_intrinsics_twenty_percent_off_and_planner_and_controller_use_t
     assert_eq!(s_init.len(), 4);
     assert_eq!(
         probes.len(),
-        6,
+        10,
         "every probe of the open scene is reachable and sees the target"
     );
     let est = inputs::scenario_estimate(&sc);
@@ -106,7 +106,7 @@ fn a_probe_past_the_joint_limit_margin_is_not_made_and_the_rest_still_calibrate(
         );
     let sc = Scenario::from_toml_str(&text, "limit.toml").unwrap_or_else(|e| panic!("{e}"));
     let (_, probes) = inputs::scenario_probes(&sc);
-    assert_eq!(probes.len(), 5);
+    assert_eq!(probes.len(), 9);
     assert!(
         probes.iter().all(|p| p.q[4] < sc.q_init[4] + 1e-3),
         "the +3 deg roll probe is dropped"

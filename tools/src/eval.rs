@@ -85,7 +85,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', value_parser = |v: &str| model::text::count_in(v, (0, model::scenario::MAX_VIEW_SAMPLES)), requires = "random")]
     view_samples: Vec<usize>,
     /// `[estimate] calibration_probe_deg` of the rows, comma-separated, each in [0, 10]; a row
-    /// per value (0, the default: no calibration; else the arm probes joints 1, 4 and 5 by
+    /// per value (0, the default: no calibration; else the arm probes each joint by
     /// +-this many degrees at q_init and the planner and controller use the intrinsics found).
     #[arg(long, value_delimiter = ',', default_value = "0", value_parser = parse_probe, requires = "random")]
     calibration_probe_deg: Vec<f64>,

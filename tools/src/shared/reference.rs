@@ -58,6 +58,10 @@ pub struct CalibrationSummary {
     /// RMS reprojection error of the fit (px); absent when it failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_px: Option<f64>,
+    /// Largest relative standard deviation of an intrinsic per pixel of noise
+    /// ([`planner::calibrate::Calibration::relative_sigma_per_px`]); absent when it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relative_sigma_per_px: Option<f64>,
     /// Why it failed (the prior is then used).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
@@ -77,6 +81,7 @@ impl CalibrationSummary {
                 .map(|i| (used[i] / truth[i] - 1.0).abs())
                 .fold(0.0, f64::max),
             rms_px: c.as_ref().ok().map(|c| c.rms_px),
+            relative_sigma_per_px: c.as_ref().ok().map(|c| c.relative_sigma_per_px),
             failure: c.err().map(|e| e.to_string()),
         })
     }
