@@ -357,6 +357,16 @@ impl Robot {
         })
     }
 
+    /// The side of the elbow at `q`: the sign of its angle, even inside the stretched band of
+    /// [`Self::branch`] (0 only exactly stretched or folded). The controller keeps this side
+    /// (its IK keeps the sign of the elbow angle from cycle to cycle): where both branches give the
+    /// same camera motion, nothing in the image turns it over. A path that starts at `q` keeps to
+    /// states whose [`Self::branch`] meets this side.
+    pub fn elbow_side(&self, q: &Vec5) -> Branch {
+        let s3 = self.dh[2].theta(q[2]).sin();
+        Branch(if s3 == 0.0 { 0 } else { s3.signum() as i8 })
+    }
+
     /// Distance (m) the camera centre is kept from the wrist centre: `d5 + |5t_c|`.
     fn wrist_to_camera(&self) -> f64 {
         self.dh[4].d + self.mount.translation.vector.z

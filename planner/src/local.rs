@@ -206,13 +206,16 @@ pub struct LocalPlanner<'a> {
     ik: IkTracker,
 }
 
-/// The elbow branch of a path from `qa` to `qb`: `qa`'s, or `qb`'s where `qa`'s elbow is
-/// stretched; `None` when both are. Checking each local path against its own first state is not
-/// enough: a path of edges each starting near the stretched elbow can pass onto the other elbow
-/// (thesis-occlusion's 50 000-node path went from +16 deg to -47.6 deg and back to -9 deg, and
-/// its smooth curve was rejected for it).
+/// The elbow branch of a path from `qa` to `qb`: `qa`'s side ([`Robot::elbow_side`], which the
+/// controller keeps even inside the stretched band), or `qb`'s branch where `qa` is exactly
+/// stretched; `None` when neither has one. Checking each local path against its own first state
+/// is not enough: a path of edges each starting near the stretched elbow can pass onto the other
+/// elbow (thesis-occlusion's 50 000-node path went from +16 deg to -47.6 deg and back to -9 deg,
+/// and its smooth curve was rejected for it); and a start inside the band must not leave it on
+/// the other side (a random scene's plan went from -13 deg to +77 deg, while the arm kept to
+/// -77 deg and met its shoulder limit).
 pub fn path_branch(robot: &Robot, qa: &Vec5, qb: &Vec5) -> Option<Branch> {
-    [robot.branch(qa), robot.branch(qb)]
+    [robot.elbow_side(qa), robot.branch(qb)]
         .into_iter()
         .find(|b| b.0 != 0)
 }

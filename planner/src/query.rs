@@ -345,7 +345,7 @@ pub fn goal_candidates(
     }
     let b_t_i = robot.fk(&input.q_init);
     let margins = Margins::from_config(config);
-    let start_branch = robot.branch(&input.q_init);
+    let start_branch = robot.elbow_side(&input.q_init);
     let mut out = Vec::new();
     for (hi, cand) in vis.iter().enumerate() {
         let mut cand = *cand;

@@ -78,15 +78,22 @@ fn a_chain_of_edges_through_the_stretched_elbow_keeps_the_path_branch() {
     assert!(lp.joint_line(&up, &stretched, &mut st).is_ok());
     assert!(lp.joint_line(&stretched, &down, &mut st).is_err());
     assert!(lp.on_branch(&stretched) && !lp.on_branch(&down));
-    // a stretched start takes the goal's branch; both stretched, none
+    // a start inside the band keeps its side, which the controller keeps: at +2 deg, the path
+    // may not leave the band below (a random scene's plan went from -13 to +77 deg, while the
+    // arm kept to its side and met a joint limit)
+    assert_eq!(robot.elbow_side(&stretched), Branch(1));
     assert_eq!(
         planner::local::path_branch(&robot, &stretched, &down),
+        Some(Branch(1))
+    );
+    // an exactly stretched start takes the goal's branch; both exactly stretched, none
+    let exact = deg([15.0, 35.0, 0.0, -40.0, 0.0]);
+    assert_eq!(robot.elbow_side(&exact), Branch(0));
+    assert_eq!(
+        planner::local::path_branch(&robot, &exact, &down),
         Some(Branch(-1))
     );
-    assert_eq!(
-        planner::local::path_branch(&robot, &stretched, &stretched),
-        None
-    );
+    assert_eq!(planner::local::path_branch(&robot, &exact, &exact), None);
 }
 
 /// An end inside the clearance margin by less than half keeps 90 % of its own clearance on its

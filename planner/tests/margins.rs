@@ -85,15 +85,25 @@ fn case_start_occluded_20_is_not_refused_for_a_predicted_occlusion_at_q_init() {
 /// `tests/data/goal-inside-margin-0.toml` (first line): the goal of the desired image is inside the
 /// clearance margin (11.4 mm of 15 mm), and the only other goal candidate does not show the
 /// desired image. An end keeps at least half of each margin ([`Margins::at_end`]), so the true
-/// goal is valid and the other one is refused; with the margin doubled, the true goal is under
-/// half of it and is refused for its margin, not traded for the other candidate.
+/// goal keeps its margins; with the margin doubled, it is under half of it and is refused for its
+/// margin. The true goal has its elbow at +140 deg, and `q_init` at -6.7 deg, inside the stretched
+/// band but on the other side, which the controller keeps ([`model::Robot::elbow_side`]): the goal
+/// is refused for its branch, and no other candidate is traded for it (replayed before the side
+/// was kept, the run planned across and ended in a joint-limit fault).
 #[test]
-fn a_goal_inside_the_margins_by_less_than_half_is_valid_and_the_wrong_decomposition_is_not() {
+fn a_goal_inside_the_margins_by_less_than_half_keeps_them_and_the_wrong_decomposition_is_not_traded_for_it(
+) {
     use planner::query::GoalFault;
     let mut sc = case("goal-inside-margin-0.toml");
     let (goals, i) = common::goals(&sc);
     let true_goal = &goals[i];
-    assert!(true_goal.status.is_ok(), "{:?}", true_goal.status);
+    assert!(
+        matches!(true_goal.status, Err(GoalFault::OtherBranch { .. })),
+        "{:?}",
+        true_goal.status
+    );
+    let margins = Margins::from_config(&sc.planner);
+    assert!(margins.at_end(&sc.robot, &sc.scene, &true_goal.q).is_ok());
     let clearance = sc.scene.clearance(&sc.robot, &true_goal.q);
     assert!(
         clearance < sc.planner.min_clearance_m && clearance > 0.5 * sc.planner.min_clearance_m,
@@ -103,13 +113,11 @@ fn a_goal_inside_the_margins_by_less_than_half_is_valid_and_the_wrong_decomposit
         g.status,
         Err(GoalFault::NotTheDesiredImage { error_px, .. }) if error_px > sc.planner.fov_margin_px
     )));
-    sc.planner.min_clearance_m *= 2.0;
-    let (goals, i) = common::goals(&sc);
     assert!(goals.iter().all(|g| g.status.is_err()), "{goals:?}");
-    let true_goal = &goals[i];
-    assert!(
-        matches!(true_goal.status, Err(GoalFault::Margin(_))),
-        "{:?}",
-        true_goal.status
-    );
+    sc.planner.min_clearance_m *= 2.0;
+    let doubled = Margins::from_config(&sc.planner);
+    assert!(matches!(
+        doubled.at_end(&sc.robot, &sc.scene, &true_goal.q),
+        Err(planner::local::MarginFault::Clearance(_))
+    ));
 }
