@@ -114,9 +114,12 @@ impl<'a> Checker<'a> {
             Ok(poly) => poly,
             // the workspace line cannot be followed (a branch change, a limit on the way): the
             // joint line, under the same checks
-            Err(LocalFailure::Jump | LocalFailure::EndMismatch | LocalFailure::Limits) => {
-                lp.joint_line(qa, qb, stats).map_err(PathFailure::Local)?
-            }
+            Err(
+                LocalFailure::Jump
+                | LocalFailure::EndMismatch
+                | LocalFailure::Limits
+                | LocalFailure::OutOfReach,
+            ) => lp.joint_line(qa, qb, stats).map_err(PathFailure::Local)?,
             Err(e) => return Err(PathFailure::Local(e)),
         };
         self.view_check(&poly, &mut stats.checked_states)

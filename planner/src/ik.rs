@@ -15,6 +15,8 @@ use model::{Robot, Vec5, N_JOINTS};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use std::f64::consts::{PI, TAU};
 
+/// Rounding allowed in the elbow's cosine before a pose counts as out of reach.
+const REACH_TOLERANCE: f64 = 1e-9;
 /// Seed elbow angles beyond this (rad) keep their elbow sign (see [`IkTracker::solve`]).
 const ELBOW_SPLIT: f64 = 0.3;
 
@@ -62,6 +64,12 @@ impl IkTracker {
     /// bent by more than 0.3 rad) are not evaluated, so for a pose far from the seed's this may
     /// differ from [`Robot::ik_nearest`]; for a continuation step it is the same.
     pub fn solve(&self, target: &Isometry3<f64>, seed: &Vec5) -> Option<Vec5> {
+        self.solve_reach(target, seed).map(|(q, _)| q)
+    }
+
+    /// [`Self::solve`], and whether the camera centre was within reach (false: the elbow was
+    /// stretched or folded as far as it goes and the centre is missed).
+    pub fn solve_reach(&self, target: &Isometry3<f64>, seed: &Vec5) -> Option<(Vec5, bool)> {
         let r_c = target.rotation.to_rotation_matrix();
         let p = target.translation.vector;
         let z_c = r_c * Vector3::z();
@@ -112,13 +120,16 @@ impl IkTracker {
             &[1.0, -1.0]
         };
         let mut best: Option<(f64, Vec5)> = None;
+        let reached;
         {
             let (s1, c1) = theta1.sin_cos();
             let x1 = Vector3::new(c1, s1, 0.0);
             let z1 = Vector3::new(s1, -c1, 0.0);
             let r = w.dot(&x1);
             let h = w.z - self.d1;
-            let c3 = ((r * r + h * h - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)).clamp(-1.0, 1.0);
+            let c3_raw = (r * r + h * h - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
+            reached = c3_raw.abs() <= 1.0 + REACH_TOLERANCE;
+            let c3 = c3_raw.clamp(-1.0, 1.0);
             let acos3 = c3.acos();
             for &elbow in elbows {
                 let theta3 = elbow * acos3;
@@ -149,7 +160,7 @@ impl IkTracker {
             }
             q[i] = q[i].clamp(self.lower[i], self.upper[i]);
         }
-        Some(q)
+        Some((q, reached))
     }
 }
 

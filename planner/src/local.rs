@@ -77,6 +77,9 @@ pub enum LocalFailure {
     Collision,
     /// The clearance bound cannot certify a vanishingly short piece (grazing contact).
     Uncertified,
+    /// The workspace line leaves the arm's reach: the IK state stretches (or folds) the elbow
+    /// and misses the pose ([`LocalPlanner::reach_only`]).
+    OutOfReach,
 }
 
 impl std::fmt::Display for LocalFailure {
@@ -87,6 +90,7 @@ impl std::fmt::Display for LocalFailure {
             LocalFailure::EndMismatch => "does not end at the far configuration",
             LocalFailure::Collision => "collides",
             LocalFailure::Uncertified => "grazes an obstacle (cannot be certified free)",
+            LocalFailure::OutOfReach => "the workspace line leaves the arm's reach",
         })
     }
 }
@@ -203,6 +207,10 @@ pub struct LocalPlanner<'a> {
     /// The elbow branch every state must meet ([`Robot::branch`]); `None`: each path's first
     /// state's (the roadmap, which knows no query).
     pub branch: Option<Branch>,
+    /// Refuse a workspace line that leaves the arm's reach ([`LocalFailure::OutOfReach`])
+    /// instead of following the reach's edge with the elbow stretched (off by default: the
+    /// roadmap's edges are the same with or without it at query time, which sets it).
+    pub reach_only: bool,
     ik: IkTracker,
 }
 
@@ -227,6 +235,7 @@ impl<'a> LocalPlanner<'a> {
             scene,
             margins: Margins::default(),
             branch: None,
+            reach_only: false,
             ik: IkTracker::new(robot),
         }
     }
@@ -234,6 +243,12 @@ impl<'a> LocalPlanner<'a> {
     /// The same planner keeping `margins`.
     pub fn with_margins(mut self, margins: Margins) -> Self {
         self.margins = margins;
+        self
+    }
+
+    /// The same planner refusing workspace lines out of reach ([`Self::reach_only`]).
+    pub fn reach_only(mut self) -> Self {
+        self.reach_only = true;
         self
     }
 
@@ -288,9 +303,15 @@ impl<'a> LocalPlanner<'a> {
             let s1 = (s + ds).min(1.0);
             let pose = se3::interpolate(ta, tb, s1);
             stats.ik_states += 1;
-            let Some(q1) = self.ik.solve(&pose, &q) else {
+            let Some((q1, reached)) = self.ik.solve_reach(&pose, &q) else {
                 return Err(LocalFailure::Limits);
             };
+            // along the reach's edge the elbow is stretched, where the image-space controller
+            // cannot move the camera along the upper arm (a random scene's plan ran 6 s at the
+            // stretched elbow and its run left the path by 32 px)
+            if self.reach_only && !reached {
+                return Err(LocalFailure::OutOfReach);
+            }
             if !self.margins.within_limits(self.robot, &q1) {
                 return Err(LocalFailure::Limits);
             }

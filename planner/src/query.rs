@@ -589,7 +589,8 @@ impl<'a> Planner<'a> {
             Hypothesis::corners(&set, recon, &input.s_init, &input.s_desired);
         let mut checker = Checker {
             lp: LocalPlanner::new(self.robot, self.scene)
-                .with_margins(Margins::from_config(self.config)),
+                .with_margins(Margins::from_config(self.config))
+                .reach_only(),
             view: View::new(
                 recon,
                 b_t_i,

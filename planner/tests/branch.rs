@@ -146,3 +146,49 @@ fn a_goal_only_on_the_other_elbow_branch_is_refused_naming_the_branches() {
     assert_eq!(e.kind, planner::FailureKind::GoalUnreachable, "{e}");
     assert!(e.message.contains("q_init elbow down"), "{e}");
 }
+
+/// Between two poses near the stretched elbow the workspace line can leave the arm's reach; the
+/// IK then follows the reach's edge with the elbow stretched, which the controller cannot track
+/// (the camera cannot move along the upper arm there). The query's local planner
+/// (`reach_only`) refuses such a line, and its edge falls back on the joint line
+/// (`Checker::connect`); the roadmap's, without it, keeps the line as before.
+#[test]
+fn a_workspace_line_out_of_reach_is_refused_by_the_query_and_the_edge_takes_the_joint_line() {
+    use rand::{Rng, SeedableRng};
+    let robot = Robot::crs_a255(0.008);
+    let scene = Scene::new(vec![], None);
+    let build = LocalPlanner::new(&robot, &scene);
+    let query = LocalPlanner::new(&robot, &scene).reach_only();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut found = 0;
+    for _ in 0..2000 {
+        let q = |rng: &mut rand_chacha::ChaCha8Rng| {
+            deg([
+                rng.gen_range(-60.0..60.0),
+                rng.gen_range(0.0..90.0),
+                rng.gen_range(16.0..30.0),
+                rng.gen_range(-90.0..0.0),
+                rng.gen_range(-90.0..90.0),
+            ])
+        };
+        let (a, b) = (q(&mut rng), q(&mut rng));
+        let mut st = LocalStats::default();
+        let Ok(line) = build.ik_path(&a, &b, &mut st) else {
+            continue;
+        };
+        if query.ik_path(&a, &b, &mut st) != Err(LocalFailure::OutOfReach) {
+            continue;
+        }
+        found += 1;
+        // the line the roadmap keeps stretches the elbow on the way
+        assert!(line
+            .iter()
+            .any(|q| robot.dh[2].theta(q[2]).sin().abs() < 1e-6));
+        // the joint line, the query's fallback (`Checker::connect`), keeps the elbow bent
+        let poly = query.joint_line(&a, &b, &mut st).expect("the joint line");
+        assert!(poly
+            .iter()
+            .all(|q| robot.dh[2].theta(q[2]).sin() > 16f64.to_radians().sin() - 1e-9));
+    }
+    assert!(found >= 3, "{found} lines out of reach among 2000");
+}
