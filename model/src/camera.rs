@@ -47,6 +47,16 @@ impl Intrinsics {
         }
     }
 
+    /// Each parameter times its own `(1 + delta_i)` (order fx, fy, cx, cy).
+    pub fn scaled_each(&self, delta: [f64; 4]) -> Intrinsics {
+        Intrinsics {
+            fx: self.fx * (1.0 + delta[0]),
+            fy: self.fy * (1.0 + delta[1]),
+            cx: self.cx * (1.0 + delta[2]),
+            cy: self.cy * (1.0 + delta[3]),
+        }
+    }
+
     /// Normalised coordinates `(x, y)` of a pixel (Eq. 2.20).
     pub fn normalize(&self, p: &Point2<f64>) -> Point2<f64> {
         Point2::new((p.x - self.cx) / self.fx, (p.y - self.cy) / self.fy)
@@ -85,13 +95,7 @@ pub struct IntrinsicsBox {
 impl IntrinsicsBox {
     /// The intrinsics at `delta` (fx, fy, cx, cy), each relative to the estimate.
     pub fn at(&self, delta: [f64; 4]) -> Intrinsics {
-        let k = &self.estimate;
-        Intrinsics {
-            fx: k.fx * (1.0 + delta[0]),
-            fy: k.fy * (1.0 + delta[1]),
-            cx: k.cx * (1.0 + delta[2]),
-            cy: k.cy * (1.0 + delta[3]),
-        }
+        self.estimate.scaled_each(delta)
     }
 
     /// The 16 corners (`delta_i = +-u`); empty when `u = 0` (the set is the estimate).

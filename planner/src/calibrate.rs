@@ -115,13 +115,7 @@ struct Problem<'a> {
 impl Problem<'_> {
     /// The intrinsics of `x = [fx, fy, cx, cy]` relative to the prior (`p = p^ (1 + x)`).
     fn intrinsics(&self, x: &DVector<f64>) -> Intrinsics {
-        let k = &self.prior;
-        Intrinsics {
-            fx: k.fx * (1.0 + x[0]),
-            fy: k.fy * (1.0 + x[1]),
-            cx: k.cx * (1.0 + x[2]),
-            cy: k.cy * (1.0 + x[3]),
-        }
+        self.prior.scaled_each([x[0], x[1], x[2], x[3]])
     }
 
     /// Reprojection residuals (px) of `x = [C relative to the prior; ln z_j]`.
