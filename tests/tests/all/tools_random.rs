@@ -144,11 +144,10 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
                 assert_eq!(p["view_samples"], 0, "{l}");
             }
         }
-        // a planned row reports the query's work, found or not
-        assert!(
-            l["checked_states"].as_u64().expect("checked_states") > 0,
-            "{l}"
-        );
+        // a planned row reports the query's work, found or not; a goal refused before the
+        // search (`goal_unreachable`) checked no state
+        let states = l["checked_states"].as_u64().expect("checked_states");
+        assert!(states > 0 || l["reason"] == "goal_unreachable", "{l}");
         assert!(l["plan_s"].as_f64().expect("plan_s") > 0.0, "{l}");
         if let Some(p) = l.get("plan") {
             // the set's uncertainty, or 0 when the query fell back to the estimate alone
@@ -163,6 +162,10 @@ fn view_sample_rows_run_the_same_scenes_with_and_without_view_samples() {
             );
         }
     }
+    assert!(
+        v.iter().any(|l| l["checked_states"].as_u64() > Some(0)),
+        "some query searched"
+    );
     let views_dir = tmpdir("random-views");
     let table = vservo_ok(&["eval", "--merge", &{
         let f = views_dir.join("v.jsonl");
