@@ -85,6 +85,8 @@ pub struct Estimate {
     /// `None` when the scenario asks for no calibration; the failure when the probes could not
     /// calibrate (the scenario's estimate is then used).
     pub calibration: Option<Result<Calibration, CalibrationError>>,
+    /// The probes the calibration used ([`scenario_probes`]); 0 without one.
+    pub probes: usize,
 }
 
 /// The probes of a scenario's calibration ([`calibrate::probe_configurations`]): each probe
@@ -145,6 +147,7 @@ pub fn scenario_estimate(sc: &Scenario) -> Estimate {
         return Estimate {
             intrinsics: prior,
             calibration: None,
+            probes: 0,
         };
     }
     let (s_init, probes) = scenario_probes(sc);
@@ -152,21 +155,31 @@ pub fn scenario_estimate(sc: &Scenario) -> Estimate {
     Estimate {
         intrinsics: c.as_ref().map_or(prior, |c| c.intrinsics),
         calibration: Some(c),
+        probes: probes.len(),
     }
 }
 
-/// The query of a scenario: its images, `q_init`, the estimated intrinsics and `d^*`.
-pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
+/// The inputs of a scenario, each computed once: the query (its images, `q_init`, the
+/// intrinsics it plans with and `d^*`) and the [`Estimate`] the controller servoes with
+/// ([`controller_reference`]).
+pub fn scenario_inputs(sc: &Scenario) -> Result<(QueryInput, Estimate), InputError> {
     let (s_init, s_desired) = scenario_images(sc)?;
-    Ok(QueryInput {
+    let estimate = scenario_estimate(sc);
+    let query = QueryInput {
         s_init,
         s_desired,
         q_init: sc.q_init,
-        intrinsics: planning_intrinsics(sc),
+        intrinsics: planning_intrinsics(sc, &estimate),
         d_star: sc.estimated_d_star(),
         intrinsics_uncertainty: planning_uncertainty(sc),
         uncertainty_fallback: sc.uncertainty_fallback,
-    })
+    };
+    Ok((query, estimate))
+}
+
+/// The query of a scenario alone ([`scenario_inputs`]).
+pub fn scenario_query(sc: &Scenario) -> Result<QueryInput, InputError> {
+    scenario_inputs(sc).map(|(query, _)| query)
 }
 
 /// A planner for a scenario with a roadmap built or loaded for it.
@@ -181,13 +194,13 @@ pub fn scenario_planner<'a>(sc: &'a Scenario, roadmap: &'a Roadmap) -> Planner<'
     }
 }
 
-/// The intrinsics the planner predicts images with: the estimate ([`scenario_estimate`]), or
-/// the true ones when the scenario says `[estimate] plan_with_true_intrinsics = true`.
-pub fn planning_intrinsics(sc: &Scenario) -> model::Intrinsics {
+/// The intrinsics the planner predicts images with: the estimate's, or the true ones when the
+/// scenario says `[estimate] plan_with_true_intrinsics = true`.
+fn planning_intrinsics(sc: &Scenario, estimate: &Estimate) -> model::Intrinsics {
     if sc.plan_with_true_intrinsics {
         sc.camera.intrinsics
     } else {
-        scenario_estimate(sc).intrinsics
+        estimate.intrinsics
     }
 }
 
@@ -202,9 +215,9 @@ pub fn planning_uncertainty(sc: &Scenario) -> f64 {
 }
 
 /// Makes a planned reference the controller's: it carries the intrinsics the controller servoes
-/// with (the estimate, [`scenario_estimate`]), whatever the planner predicted with.
-pub fn controller_reference(sc: &Scenario, mut r: model::Reference) -> model::Reference {
-    let k = scenario_estimate(sc).intrinsics;
+/// with (the estimate, [`scenario_inputs`]), whatever the planner predicted with.
+pub fn controller_reference(estimate: &Estimate, mut r: model::Reference) -> model::Reference {
+    let k = estimate.intrinsics;
     r.estimated_intrinsics = [k.fx, k.fy, k.cx, k.cy];
     r
 }

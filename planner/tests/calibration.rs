@@ -30,6 +30,7 @@ fn without_probes_the_scenario_estimate_is_used_and_nothing_is_calibrated() {
     let sc = thesis(0.2, 0.0, 0.0);
     let est = inputs::scenario_estimate(&sc);
     assert_eq!(est.calibration, None);
+    assert_eq!(est.probes, 0);
     assert_eq!(est.intrinsics, sc.estimated_intrinsics);
 }
 
@@ -52,8 +53,9 @@ fn probes_recover_intrinsics_twenty_percent_off_and_planner_and_controller_use_t
         c.prior_rms_px > 1.0,
         "the prior disagreed with the probes: {c:?}"
     );
-    assert_eq!(inputs::planning_intrinsics(&sc), est.intrinsics);
-    let input = inputs::scenario_query(&sc).expect("images");
+    assert_eq!(est.probes, 10);
+    let (input, once) = inputs::scenario_inputs(&sc).expect("images");
+    assert_eq!(once, est, "the inputs carry the same estimate");
     assert_eq!(input.intrinsics, est.intrinsics);
     let r = model::Reference::regulation_only(
         "t",
@@ -63,7 +65,7 @@ fn probes_recover_intrinsics_twenty_percent_off_and_planner_and_controller_use_t
         input.s_desired.iter().map(|p| [p.x, p.y]).collect(),
         vec![1.0; 4],
     );
-    let k = inputs::controller_reference(&sc, r).estimated_intrinsics;
+    let k = inputs::controller_reference(&once, r).estimated_intrinsics;
     assert_eq!(
         k,
         [

@@ -206,10 +206,8 @@ fn plan_with_true_intrinsics_keeps_the_estimate_for_the_controller() {
             "intrinsics_error = 0.4\nplan_with_true_intrinsics = true",
         );
     let sc = model::Scenario::from_toml_str(&text, "t.toml").unwrap();
-    assert_eq!(
-        planner::inputs::scenario_query(&sc).unwrap().intrinsics,
-        sc.camera.intrinsics
-    );
+    let (input, estimate) = planner::inputs::scenario_inputs(&sc).unwrap();
+    assert_eq!(input.intrinsics, sc.camera.intrinsics);
     let r = model::Reference::regulation_only(
         &sc.name,
         &sc.camera.intrinsics,
@@ -218,7 +216,7 @@ fn plan_with_true_intrinsics_keeps_the_estimate_for_the_controller() {
         vec![[3.0, 4.0]],
         vec![1.0],
     );
-    let r = planner::inputs::controller_reference(&sc, r);
+    let r = planner::inputs::controller_reference(&estimate, r);
     let k = sc.estimated_intrinsics;
     assert_eq!(r.estimated_intrinsics, [k.fx, k.fy, k.cx, k.cy]);
 }

@@ -79,8 +79,8 @@ fn write_reference(path: &PathBuf, r: &model::Reference) -> anyhow::Result<()> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     args.iceoryx2.init()?;
     let sc = args.flags.resolve()?;
-    let input = inputs::scenario_query(&sc)?;
-    if let Some(c) = crate::shared::reference::CalibrationSummary::of(&sc) {
+    let (input, estimate) = inputs::scenario_inputs(&sc)?;
+    if let Some(c) = crate::shared::reference::CalibrationSummary::of(&sc, &estimate) {
         let [fx, fy, cx, cy] = c.intrinsics_px;
         match (&c.failure, c.rms_px) {
             (Some(why), _) => eprintln!(
@@ -97,7 +97,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.regulation_only {
-        let r = regulation_only(&sc, &input)?;
+        let r = regulation_only(&sc, &input, &estimate)?;
         write_reference(&args.out, &r)?;
         maybe_publish(&args, &r)?;
         if args.flags.json {
@@ -129,7 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let planner = inputs::scenario_planner(&sc, &map);
     match planner.plan(&sc.name, &input) {
         Ok(mut plan) => {
-            plan.reference = inputs::controller_reference(&sc, plan.reference);
+            plan.reference = inputs::controller_reference(&estimate, plan.reference);
             write_reference(&args.out, &plan.reference)?;
             maybe_publish(&args, &plan.reference)?;
             let r = &plan.report;

@@ -4,14 +4,19 @@
 use super::roadmap::cached_roadmap;
 use model::scenario::Law;
 use model::{Reference, Scenario};
-use planner::{inputs, PlanError, QueryInput};
+use planner::inputs::{self, Estimate};
+use planner::{PlanError, QueryInput};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
 
 /// The regulation-only reference of `sc` for the query `input` (the desired image and its depth
-/// ratios), made the controller's.
-pub fn regulation_only(sc: &Scenario, input: &QueryInput) -> Result<Reference, PlanError> {
+/// ratios), made the controller's with `estimate`.
+pub fn regulation_only(
+    sc: &Scenario,
+    input: &QueryInput,
+    estimate: &Estimate,
+) -> Result<Reference, PlanError> {
     let r = planner::query::regulation_only_reference(
         &sc.robot,
         &sc.scene,
@@ -20,7 +25,7 @@ pub fn regulation_only(sc: &Scenario, input: &QueryInput) -> Result<Reference, P
         &sc.name,
         input,
     )?;
-    Ok(inputs::controller_reference(sc, r))
+    Ok(inputs::controller_reference(estimate, r))
 }
 
 /// How the reference of a run was made.
@@ -45,7 +50,7 @@ pub struct PlanInfo {
     pub calibration: Option<CalibrationSummary>,
 }
 
-/// What the probes' calibration gave ([`planner::inputs::scenario_estimate`]).
+/// What the probes' calibration gave ([`planner::inputs::Estimate`]).
 #[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct CalibrationSummary {
     /// Probes used (those the arm could reach and that saw every corner).
@@ -68,14 +73,14 @@ pub struct CalibrationSummary {
 }
 
 impl CalibrationSummary {
-    /// The summary of `sc`'s calibration, `None` when it asks for none.
-    pub fn of(sc: &Scenario) -> Option<CalibrationSummary> {
-        let est = inputs::scenario_estimate(sc);
+    /// The summary of `sc`'s calibration `est` ([`inputs::scenario_inputs`]), `None` when it
+    /// asks for none.
+    pub fn of(sc: &Scenario, est: &Estimate) -> Option<CalibrationSummary> {
         let c = est.calibration?;
         let (k, t) = (est.intrinsics, sc.camera.intrinsics);
         let (used, truth) = ([k.fx, k.fy, k.cx, k.cy], [t.fx, t.fy, t.cx, t.cy]);
         Some(CalibrationSummary {
-            probes: inputs::scenario_probes(sc).1.len(),
+            probes: est.probes,
             intrinsics_px: used,
             error_vs_true: (0..4)
                 .map(|i| (used[i] / truth[i] - 1.0).abs())
@@ -141,10 +146,10 @@ pub fn prepare_reference(
     cache: &Path,
 ) -> anyhow::Result<(Option<Reference>, PlanInfo)> {
     let t0 = Instant::now();
-    let input = inputs::scenario_query(sc)?;
-    let calibration = CalibrationSummary::of(sc);
+    let (input, estimate) = inputs::scenario_inputs(sc)?;
+    let calibration = CalibrationSummary::of(sc, &estimate);
     if sc.control.law == Law::Classical {
-        let r = regulation_only(sc, &input);
+        let r = regulation_only(sc, &input, &estimate);
         let info = |failure| PlanInfo {
             kind: "regulation_only".into(),
             roadmap_reused: None,
@@ -195,7 +200,10 @@ pub fn prepare_reference(
         Ok(p) => {
             info.figures = Some(PlanFigures::of(&p.report));
             info.checked_states = Some(p.report.search.checked_states);
-            Ok((Some(inputs::controller_reference(sc, p.reference)), info))
+            Ok((
+                Some(inputs::controller_reference(&estimate, p.reference)),
+                info,
+            ))
         }
         Err(e) => {
             info.checked_states = Some(e.checked_states);
