@@ -108,6 +108,12 @@ pub const VIEW_BETWEEN: f64 = 0.75;
 /// The share of view samples drawn on the way across when the query's ends face the target
 /// from opposite sides of the base ([`Robot::faces`]).
 pub const VIEW_CROSSING: f64 = 0.5;
+/// The share of the other view samples drawn in joint space: the waist, shoulder, elbow and roll
+/// uniform inside the limits and the wrist pitched to aim at the target ([`aim_wrist`]). A 5-DOF
+/// arm's optical axis stays in its arm plane, so the target beside that plane is seen off the
+/// image centre; these are the views a detour around an obstacle's shadow takes, which camera
+/// poses aimed at the centroid reach only with the waist towards the target.
+pub const VIEW_AIMED: f64 = 0.5;
 /// The directions of view samples between the ends' views are turned by up to this (deg).
 pub const VIEW_SPREAD_DEG: f64 = 45.0;
 /// ... and their depths scaled by up to `exp(+-VIEW_DEPTH_SPREAD)`.
@@ -545,6 +551,40 @@ fn random_turn(rng: &mut ChaCha8Rng, v: &Vector3<f64>, max: f64) -> UnitQuaterni
 
 /// Why `q` is not a valid state of a plan, the view aside: it collides, or it is inside the
 /// planner's margins. `None` when it is valid.
+/// Sets the wrist pitch `q[3]` so that the camera's optical axis passes through the projection
+/// of `at` on the arm plane (the vertical plane of the waist), by at most 8 Newton steps on the
+/// signed angle between them about the plane's normal. False when that angle stays above
+/// 1 mrad or the wrist leaves its limits.
+fn aim_wrist(robot: &Robot, q: &mut Vec5, at: &Point3<f64>) -> bool {
+    let theta = robot.dh[0].theta(q[0]);
+    let normal = Vector3::new(-theta.sin(), theta.cos(), 0.0);
+    let on_plane = at - normal * normal.dot(&at.coords);
+    let miss = |q: &Vec5| {
+        let t = robot.fk(q);
+        let z = t.rotation * Vector3::z();
+        let v = on_plane - Point3::from(t.translation.vector);
+        z.cross(&v).dot(&normal).atan2(z.dot(&v))
+    };
+    const H: f64 = 1e-4;
+    for _ in 0..8 {
+        let f = miss(q);
+        if !(robot.lower[3]..=robot.upper[3]).contains(&q[3]) || !f.is_finite() {
+            return false;
+        }
+        if f.abs() < 1e-3 {
+            return true;
+        }
+        let mut qh = *q;
+        qh[3] += H;
+        let slope = (miss(&qh) - f) / H;
+        if !(slope.abs() > 0.1) {
+            return false;
+        }
+        q[3] -= f / slope;
+    }
+    false
+}
+
 fn state_fault(robot: &Robot, scene: &Scene, margins: &Margins, q: &Vec5) -> Option<GoalFault> {
     if let Some(c) = scene.first_contact(robot, q) {
         Some(GoalFault::Collides(c))
@@ -920,6 +960,11 @@ impl<'a> Planner<'a> {
                         };
                         let across = Vector3::z().cross(&u);
                         return Some(crate::view::pose_looking_at(&eye, &at, &across, roll));
+                    }
+                    if rng.gen_bool(VIEW_AIMED) {
+                        let r = self.robot;
+                        let mut q = Vec5::from_fn(|i, _| rng.gen_range(r.lower[i]..=r.upper[i]));
+                        return aim_wrist(r, &mut q, &centroid).then(|| r.fk(&q));
                     }
                     let lambda = rng.gen_range(0.0..=1.0);
                     // the orientation between the ends' (SLERP)
@@ -1440,4 +1485,33 @@ pub fn regulation_only_reference(
         input.s_desired.iter().map(|p| [p.x, p.y]).collect(),
         rho,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_aimed_wrist_puts_the_target_s_projection_on_the_optical_axis() {
+        let robot = Robot::crs_a255(0.008);
+        let at = Point3::new(0.35, -0.12, 0.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut aimed = 0;
+        for _ in 0..200 {
+            let mut q = Vec5::from_fn(|i, _| rng.gen_range(robot.lower[i]..=robot.upper[i]));
+            if !aim_wrist(&robot, &mut q, &at) {
+                continue;
+            }
+            aimed += 1;
+            assert!(robot.within_limits(&q));
+            let t = robot.fk(&q);
+            let theta = robot.dh[0].theta(q[0]);
+            let normal = Vector3::new(-theta.sin(), theta.cos(), 0.0);
+            let on_plane = at - normal * normal.dot(&at.coords);
+            let v = (on_plane - Point3::from(t.translation.vector)).normalize();
+            let z = t.rotation * Vector3::z();
+            assert!(z.dot(&v) > (1e-3f64).cos(), "{q:?}: {}", z.angle(&v));
+        }
+        assert!(aimed > 50, "{aimed} of 200 aimed");
+    }
 }
