@@ -51,9 +51,9 @@ fn the_shortcut_path_is_shorter_and_keeps_the_margins() {
         a.duration_s
     );
     assert!(b.camera_path.length_m < a.camera_path.length_m);
-    // measured: 4.59 s and 0.350 m against 5.21 s and 0.371 m unshortened, 0.259 m straight
-    // (the box is in the way)
-    assert!(b.camera_path.length_m < 1.5 * b.camera_path.straight_m);
+    // measured: 4.86 s and 0.398 m against 5.28 s and 0.413 m unshortened, 0.259 m straight
+    // (the box is in the way; before the wrist-aimed view samples, 0.350 m against 0.371 m)
+    assert!(b.camera_path.length_m < 1.6 * b.camera_path.straight_m);
     assert!(b.min_joint_margin_deg >= sc.planner.joint_limit_margin_deg);
     assert!(b.min_clearance_m >= sc.planner.min_clearance_m);
 }
