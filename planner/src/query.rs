@@ -40,7 +40,9 @@
 //!    [`VIEW_CROSSING`] share of the draws is on the way across instead: a waist reading between
 //!    the ends', the camera in that arm plane (up to `view_depth_m[1]` out and up), the optical
 //!    axis through the centroid's projection on the plane, which is as close to the target as a
-//!    5-DOF arm can point, the image x axis across the plane or any roll. At most [`VIEW_DRAWS_PER_SAMPLE`]
+//!    5-DOF arm can point, the image x axis across the plane or any roll. Of the other draws, a
+//!    [`VIEW_AIMED`] share is in joint space: joints 1, 2, 3 and 5 uniform inside the limits and
+//!    the wrist aimed at the target (`aim_wrist`). At most [`VIEW_DRAWS_PER_SAMPLE`]
 //!    poses are drawn per wanted sample, from the roadmap seed's RNG stream [`VIEW_STREAM`] plus
 //!    the goal's index, so a scenario plans the same way every time. Each sample is linked by the
 //!    checker's edges (local planner, exact collision check, PRMCONSTRAINT) to its
@@ -109,7 +111,7 @@ pub const VIEW_BETWEEN: f64 = 0.75;
 /// from opposite sides of the base ([`Robot::faces`]).
 pub const VIEW_CROSSING: f64 = 0.5;
 /// The share of the other view samples drawn in joint space: the waist, shoulder, elbow and roll
-/// uniform inside the limits and the wrist pitched to aim at the target ([`aim_wrist`]). A 5-DOF
+/// uniform inside the limits and the wrist pitched to aim at the target (`aim_wrist`). A 5-DOF
 /// arm's optical axis stays in its arm plane, so the target beside that plane is seen off the
 /// image centre; these are the views a detour around an obstacle's shadow takes, which camera
 /// poses aimed at the centroid reach only with the waist towards the target.
