@@ -551,8 +551,6 @@ fn random_turn(rng: &mut ChaCha8Rng, v: &Vector3<f64>, max: f64) -> UnitQuaterni
     )
 }
 
-/// Why `q` is not a valid state of a plan, the view aside: it collides, or it is inside the
-/// planner's margins. `None` when it is valid.
 /// Sets the wrist pitch `q[3]` so that the camera's optical axis passes through the projection
 /// of `at` on the arm plane (the vertical plane of the waist), by at most 8 Newton steps on the
 /// signed angle between them about the plane's normal. False when that angle stays above
@@ -587,6 +585,8 @@ fn aim_wrist(robot: &Robot, q: &mut Vec5, at: &Point3<f64>) -> bool {
     false
 }
 
+/// Why `q` is not a valid state of a plan, the view aside: it collides, or it is inside the
+/// planner's margins. `None` when it is valid.
 fn state_fault(robot: &Robot, scene: &Scene, margins: &Margins, q: &Vec5) -> Option<GoalFault> {
     if let Some(c) = scene.first_contact(robot, q) {
         Some(GoalFault::Collides(c))
