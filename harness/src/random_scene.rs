@@ -19,7 +19,8 @@
 //!
 //! **Rejections.** A proposal is rejected only when it is geometrically invalid: the arm
 //! collides (or self-collides) at `q_init` or `q_goal`, or is closer to a body there than the
-//! execution guard's `min_clearance_m` (which would stop it at once), a corner is outside the image or a point
+//! execution guard's `min_clearance_m` (which would stop it at once) or than the planner lets an
+//! end be (half its `min_clearance_m`, `END_MARGIN_FLOOR`), a corner is outside the image or a point
 //! of the target (an 11 x 11 grid, so its middle too) is hidden at either end, the box stands in the floor, or no motion can keep the target in view: the
 //! two views see it from opposite sides of the base (the waist near the target's bearing at one
 //! end and near the opposite bearing at the other) and none of 20 000 collision-free
@@ -27,12 +28,13 @@
 //! the image and the target unoccluded. A 5-DOF arm's
 //! optical axis stays in its arm plane, so such a scene has no answer under the visibility
 //! constraint (`passable`). Also when the goal's camera pose has no IK solution inside the
-//! limits on the start's branch ([`Robot::branch`]): the image-space controller follows the
-//! camera and keeps its branch. Before the opposite-side rule, 25 of the 29 failing occlusion
+//! limits that a path from the start can end on ([`Robot::keeps_side`], the planner's own rule):
+//! the image-space controller follows the camera and keeps the side of its elbow, even from
+//! inside the stretched band. Before the opposite-side rule, 25 of the 29 failing occlusion
 //! scenes and 10 of the 11 failing visibility scenes of the tuning seed 1001 (5000 nodes) had
 //! their ends on opposite sides. Planning and run outcomes never reject a scene. [`Generated::proposals`] counts the proposals a scene took.
 
-use model::scenario::ScenarioError;
+use model::scenario::{ScenarioError, END_MARGIN_FLOOR};
 use model::{Robot, Scenario, Vec5};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -261,10 +263,9 @@ fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Opt
     })?;
 
     // the goal's camera pose on the start's IK branch, inside the limits ([`Robot::branch`])
-    let branch = robot.branch(&q_init);
     let on_branch = robot
         .ik_all(&robot.fk(&q_goal), None)
-        .is_ok_and(|sols| sols.iter().any(|s| robot.branch(&s.q).meets(&branch)));
+        .is_ok_and(|sols| sols.iter().any(|s| robot.keeps_side(&q_init, &s.q)));
     if !on_branch {
         return None;
     }
@@ -420,13 +421,20 @@ fn passable(sc: &Scenario, rng: &mut ChaCha8Rng) -> bool {
 
 /// The geometric validity of a scene (module docs), on the loaded scenario.
 fn valid(sc: &Scenario) -> bool {
+    let floor = end_clearance_floor(sc);
     [sc.q_init, sc.q_goal].iter().all(|q| {
-        // the execution guard would stop the arm at once (`[control]` defaults)
         let clearance = sc.scene.clearance(&sc.robot, q);
-        !clearance.is_nan()
-            && clearance > model::scenario::GUARD_MIN_CLEARANCE_M
-            && sees_whole(sc, q)
+        !clearance.is_nan() && clearance > floor && sees_whole(sc, q)
     })
+}
+
+/// The least clearance (m) an end may have: closer, the execution guard would stop the arm at
+/// once (`[control] min_clearance_m`), or the planner refuses the end (`[planner]
+/// min_clearance_m` times [`END_MARGIN_FLOOR`]).
+fn end_clearance_floor(sc: &Scenario) -> f64 {
+    sc.control
+        .min_clearance_m
+        .max(END_MARGIN_FLOOR * sc.planner.min_clearance_m)
 }
 
 /// At `q` every corner is inside the image (true camera) and no point of the target's grid
@@ -468,8 +476,8 @@ mod tests {
     use super::*;
 
     /// Every generated scene keeps the rules of the module docs: both ends outside the guard's
-    /// clearance, the whole target grid unoccluded, the goal reachable on the start's elbow
-    /// branch, and an opposite-side pair passable.
+    /// clearance and the planner's end floor, the whole target grid unoccluded, the goal reachable
+    /// on the start's side of the elbow, and an opposite-side pair passable.
     #[test]
     fn generated_scenes_keep_the_generator_s_rules() {
         for kind in [SceneKind::Visibility, SceneKind::Occlusion] {
@@ -482,20 +490,17 @@ mod tests {
                 let g = generate(&spec, 7, index).expect("a scene");
                 let sc = row_scenario(&g.toml, &Row::EXACT).expect("loads");
                 for q in [sc.q_init, sc.q_goal] {
-                    assert!(
-                        sc.scene.clearance(&sc.robot, &q) > model::scenario::GUARD_MIN_CLEARANCE_M
-                    );
+                    assert!(sc.scene.clearance(&sc.robot, &q) > end_clearance_floor(&sc));
                     let eye = Point3::from(sc.robot.fk(&q).translation.vector);
                     assert!(target_grid(&sc.target_corners_m)
                         .all(|p| sc.scene.occluder(&eye, &p).is_none()));
                 }
-                let branch = sc.robot.branch(&sc.q_init);
                 assert!(sc
                     .robot
                     .ik_all(&sc.robot.fk(&sc.q_goal), None)
                     .expect("reachable")
                     .iter()
-                    .any(|s| sc.robot.branch(&s.q).meets(&branch)));
+                    .any(|s| sc.robot.keeps_side(&sc.q_init, &s.q)));
                 let mut rng = ChaCha8Rng::seed_from_u64(index);
                 assert!(passable(&sc, &mut rng));
             }

@@ -349,7 +349,7 @@ impl Robot {
     /// onto its own branch, so a path it can track keeps the branch. (The waist branches meet with
     /// the wrist centre on the base axis, which the arm passes with the waist held: no barrier.)
     pub fn branch(&self, q: &Vec5) -> Branch {
-        let s3 = self.dh[2].theta(q[2]).sin();
+        let s3 = self.elbow_sin(q);
         Branch(if s3.abs() <= BRANCH_ELBOW_SIN {
             0
         } else {
@@ -363,8 +363,20 @@ impl Robot {
     /// same camera motion, nothing in the image turns it over. A path that starts at `q` keeps to
     /// states whose [`Self::branch`] meets this side.
     pub fn elbow_side(&self, q: &Vec5) -> Branch {
-        let s3 = self.dh[2].theta(q[2]).sin();
+        let s3 = self.elbow_sin(q);
         Branch(if s3 == 0.0 { 0 } else { s3.signum() as i8 })
+    }
+
+    /// The sine of the elbow angle at `q` (0 stretched or folded; its sign is the elbow's side).
+    pub fn elbow_sin(&self, q: &Vec5) -> f64 {
+        self.dh[2].theta(q[2]).sin()
+    }
+
+    /// True when a path that starts at `from` can end at `to`: `to`'s [`Self::branch`] meets
+    /// `from`'s [`Self::elbow_side`]. The one rule for a reachable end: the planner's goal
+    /// candidates and the random-scene generator both ask it.
+    pub fn keeps_side(&self, from: &Vec5, to: &Vec5) -> bool {
+        self.branch(to).meets(&self.elbow_side(from))
     }
 
     /// Distance (m) the camera centre is kept from the wrist centre: `d5 + |5t_c|`.

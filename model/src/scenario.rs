@@ -252,6 +252,10 @@ pub const MAX_VIEW_SAMPLES: usize = 10_000;
 pub const PLANNER_JOINT_LIMIT_MARGIN_DEG: f64 = 2.0;
 /// Default `[planner] min_clearance_m` (m), chosen by measurement (README).
 pub const PLANNER_MIN_CLEARANCE_M: f64 = 0.015;
+/// An end of a query (`q_init`, a goal) inside the `[planner]` margins must keep at least this
+/// share of each (the planner's `Margins::at_end`); the random-scene generator asks the same of
+/// its ends.
+pub const END_MARGIN_FLOOR: f64 = 0.5;
 
 impl Default for PlannerConfig {
     fn default() -> Self {

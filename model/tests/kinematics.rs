@@ -388,6 +388,22 @@ fn the_two_elbow_solutions_of_a_pose_are_on_different_branches_and_meet_only_str
     assert_eq!(Branch(-1).to_string(), "elbow down");
 }
 
+/// `Robot::keeps_side`: a start inside the stretched band keeps its own side, so it reaches a goal
+/// in the band on the other side but not one beyond it (random scenes started at -13 deg and
+/// were given goals at +82 deg that the planner refused).
+#[test]
+fn a_start_inside_the_stretched_band_keeps_its_side_of_the_elbow() {
+    let r = Robot::crs_a255(0.008);
+    let start = deg([-8.3, 36.8, -13.1, -41.2, 95.6]);
+    assert!(!r.keeps_side(&start, &deg([1.3, 39.2, 82.0, -90.3, -169.9])));
+    assert!(r.keeps_side(&start, &deg([1.3, 39.2, 9.0, -90.3, -169.9])));
+    assert!(r.keeps_side(&start, &deg([1.3, 39.2, -82.0, -90.3, -169.9])));
+    // thesis-occlusion: a start at +16 deg converges to a goal at -9 deg
+    let up = deg([0.0, 40.0, 16.0, -40.0, 0.0]);
+    assert!(r.keeps_side(&up, &deg([0.0, 40.0, -9.0, -40.0, 0.0])));
+    assert!(!r.keeps_side(&up, &deg([0.0, 40.0, -45.0, -40.0, 0.0])));
+}
+
 /// `Robot::faces`: the waist toward a point's bearing faces it, turned by more than 90 deg it
 /// does not.
 #[test]

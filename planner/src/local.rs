@@ -60,7 +60,7 @@ pub const END_TOLERANCE: f64 = 1e-6;
 pub const MIN_CHORD: f64 = 1e-7;
 
 /// An end inside the [`Margins`] keeps at least this share of each ([`Margins::at_end`]).
-pub const END_MARGIN_FLOOR: f64 = 0.5;
+pub use model::scenario::END_MARGIN_FLOOR;
 /// The paths of an end inside the [`Margins`] keep this share of the end's own distance.
 pub const END_MARGIN_KEEP: f64 = 0.9;
 

@@ -391,10 +391,9 @@ pub fn goal_candidates(
             let (pred, res) = view.check_measured(&pose);
             let err = max_motion(&pred.px, &input.s_desired);
             // the goal is an end: it may lie inside the margins by up to half (Margins::at_end)
-            let goal_branch = robot.branch(&s.q);
-            let status = if !goal_branch.meets(&start_branch) {
+            let status = if !robot.keeps_side(&input.q_init, &s.q) {
                 Err(GoalFault::OtherBranch {
-                    goal: goal_branch,
+                    goal: robot.branch(&s.q),
                     start: start_branch,
                     q_deg: s.q.map(f64::to_degrees).into(),
                 })
