@@ -19,8 +19,9 @@
 //!
 //! **Rejections.** A proposal is rejected only when it is geometrically invalid: the arm
 //! collides (or self-collides) at `q_init` or `q_goal`, or is closer to a body there than the
-//! execution guard's `min_clearance_m` (which would stop it at once) or than the planner lets an
-//! end be (half its `min_clearance_m`, `END_MARGIN_FLOOR`), a corner is outside the image or a point
+//! execution guard's `min_clearance_m` (which would stop it at once), or closer than the planner
+//! lets an end be (half its `min_clearance_m`, `END_MARGIN_FLOOR`) at `q_init` or at every IK
+//! solution of the goal's pose on the start's side of the elbow, a corner is outside the image or a point
 //! of the target (an 11 x 11 grid, so its middle too) is hidden at either end, the box stands in the floor, or no motion can keep the target in view: the
 //! two views see it from opposite sides of the base (the waist near the target's bearing at one
 //! end and near the opposite bearing at the other) and none of 20 000 collision-free
@@ -100,7 +101,8 @@ pub fn generate(spec: &SceneSpec, seed: u64, index: u64) -> Result<Generated, Ge
     for proposals in 1..=MAX_PROPOSALS {
         if let Some(toml) = propose(spec, seed, index, &mut rng) {
             match row_scenario(&toml, &Row::EXACT) {
-                Ok(sc) if valid(&sc) && passable(&sc, &mut rng) => {
+                // the planner's end floor last, so a proposal it rejects draws what it did before
+                Ok(sc) if valid(&sc) && passable(&sc, &mut rng) && ends_plannable(&sc) => {
                     return Ok(Generated { toml, proposals })
                 }
                 Ok(_) => {}
@@ -262,11 +264,15 @@ fn propose(spec: &SceneSpec, seed: u64, index: u64, rng: &mut ChaCha8Rng) -> Opt
         far.then_some(q)
     })?;
 
-    // the goal's camera pose on the start's IK branch, inside the limits ([`Robot::branch`])
-    let on_branch = robot
+    // The goal's camera pose on a branch that meets the start's, inside the limits: a necessary
+    // condition of `goal_configurations` (the generator's rule before stop 29), checked before the
+    // box is drawn. The full rule comes last (`ends_plannable`), so every scene that keeps it
+    // draws as before.
+    let branch = robot.branch(&q_init);
+    let meets = robot
         .ik_all(&robot.fk(&q_goal), None)
-        .is_ok_and(|sols| sols.iter().any(|s| robot.keeps_side(&q_init, &s.q)));
-    if !on_branch {
+        .is_ok_and(|sols| sols.iter().any(|s| robot.branch(&s.q).meets(&branch)));
+    if !meets {
         return None;
     }
 
@@ -421,20 +427,40 @@ fn passable(sc: &Scenario, rng: &mut ChaCha8Rng) -> bool {
 
 /// The geometric validity of a scene (module docs), on the loaded scenario.
 fn valid(sc: &Scenario) -> bool {
-    let floor = end_clearance_floor(sc);
-    [sc.q_init, sc.q_goal].iter().all(|q| {
-        let clearance = sc.scene.clearance(&sc.robot, q);
-        !clearance.is_nan() && clearance > floor && sees_whole(sc, q)
-    })
+    // the execution guard would stop the arm at once (`[control]` defaults)
+    let guard = sc.control.min_clearance_m;
+    [sc.q_init, sc.q_goal]
+        .iter()
+        .all(|q| sc.scene.clearance(&sc.robot, q) > guard && sees_whole(sc, q))
 }
 
-/// The least clearance (m) an end may have: closer, the execution guard would stop the arm at
-/// once (`[control] min_clearance_m`), or the planner refuses the end (`[planner]
-/// min_clearance_m` times [`END_MARGIN_FLOOR`]).
+/// The planner accepts the ends: `q_init` keeps its end floor ([`end_clearance_floor`]), and so
+/// does one of the goal's configurations on the start's side of the elbow
+/// ([`goal_configurations`]).
+fn ends_plannable(sc: &Scenario) -> bool {
+    let clear = |q: &Vec5| sc.scene.clearance(&sc.robot, q) > end_clearance_floor(sc);
+    clear(&sc.q_init) && goal_configurations(&sc.robot, &sc.q_init, &sc.q_goal).any(|q| clear(&q))
+}
+
+/// The least clearance (m) the planner lets an end have (`[planner] min_clearance_m` times
+/// [`END_MARGIN_FLOOR`], `Margins::at_end`).
 fn end_clearance_floor(sc: &Scenario) -> f64 {
-    sc.control
-        .min_clearance_m
-        .max(END_MARGIN_FLOOR * sc.planner.min_clearance_m)
+    END_MARGIN_FLOOR * sc.planner.min_clearance_m
+}
+
+/// The configurations the planner may end a path from `q_init` at: every IK solution of the
+/// goal's camera pose inside the limits on the start's side of the elbow ([`Robot::keeps_side`]).
+fn goal_configurations<'a>(
+    robot: &'a Robot,
+    q_init: &'a Vec5,
+    q_goal: &Vec5,
+) -> impl Iterator<Item = Vec5> + 'a {
+    robot
+        .ik_all(&robot.fk(q_goal), None)
+        .unwrap_or_default()
+        .into_iter()
+        .map(|s| s.q)
+        .filter(|q| robot.keeps_side(q_init, q))
 }
 
 /// At `q` every corner is inside the image (true camera) and no point of the target's grid
@@ -489,18 +515,17 @@ mod tests {
             for index in 0..3 {
                 let g = generate(&spec, 7, index).expect("a scene");
                 let sc = row_scenario(&g.toml, &Row::EXACT).expect("loads");
+                assert!(sc.scene.clearance(&sc.robot, &sc.q_init) > end_clearance_floor(&sc));
+                assert!(goal_configurations(&sc.robot, &sc.q_init, &sc.q_goal)
+                    .any(|q| sc.scene.clearance(&sc.robot, &q) > end_clearance_floor(&sc)));
                 for q in [sc.q_init, sc.q_goal] {
-                    assert!(sc.scene.clearance(&sc.robot, &q) > end_clearance_floor(&sc));
+                    assert!(
+                        sc.scene.clearance(&sc.robot, &q) > model::scenario::GUARD_MIN_CLEARANCE_M
+                    );
                     let eye = Point3::from(sc.robot.fk(&q).translation.vector);
                     assert!(target_grid(&sc.target_corners_m)
                         .all(|p| sc.scene.occluder(&eye, &p).is_none()));
                 }
-                assert!(sc
-                    .robot
-                    .ik_all(&sc.robot.fk(&sc.q_goal), None)
-                    .expect("reachable")
-                    .iter()
-                    .any(|s| sc.robot.keeps_side(&sc.q_init, &s.q)));
                 let mut rng = ChaCha8Rng::seed_from_u64(index);
                 assert!(passable(&sc, &mut rng));
             }
