@@ -515,9 +515,7 @@ mod tests {
             for index in 0..3 {
                 let g = generate(&spec, 7, index).expect("a scene");
                 let sc = row_scenario(&g.toml, &Row::EXACT).expect("loads");
-                assert!(sc.scene.clearance(&sc.robot, &sc.q_init) > end_clearance_floor(&sc));
-                assert!(goal_configurations(&sc.robot, &sc.q_init, &sc.q_goal)
-                    .any(|q| sc.scene.clearance(&sc.robot, &q) > end_clearance_floor(&sc)));
+                assert!(ends_plannable(&sc));
                 for q in [sc.q_init, sc.q_goal] {
                     assert!(
                         sc.scene.clearance(&sc.robot, &q) > model::scenario::GUARD_MIN_CLEARANCE_M
