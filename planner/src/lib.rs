@@ -27,6 +27,7 @@ pub mod plan;
 pub mod post;
 pub mod query;
 pub mod roadmap;
+pub mod route;
 pub mod search;
 pub mod smoothness;
 pub mod topp;

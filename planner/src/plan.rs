@@ -112,6 +112,14 @@ pub struct SearchStats {
     pub view_samples_connected: usize,
     /// Checked edges at view samples.
     pub view_edges: usize,
+    /// Samples of the route graph (`query` module docs, item 4), 0 when it did not run.
+    pub route_states: usize,
+    /// Its searches ([`crate::route::RouteSearch`]) ...
+    pub route_rounds: usize,
+    /// ... the links they checked ...
+    pub route_links_checked: usize,
+    /// ... and whether one found the route.
+    pub route_found: bool,
 }
 
 impl SearchStats {
@@ -132,7 +140,21 @@ impl SearchStats {
             self.view_draws,
             self.view_samples_connected,
             self.view_edges
-        )
+        ) + &if self.route_states > 0 {
+            format!(
+                "; route graph of {} samples: {} after {} searches checking {} links",
+                self.route_states,
+                if self.route_found {
+                    "joined"
+                } else {
+                    "no route"
+                },
+                self.route_rounds,
+                self.route_links_checked
+            )
+        } else {
+            String::new()
+        }
     }
 }
 

@@ -50,7 +50,15 @@
 //!    its `neighbors_query` nearest roadmap nodes within `range` that see the target. The samples
 //!    live in the query only: the roadmap and its file stay target-independent.
 //!    [`SearchStats`] reports the candidate nodes, how many see the target, and the samples drawn,
-//!    kept and connected.
+//!    kept and connected. **Route graph** (not in the thesis): when no goal branch plans with view
+//!    samples either, in the last pass of [`Planner::plan`] (with the estimate alone when there is
+//!    a fallback), each branch is tried once more on the roadmap plus [`ROUTE_STATES`] view
+//!    samples of their own stream, joined lazily ([`crate::route::RouteSearch`], Lazy PRM): each
+//!    sample is linked unchecked to its [`ROUTE_K`] nearest within [`ROUTE_RADIUS`] `range`, and
+//!    only the links of the shortest route are checked, with the same edges, until a route holds
+//!    or [`ROUTE_ROUNDS`] searches are done. The view graph checks every link of far fewer
+//!    samples; the route graph checks few links of many. A failure's message ends with the route
+//!    graph's figures.
 //! 5. **Budget** (not in the thesis): once the query has checked `max_query_states`
 //!    configurations (both passes of [`Planner::plan`] together), no further goal branch or
 //!    view-sampling round starts, and the query fails `no_path` with the states spent and the
@@ -126,6 +134,16 @@ pub const VIEW_GROWTH: usize = 3;
 /// View samples link to each other and to the query's ends within this many times `range`
 /// (the ends' own links to the roadmap widen to 3 `range`).
 pub const VIEW_REACH: f64 = 2.0;
+/// The route graph (module docs, item 4) draws this many view samples of its own...
+pub const ROUTE_STATES: usize = 10_000;
+/// ... links each to its this many nearest ...
+pub const ROUTE_K: usize = 20;
+/// ... within this many times `range` ...
+pub const ROUTE_RADIUS: f64 = 0.4;
+/// ... and runs at most this many searches.
+pub const ROUTE_ROUNDS: usize = 200;
+/// The route graph's samples are drawn from the view samples' stream of the goal's index xor this.
+const ROUTE_SALT: u64 = 1 << 20;
 /// Camera poses drawn, then mapped by IK and checked in parallel, at a time.
 const VIEW_BATCH: usize = 256;
 /// The view samples' RNG stream of the roadmap seed (the roadmap draws from stream 0).
@@ -508,6 +526,7 @@ struct ViewEdge {
 }
 
 /// The query's view samples (module docs) and their checked edges.
+#[derive(Default)]
 struct ViewGraph {
     /// Camera pose of each sample (graph node `roadmap.len() + 2 + i`).
     poses: Vec<Isometry3<f64>>,
@@ -806,13 +825,7 @@ impl<'a> Planner<'a> {
         salt: u64,
         stats: &mut SearchStats,
     ) -> ViewGraph {
-        let ends = (self.robot.fk(q_init), self.robot.fk(q_goal));
-        // ends that see the target from opposite sides of the base: the waist must turn across
-        let (centroid, _) = checker.view.target();
-        let crossing = (self.robot.faces(q_init, &centroid) != self.robot.faces(q_goal, &centroid))
-            .then(|| (q_init[0].min(q_goal[0]), q_init[0].max(q_goal[0])));
-        let (qs, draws) =
-            self.view_samples(checker, (&ends.0, &ends.1), q_init, crossing, want, salt);
+        let (qs, draws) = self.query_view_samples(checker, q_init, q_goal, want, salt);
         let n = self.roadmap.len();
         let (k, range) = (self.config.neighbors_query, self.config.range);
         let w: Vec5 = self.config.joint_weights.into();
@@ -896,6 +909,94 @@ impl<'a> Planner<'a> {
         stats.view_samples_connected += connected.iter().filter(|c| **c).count();
         stats.view_edges += edges.len();
         ViewGraph { poses, edges }
+    }
+
+    /// [`Self::view_samples`] for the query from `q_init` to `q_goal`: their camera poses are the
+    /// ends, and when they see the target from opposite sides of the base the waist readings
+    /// between theirs are the way across.
+    fn query_view_samples(
+        &self,
+        checker: &Checker,
+        q_init: &Vec5,
+        q_goal: &Vec5,
+        want: usize,
+        salt: u64,
+    ) -> (Vec<Vec5>, usize) {
+        let ends = (self.robot.fk(q_init), self.robot.fk(q_goal));
+        // ends that see the target from opposite sides of the base: the waist must turn across
+        let (centroid, _) = checker.view.target();
+        let crossing = (self.robot.faces(q_init, &centroid) != self.robot.faces(q_goal, &centroid))
+            .then(|| (q_init[0].min(q_goal[0]), q_init[0].max(q_goal[0])));
+        self.view_samples(checker, (&ends.0, &ends.1), q_init, crossing, want, salt)
+    }
+
+    /// The route graph's answer when the view graph has no path (module docs, item 4): up to
+    /// [`ROUTE_STATES`] view samples of their own stream, joined by [`crate::route::RouteSearch`]
+    /// with the checker's edges. Returns the route's samples (graph nodes `first + i`) and its
+    /// edges, or `None`. Adds its checked states to `states` and its figures to `stats`.
+    #[allow(clippy::too_many_arguments)]
+    fn route_graph(
+        &self,
+        checker: &Checker,
+        q_init: &Vec5,
+        q_goal: &Vec5,
+        salt: u64,
+        first: usize,
+        budget_left: u64,
+        states: &mut u64,
+        stats: &mut SearchStats,
+    ) -> Option<(Vec<Vec5>, Vec<ViewEdge>)> {
+        let (qs, _) =
+            self.query_view_samples(checker, q_init, q_goal, ROUTE_STATES, salt ^ ROUTE_SALT);
+        stats.route_states += qs.len();
+        let all: Vec<Vec5> = [*q_init, *q_goal].into_iter().chain(qs).collect();
+        let spent = std::sync::atomic::AtomicU64::new(0);
+        let mut rs = crate::route::RouteStats::default();
+        let search = crate::route::RouteSearch {
+            weights: self.config.joint_weights.into(),
+            k: ROUTE_K,
+            radius: ROUTE_RADIUS * self.config.range,
+            max_rounds: ROUTE_ROUNDS,
+        };
+        let route = search.find(
+            &all,
+            (0, 1),
+            |a, b| {
+                let mut ls = LocalStats::default();
+                let r = checker.connect(a, b, &mut ls).ok();
+                spent.fetch_add(ls.checked_states, std::sync::atomic::Ordering::Relaxed);
+                r
+            },
+            || spent.load(std::sync::atomic::Ordering::Relaxed) >= budget_left,
+            &mut rs,
+        );
+        *states += spent.into_inner();
+        stats.route_rounds += rs.rounds;
+        stats.route_links_checked += rs.links_checked;
+        let route = route?;
+        // the route's own samples get graph indices from `first`; 0 and 1 are the ends
+        let n = self.roadmap.len();
+        let mut index: HashMap<usize, usize> = HashMap::from([(0, n), (1, n + 1)]);
+        let mut nodes = Vec::new();
+        let mut edges = Vec::new();
+        for (a, b, poly) in route {
+            let mut id = |x: usize| {
+                *index.entry(x).or_insert_with(|| {
+                    nodes.push(all[x]);
+                    first + nodes.len() - 1
+                })
+            };
+            let ends = (id(a), id(b));
+            let cost = se3::workspace_distance(
+                &self.robot.fk(&all[a]),
+                &self.robot.fk(&all[b]),
+                self.config.w_t,
+                self.config.w_r,
+            );
+            edges.push(ViewEdge { ends, poly, cost });
+        }
+        stats.route_found = true;
+        Some((nodes, edges))
     }
 
     /// Up to `[planner] view_samples` valid configurations whose camera views the reconstructed
@@ -1049,12 +1150,13 @@ impl<'a> Planner<'a> {
     /// `[planner] max_query_states` checked states: a set's pass that spent it all is not
     /// followed by the fallback.
     pub fn plan(&self, scenario: &str, input: &QueryInput) -> Result<Plan, PlanError> {
-        let over_set = self.plan_once(scenario, input, 0);
         let u = input.intrinsics_uncertainty;
+        // the route graph is the last resort: it runs in the fallback's pass when there is one
+        let fallback = input.uncertainty_fallback && u > 0.0;
+        let over_set = self.plan_once(scenario, input, 0, !fallback);
         match over_set {
             Err(set_err)
-                if input.uncertainty_fallback
-                    && u > 0.0
+                if fallback
                     && set_err.kind != FailureKind::InvalidInput
                     && set_err.checked_states < self.config.max_query_states =>
             {
@@ -1062,7 +1164,7 @@ impl<'a> Planner<'a> {
                     intrinsics_uncertainty: 0.0,
                     ..input.clone()
                 };
-                match self.plan_once(scenario, &estimate_only, set_err.checked_states) {
+                match self.plan_once(scenario, &estimate_only, set_err.checked_states, true) {
                     Ok(mut plan) => {
                         plan.report.query_ms += set_err.query_ms;
                         plan.report.search.checked_states += set_err.checked_states;
@@ -1086,12 +1188,14 @@ impl<'a> Planner<'a> {
     }
 
     /// One pass of a query over `input`'s uncertainty set ([`Self::plan`]), after earlier passes
-    /// checked `spent_before` states of the query's budget (`[planner] max_query_states`).
+    /// checked `spent_before` states of the query's budget (`[planner] max_query_states`); with
+    /// the route graph's pass when `route` (module docs, item 4).
     fn plan_once(
         &self,
         scenario: &str,
         input: &QueryInput,
         spent_before: u64,
+        route: bool,
     ) -> Result<Plan, PlanError> {
         let t0 = Instant::now();
         let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
@@ -1172,13 +1276,16 @@ impl<'a> Planner<'a> {
         // the roadmap plans is never traded for one only view samples reach (thesis-occlusion's
         // first branch has no link; its view-sampled path ran at 27 px under 1 px of noise, the
         // roadmap's second branch at 8 px).
-        let passes: &[bool] = if self.config.view_samples > 0 {
-            &[false, true]
+        // (view samples, route graph) of each pass
+        let passes: &[(bool, bool)] = if self.config.view_samples > 0 && route {
+            &[(false, false), (true, false), (false, true)]
+        } else if self.config.view_samples > 0 {
+            &[(false, false), (true, false)]
         } else {
-            &[false]
+            &[(false, false)]
         };
         let budget = self.config.max_query_states;
-        for (k, goal, with_views) in passes
+        for (k, goal, (with_views, with_route)) in passes
             .iter()
             .flat_map(|&v| tries.iter().enumerate().map(move |(k, &g)| (k, g, v)))
         {
@@ -1187,7 +1294,8 @@ impl<'a> Planner<'a> {
                 break;
             }
             if with_views && k == 0 {
-                // the pass with view samples is the fuller attempt: its failure is reported
+                // the pass with view samples is the fuller attempt: its failure is reported (with
+                // the route pass's figures, which start from nothing the view samples linked)
                 first_error = None;
             }
             stats.goals_tried += 1;
@@ -1294,6 +1402,28 @@ impl<'a> Planner<'a> {
                 views =
                     Some(self.view_graph(&checker, &input.q_init, &goal.q, want, salt, &mut stats));
                 rounds_left -= 1;
+            }
+            // the route graph, once the view graph's rounds found no path (module docs, item 4)
+            let spent =
+                spent_before + stats.checked_states + search.node_states + search.states + states;
+            if result.is_none() && with_route && spent < budget {
+                let v = views.get_or_insert_with(ViewGraph::default);
+                let first = n + 2 + v.poses.len();
+                if let Some((nodes, edges)) = self.route_graph(
+                    &checker,
+                    &input.q_init,
+                    &goal.q,
+                    salt,
+                    first,
+                    budget - spent,
+                    &mut states,
+                    &mut stats,
+                ) {
+                    v.poses.extend(nodes.iter().map(|q| self.robot.fk(q)));
+                    v.edges.extend(edges);
+                    (start_ok, goal_ok) = (true, true);
+                    result = self.search(&checker, &v.attach(graph.clone()), &mut search);
+                }
             }
             stats.checked_states += search.node_states + search.states + states;
             stats.edges_checked += search.checked;
@@ -1444,6 +1574,12 @@ impl<'a> Planner<'a> {
         }
         let mut e = first_error
             .unwrap_or_else(|| fail(FailureKind::GoalUnreachable, "no goal candidate to try"));
+        if stats.route_states > 0 {
+            e.message = format!(
+                "{}; then the route graph: {} samples, {} searches, {} links checked, no route",
+                e.message, stats.route_states, stats.route_rounds, stats.route_links_checked
+            );
+        }
         if spent_before + stats.checked_states >= budget {
             let tried = stats.goals_tried;
             let of = passes.len() * tries.len();

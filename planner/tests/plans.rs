@@ -240,15 +240,20 @@ fn bad_input_is_an_error_not_a_panic() {
 /// features alone, the scene planned a path that passed every checked state and still hid a
 /// corner between two of them: 28 occluded ticks in this ground-truth check, and the run was
 /// occluded at 3.79 s while tracking within 0.003 px. The step now bounds the motion of the box's
-/// vertices too: the scene's only gap is refused, and no plan of it is occluded.
+/// vertices too: the scene's only gap is refused, and no plan of it is occluded. Its view samples
+/// find no path (3 rounds, up to 900 samples); the route graph does (`query` module docs,
+/// item 4), and that plan holds against the ground truth.
 #[test]
 fn a_box_nearer_than_the_target_cannot_hide_a_corner_between_two_checked_states() {
     let sc = common::case("random-occlusion-1001-11.toml");
-    match plan(&sc) {
-        Ok(p) => {
-            let truth = check_truth(&sc, &p.reference);
-            assert_eq!(truth.occluded_ticks, 0, "{truth:?}");
-        }
-        Err(e) => assert_eq!(e.kind, FailureKind::NoPath, "{e}"),
-    }
+    let p = plan(&sc).expect("a plan through the route graph");
+    let s = &p.report.search;
+    assert!(s.route_found && s.route_states > 0, "{s:?}");
+    let truth = check_truth(&sc, &p.reference);
+    assert_eq!(truth.occluded_ticks, 0, "{truth:?}");
+    assert_eq!(truth.limit_ticks, 0, "{truth:?}");
+    assert!(
+        truth.min_clearance_m > 0.0 && truth.true_margin_px > 0.0,
+        "{truth:?}"
+    );
 }

@@ -248,7 +248,7 @@ fn case_occluded_40_planned_over_a_set_holding_the_truth_is_refused_not_run_occl
 /// `case-occluded-40` leaves no path over a set that holds its truth (`u = 0.3`, the test above).
 /// With `uncertainty_fallback` the query plans with the estimate alone: the same path as at
 /// `u = 0`, reported as holding over no uncertainty, with the warning a user sees. Without it the
-/// query is refused.
+/// query is refused, after the route graph, its last resort.
 #[test]
 fn a_query_whose_set_leaves_no_path_falls_back_to_the_estimate_and_says_so() {
     let mut sc = case("case-occluded-40.toml");
@@ -276,18 +276,26 @@ fn a_query_whose_set_leaves_no_path_falls_back_to_the_estimate_and_says_so() {
     let warning = planner::PlanReport::fallback_warning(0.3, fell_back.report.uncertainty_held)
         .expect("a warning");
     assert!(warning.contains("30 %"), "{warning}");
-    // the two passes' work together: the set's refusal, then the estimate's plan
-    assert!(
-        fell_back.report.search.checked_states > refused.checked_states,
-        "{} vs {}",
-        fell_back.report.search.checked_states,
-        refused.checked_states
-    );
+    // without a fallback the set's pass is the last, so it tried the route graph too
+    assert!(refused.message.contains("route graph"), "{refused}");
+
+    // the two passes' work together: the set's pass, then the estimate's plan (the same as at
+    // u = 0)
+    let mut at_zero = sc.clone();
+    at_zero.intrinsics_uncertainty = 0.0;
+    let nominal = plan_with(&at_zero).expect("plans at u = 0");
+    let set_pass = fell_back
+        .report
+        .search
+        .checked_states
+        .checked_sub(nominal.report.search.checked_states)
+        .expect("the fallback's work includes the estimate's");
+    assert!(set_pass > 0);
 
     // The passes share one budget: a set's pass that spent it all is not followed by the
     // fallback, and the refusal names the budget.
     let mut tight = sc.clone();
-    tight.planner.max_query_states = refused.checked_states.max(1000);
+    tight.planner.max_query_states = set_pass.max(1000);
     let Err(spent) = plan_with(&tight) else {
         panic!("no budget left for the fallback");
     };
@@ -297,8 +305,6 @@ fn a_query_whose_set_leaves_no_path_falls_back_to_the_estimate_and_says_so() {
         "{spent}"
     );
 
-    sc.intrinsics_uncertainty = 0.0;
-    let nominal = plan_with(&sc).expect("plans at u = 0");
     assert_eq!(fell_back.path, nominal.path);
     assert_eq!(nominal.report.uncertainty_held, 0.0);
     assert_eq!(

@@ -178,6 +178,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "view_samples": r.search.view_samples,
                         "view_samples_connected": r.search.view_samples_connected,
                         "view_edges": r.search.view_edges,
+                        "route_states": r.search.route_states,
+                        "route_found": r.search.route_found,
                         "uncertainty_held": r.uncertainty_held,
                         "out": args.out.display().to_string(),
                     })

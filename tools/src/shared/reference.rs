@@ -120,6 +120,10 @@ pub struct PlanFigures {
     /// before it was reported.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uncertainty_held: Option<f64>,
+    /// True when the route graph found the path (`planner::query` module docs, item 4); absent
+    /// in lines written before it existed, and when false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub route: bool,
 }
 
 impl PlanFigures {
@@ -135,6 +139,7 @@ impl PlanFigures {
             candidate_nodes_visible: r.search.candidate_nodes_visible,
             view_samples: r.search.view_samples,
             uncertainty_held: Some(r.uncertainty_held),
+            route: r.search.route_found,
         }
     }
 }
