@@ -1294,8 +1294,8 @@ impl<'a> Planner<'a> {
                 break;
             }
             if with_views && k == 0 {
-                // the pass with view samples is the fuller attempt: its failure is reported (with
-                // the route pass's figures, which start from nothing the view samples linked)
+                // the pass with view samples is the fuller attempt: its failure is reported, and
+                // the route pass's figures are appended to it (the end of `plan_once`)
                 first_error = None;
             }
             stats.goals_tried += 1;
