@@ -112,7 +112,7 @@ pub struct SearchStats {
     pub view_samples_connected: usize,
     /// Checked edges at view samples.
     pub view_edges: usize,
-    /// Samples of the route graph (`query` module docs, item 4), 0 when it did not run.
+    /// Samples of the route graph (`query` module docs, item 4).
     pub route_states: usize,
     /// Its searches ([`crate::route::RouteSearch`]) ...
     pub route_rounds: usize,
@@ -140,7 +140,7 @@ impl SearchStats {
             self.view_draws,
             self.view_samples_connected,
             self.view_edges
-        ) + &if self.route_states > 0 {
+        ) + &if self.route_rounds > 0 {
             format!(
                 "; route graph of {} samples: {} after {} searches checking {} links",
                 self.route_states,

@@ -51,17 +51,18 @@
 //!    live in the query only: the roadmap and its file stay target-independent.
 //!    [`SearchStats`] reports the candidate nodes, how many see the target, and the samples drawn,
 //!    kept and connected. **Route graph** (not in the thesis): when no goal branch plans with view
-//!    samples either, in the last pass of [`Planner::plan`] (with the estimate alone when there is
-//!    a fallback), each branch is tried once more on the roadmap plus [`ROUTE_STATES`] view
-//!    samples of their own stream, joined lazily ([`crate::route::RouteSearch`], Lazy PRM): each
+//!    samples either (and `view_samples > 0`), in the last pass of [`Planner::plan`] (with the
+//!    estimate alone when there is a fallback), each branch is tried once more with up to
+//!    [`ROUTE_STATES`] view samples of their own stream, without searching the roadmap again,
+//!    joined lazily ([`crate::route::RouteSearch`], Lazy PRM): each
 //!    sample is linked unchecked to its [`ROUTE_K`] nearest within [`ROUTE_RADIUS`] `range`, and
 //!    only the links of the shortest route are checked, with the same edges, until a route holds
 //!    or [`ROUTE_ROUNDS`] searches are done. The view graph checks every link of far fewer
 //!    samples; the route graph checks few links of many. A failure's message ends with the route
 //!    graph's figures.
 //! 5. **Budget** (not in the thesis): once the query has checked `max_query_states`
-//!    configurations (both passes of [`Planner::plan`] together), no further goal branch or
-//!    view-sampling round starts, and the query fails `no_path` with the states spent and the
+//!    configurations (both passes of [`Planner::plan`] together), no further goal branch,
+//!    view-sampling round or route search starts, and the query fails `no_path` with the states spent and the
 //!    tries done ([`PlanError::checked_states`]). It is a count, not a clock, so the same scenario
 //!    plans the same way on every machine; the round under way ends first, so the states may pass
 //!    the budget by one round's work.
@@ -134,7 +135,7 @@ pub const VIEW_GROWTH: usize = 3;
 /// View samples link to each other and to the query's ends within this many times `range`
 /// (the ends' own links to the roadmap widen to 3 `range`).
 pub const VIEW_REACH: f64 = 2.0;
-/// The route graph (module docs, item 4) draws this many view samples of its own...
+/// The route graph (module docs, item 4) draws up to this many view samples of its own...
 pub const ROUTE_STATES: usize = 10_000;
 /// ... links each to its this many nearest ...
 pub const ROUTE_K: usize = 20;
@@ -142,7 +143,8 @@ pub const ROUTE_K: usize = 20;
 pub const ROUTE_RADIUS: f64 = 0.4;
 /// ... and runs at most this many searches.
 pub const ROUTE_ROUNDS: usize = 200;
-/// The route graph's samples are drawn from the view samples' stream of the goal's index xor this.
+/// The route graph's samples are drawn from the view samples' stream of the goal try's salt
+/// (`SearchStats::goals_tried`) xor this.
 const ROUTE_SALT: u64 = 1 << 20;
 /// Camera poses drawn, then mapped by IK and checked in parallel, at a time.
 const VIEW_BATCH: usize = 256;
@@ -1319,26 +1321,33 @@ impl<'a> Planner<'a> {
                     .get_or_insert(fail(FailureKind::StartInvalid, format!("at q_init: {f}")));
                 continue;
             }
-            let mut sf = BTreeMap::new();
-            let start_links = self.links(&checker, &input.q_init, &mut sf, &mut states);
-            let mut gf = BTreeMap::new();
-            let goal_links = self.links(&checker, &goal.q, &mut gf, &mut states);
-            let mut ls = LocalStats::default();
-            let direct = checker.connect(&input.q_init, &goal.q, &mut ls).ok();
-            states += ls.checked_states;
-            stats.start_links = start_links.len();
-            stats.goal_links = goal_links.len();
-
-            // the roadmap nodes near the query's ends, and the share of them that see the target
+            let (mut sf, mut gf) = (BTreeMap::new(), BTreeMap::new());
             let n = self.roadmap.len();
-            let near = self.candidate_nodes(&input.q_init, &goal.q);
-            let visible = near
-                .par_iter()
-                .filter(|&&i| checker.view.check(&self.roadmap.poses[i]).1.is_ok())
-                .count();
-            states += near.len() as u64;
-            stats.candidate_nodes = near.len();
-            stats.candidate_nodes_visible = visible;
+            // the route pass does not search the roadmap again: this branch's earlier passes
+            // found no path on it, and the route's edges join the ends themselves
+            let (start_links, goal_links, direct) = if with_route {
+                (Vec::new(), Vec::new(), None)
+            } else {
+                let start_links = self.links(&checker, &input.q_init, &mut sf, &mut states);
+                let goal_links = self.links(&checker, &goal.q, &mut gf, &mut states);
+                let mut ls = LocalStats::default();
+                let direct = checker.connect(&input.q_init, &goal.q, &mut ls).ok();
+                states += ls.checked_states;
+                stats.start_links = start_links.len();
+                stats.goal_links = goal_links.len();
+
+                // the roadmap nodes near the query's ends, and the share of them that see the
+                // target
+                let near = self.candidate_nodes(&input.q_init, &goal.q);
+                let visible = near
+                    .par_iter()
+                    .filter(|&&i| checker.view.check(&self.roadmap.poses[i]).1.is_ok())
+                    .count();
+                states += near.len() as u64;
+                stats.candidate_nodes = near.len();
+                stats.candidate_nodes_visible = visible;
+                (start_links, goal_links, direct)
+            };
             let sampling = with_views;
             let share = stats.visible_share();
             let stuck = direct.is_none() && (start_links.is_empty() || goal_links.is_empty());
@@ -1574,7 +1583,7 @@ impl<'a> Planner<'a> {
         }
         let mut e = first_error
             .unwrap_or_else(|| fail(FailureKind::GoalUnreachable, "no goal candidate to try"));
-        if stats.route_states > 0 {
+        if stats.route_rounds > 0 {
             e.message = format!(
                 "{}; then the route graph: {} samples, {} searches, {} links checked, no route",
                 e.message, stats.route_states, stats.route_rounds, stats.route_links_checked
