@@ -371,6 +371,43 @@ fn scaled(q: &Vec5, scale: &[f64; N_JOINTS]) -> [f64; N_JOINTS] {
     std::array::from_fn(|i| q[i] * scale[i])
 }
 
+/// Every pair `[a, b]` (`a < b`, sorted, once) of `nodes` where `b` is among the `k` nearest of
+/// `a` within `range`, or `a` among those of `b` (the weighted C-space metric, Eq. 3.16, from a
+/// kd-tree on coordinates scaled by `sqrt(w_i)`): the roadmap's candidate edges (Algorithm 1,
+/// lines 9-10), and the route graph's links (`route.rs`).
+pub(crate) fn neighbor_pairs(
+    nodes: &[Vec5],
+    weights: &[f64; N_JOINTS],
+    k: usize,
+    range: f64,
+) -> Vec<[u32; 2]> {
+    let Some(k1) = NonZero::new(k + 1) else {
+        return Vec::new();
+    };
+    let scale = weights.map(f64::sqrt);
+    let pts: Vec<[f64; N_JOINTS]> = nodes.iter().map(|q| scaled(q, &scale)).collect();
+    let tree: ImmutableKdTree<f64, u32, N_JOINTS, 32> = ImmutableKdTree::new_from_slice(&pts);
+    let r2 = range * range;
+    let mut pairs: Vec<[u32; 2]> = pts
+        .par_iter()
+        .enumerate()
+        .with_min_len(256)
+        .flat_map_iter(|(i, p)| {
+            tree.nearest_n_within::<SquaredEuclidean>(p, r2, k1, true)
+                .into_iter()
+                .filter(move |nn| nn.item as usize != i)
+                .take(k)
+                .map(move |nn| {
+                    let (a, b) = (i as u32, nn.item);
+                    [a.min(b), a.max(b)]
+                })
+        })
+        .collect();
+    pairs.par_sort_unstable();
+    pairs.dedup();
+    pairs
+}
+
 /// CONSTRUCTROADMAP (Algorithm 1) in parallel on the current rayon pool. `progress`, when given,
 /// is called from the worker threads now and then.
 pub fn build(
@@ -453,28 +490,12 @@ pub fn build(
 
     // 2. neighbours (lines 9-10)
     let t1 = Instant::now();
-    let scale = params.joint_weights.map(f64::sqrt);
-    let pts: Vec<[f64; N_JOINTS]> = nodes.iter().map(|q| scaled(q, &scale)).collect();
-    let tree: ImmutableKdTree<f64, u32, N_JOINTS, 32> = ImmutableKdTree::new_from_slice(&pts);
-    let k1 = NonZero::new(params.neighbors + 1).expect("k + 1 > 0");
-    let r2 = params.range * params.range;
-    let mut pairs: Vec<[u32; 2]> = pts
-        .par_iter()
-        .enumerate()
-        .with_min_len(256)
-        .flat_map_iter(|(i, p)| {
-            tree.nearest_n_within::<SquaredEuclidean>(p, r2, k1, true)
-                .into_iter()
-                .filter(move |nn| nn.item as usize != i)
-                .take(params.neighbors)
-                .map(move |nn| {
-                    let (a, b) = (i as u32, nn.item);
-                    [a.min(b), a.max(b)]
-                })
-        })
-        .collect();
-    pairs.par_sort_unstable();
-    pairs.dedup();
+    let pairs = neighbor_pairs(
+        &nodes,
+        &params.joint_weights,
+        params.neighbors,
+        params.range,
+    );
     stats.candidate_edges = pairs.len() as u64;
     stats.knn_s = t1.elapsed().as_secs_f64();
     report(Stage::Neighbors, n as u64, n as u64);
@@ -512,7 +533,6 @@ pub fn build(
     stats.edges_s = t2.elapsed().as_secs_f64();
     drop(results);
     drop(pairs);
-    drop(tree);
 
     let key = RoadmapKey::compute(robot, scene, params);
     Ok(Roadmap::from_parts(

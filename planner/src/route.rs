@@ -11,13 +11,10 @@
 //! The module knows nothing of the constraints, the roadmap or the view sampler: the caller
 //! gives valid states and the validator, and gets back the route's checked links in travel order.
 
-use kiddo::immutable::float::kdtree::ImmutableKdTree;
-use kiddo::SquaredEuclidean;
-use model::{se3, Vec5, N_JOINTS};
+use model::{se3, Vec5};
 use rayon::prelude::*;
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
-use std::num::NonZero;
 
 /// A checked link `(a, b, p)`: `p` the validator's answer for the motion from state `a` to `b`.
 pub type Link<P> = (usize, usize, P);
@@ -134,40 +131,13 @@ impl RouteSearch {
     }
 }
 
-/// Each state's `k` nearest others within `radius`, both ways.
+/// Each state's links: its `k` nearest within `radius` and those it is among the `k` nearest of
+/// ([`crate::roadmap::neighbor_pairs`], the roadmap's own candidate edges).
 fn links(states: &[Vec5], w: &Vec5, k: usize, radius: f64) -> Vec<Vec<usize>> {
-    let n = states.len();
-    let mut adj = vec![Vec::new(); n];
-    let Some(k1) = NonZero::new(k + 1) else {
-        return adj;
-    };
-    let scale: [f64; N_JOINTS] = std::array::from_fn(|i| w[i].max(0.0).sqrt());
-    let pts: Vec<[f64; N_JOINTS]> = states
-        .iter()
-        .map(|q| std::array::from_fn(|i| q[i] * scale[i]))
-        .collect();
-    let tree: ImmutableKdTree<f64, u64, N_JOINTS, 32> = ImmutableKdTree::new_from_slice(&pts);
-    let near: Vec<Vec<usize>> = pts
-        .par_iter()
-        .enumerate()
-        .map(|(i, p)| {
-            tree.nearest_n_within::<SquaredEuclidean>(p, radius * radius, k1, true)
-                .into_iter()
-                .map(|nn| nn.item as usize)
-                .filter(|&j| j != i)
-                .take(k)
-                .collect()
-        })
-        .collect();
-    for (i, js) in near.into_iter().enumerate() {
-        for j in js {
-            if !adj[i].contains(&j) {
-                adj[i].push(j);
-            }
-            if !adj[j].contains(&i) {
-                adj[j].push(i);
-            }
-        }
+    let mut adj = vec![Vec::new(); states.len()];
+    for [a, b] in crate::roadmap::neighbor_pairs(states, &(*w).into(), k, radius) {
+        adj[a as usize].push(b as usize);
+        adj[b as usize].push(a as usize);
     }
     adj
 }
