@@ -8,7 +8,11 @@
 //!    collision-free and passes the view constraints. The valid ones are tried best first: those
 //!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first. A candidate
 //!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
-//!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one on another
+//!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one whose
+//!    reconstruction puts the target further below the floor than the best candidate's by more
+//!    than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which has no
+//!    floor): both solutions of the decomposition reproduce both images, and the camera cannot
+//!    see through the floor. So is one on another
 //!    elbow branch than `q_init` ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the
 //!    thesis): the image-space controller follows the camera and keeps its branch. The ends may
 //!    lie inside the margins by up to half ([`Margins::at_end`]); their links keep 90 % of their
@@ -103,6 +107,9 @@ use std::time::Instant;
 
 /// Goal branches whose predicted image is within this of the best one (px) are equally good.
 pub const GOAL_TIE_PX: f64 = 1.0;
+/// How much further below the floor than the best candidate's a goal candidate's reconstructed
+/// target may reach (m) before it is refused ([`GoalFault::TargetBelowFloor`]).
+pub const FLOOR_TOLERANCE_M: f64 = 0.05;
 /// The query's nodes are linked to the roadmap by widening the neighbour search until this many
 /// links pass (or the widest search is done).
 pub const MIN_LINKS: usize = 5;
@@ -187,6 +194,15 @@ pub enum GoalFault {
         best_px: f64,
         limit_px: f64,
     },
+    /// The decomposition puts the target further below the floor than the best candidate's by
+    /// more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen through it is the
+    /// decomposition's other solution (not in the thesis, which has no floor).
+    #[error(
+        "its reconstruction puts the target {below_m:.3} m below the floor, the best \
+         candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot see \
+         through the floor"
+    )]
+    TargetBelowFloor { below_m: f64, best_m: f64 },
 }
 
 /// One (homography candidate, IK branch) for the goal.
@@ -203,6 +219,9 @@ pub struct GoalCandidate {
     pub residual_rad: f64,
     /// Largest distance between the image predicted at `q` and the measured desired image (px).
     pub image_error_px: f64,
+    /// How far the reconstructed target's lowest point lies below the floor (m; 0 above it or
+    /// without a floor).
+    pub target_below_floor_m: f64,
     /// Collision-free and passing the view constraints, or why not.
     pub status: Result<(), GoalFault>,
 }
@@ -349,6 +368,20 @@ pub fn refine_goal(robot: &Robot, view: &View, q0: &Vec5, s_desired: &[Point2<f6
     q
 }
 
+/// How far a decomposition's reconstructed target reaches below the scene's floor (m): the
+/// largest `floor_z - z` of its points in the base frame, 0 when every point is above the floor
+/// or there is no floor.
+fn target_below_floor(scene: &Scene, b_t_i: &Isometry3<f64>, recon: &Reconstruction) -> f64 {
+    let Some(floor_z) = scene.floor_z else {
+        return 0.0;
+    };
+    recon
+        .points_initial()
+        .iter()
+        .map(|m| floor_z - (b_t_i * m).z)
+        .fold(0.0, f64::max)
+}
+
 /// Every (visible homography candidate, IK branch) for the goal, scored (module docs), best
 /// first: valid ones before invalid ones, then by image error.
 pub fn goal_candidates(
@@ -385,6 +418,7 @@ pub fn goal_candidates(
             continue;
         };
         let desired = b_t_i * recon.desired_pose_in_initial(); // bT_* = bT_i iT_*
+        let target_below_floor_m = target_below_floor(scene, &b_t_i, &recon);
         let sols = match robot.ik_all(&desired, Some(robot.dh[0].theta(input.q_init[0]))) {
             Ok(s) => s,
             Err(_) => continue,
@@ -433,6 +467,7 @@ pub fn goal_candidates(
                 residual_m: s.residual_m,
                 residual_rad: s.residual_rad,
                 image_error_px: if err.is_finite() { err } else { f64::INFINITY },
+                target_below_floor_m,
                 status,
             });
         }
@@ -452,6 +487,22 @@ pub fn goal_candidates(
                 error_px: c.image_error_px,
                 best_px,
                 limit_px: config.fov_margin_px,
+            });
+        }
+    }
+    // Both solutions of the decomposition reproduce both images exactly, so the image cannot
+    // tell them apart; the floor can. A random visibility scene at exact calibration planned to
+    // the other solution (its target 1.2-4.8 m under the table, depth ratios 3.6-12 instead of
+    // 1), and the tracking law with those depths drove the arm into a joint limit at once.
+    let best_m = out
+        .iter()
+        .map(|c| c.target_below_floor_m)
+        .fold(f64::INFINITY, f64::min);
+    for c in &mut out {
+        if c.status.is_ok() && !(c.target_below_floor_m <= best_m + FLOOR_TOLERANCE_M) {
+            c.status = Err(GoalFault::TargetBelowFloor {
+                below_m: c.target_below_floor_m,
+                best_m,
             });
         }
     }

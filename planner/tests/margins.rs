@@ -121,3 +121,59 @@ fn a_goal_inside_the_margins_by_less_than_half_keeps_them_and_the_wrong_decompos
         Err(planner::local::MarginFault::Clearance(_))
     ));
 }
+
+/// `tests/data/random-visibility-20261223-20.toml` (first line): both homography decompositions
+/// reproduce both images, and their goals' images tie within `GOAL_TIE_PX`, so the query would
+/// try the other solution first (it is nearer `q_init`). That solution puts the target metres
+/// under the table, where the camera could not see it; it is refused for that, and every goal
+/// left to try is the true one. Without a floor nothing tells them apart.
+#[test]
+fn a_decomposition_that_puts_the_target_under_the_floor_is_refused_and_only_the_true_goal_is_tried()
+{
+    use planner::query::{GoalCandidate, GoalFault, GOAL_TIE_PX};
+    let mut sc = case("random-visibility-20261223-20.toml");
+    let goal_pose = sc.robot.fk(&sc.q_goal);
+    let is_true_goal = |g: &GoalCandidate| {
+        (sc.robot.fk(&g.q).translation.vector - goal_pose.translation.vector).norm() < 1e-3
+    };
+    // the goals the query tries: valid, and within the tie of the best image
+    let tried = |goals: &[GoalCandidate]| -> Vec<GoalCandidate> {
+        let best = goals
+            .iter()
+            .find(|g| g.status.is_ok())
+            .expect("a valid goal");
+        goals
+            .iter()
+            .filter(|g| g.status.is_ok() && g.image_error_px <= best.image_error_px + GOAL_TIE_PX)
+            .cloned()
+            .collect()
+    };
+    let (goals, _) = common::goals(&sc);
+    let tries = tried(&goals);
+    assert!(tries.iter().all(is_true_goal), "{tries:?}");
+    assert!(
+        tries.iter().all(|g| g.target_below_floor_m < 1e-6),
+        "{tries:?}"
+    );
+    let refused: Vec<_> = goals
+        .iter()
+        .filter(|g| matches!(g.status, Err(GoalFault::TargetBelowFloor { .. })))
+        .collect();
+    assert!(!refused.is_empty(), "{goals:?}");
+    for g in &refused {
+        assert!(g.target_below_floor_m > 1.0, "{}", g.target_below_floor_m);
+        assert!(g.image_error_px <= tries[0].image_error_px + GOAL_TIE_PX);
+        assert!(!is_true_goal(g), "another goal: {:?}", g.q);
+        assert!(g
+            .status
+            .as_ref()
+            .unwrap_err()
+            .to_string()
+            .contains("below the floor"));
+    }
+    sc.scene = model::Scene::new(sc.scene.obstacles.clone(), None);
+    let (goals, _) = common::goals(&sc);
+    let tries = tried(&goals);
+    assert!(tries.iter().any(|g| !is_true_goal(g)), "{tries:?}");
+    assert!(goals.iter().all(|g| g.target_below_floor_m == 0.0));
+}
