@@ -9,8 +9,8 @@
 //!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first. A candidate
 //!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
 //!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one whose
-//!    reconstruction puts the target further below the floor than the best candidate's by more
-//!    than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which has no
+//!    reconstruction puts the target further below the floor than the best valid candidate's by
+//!    more than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which has no
 //!    floor): both solutions of the decomposition reproduce both images, and the camera cannot
 //!    see through the floor. So is one on another
 //!    elbow branch than `q_init` ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the
@@ -107,8 +107,8 @@ use std::time::Instant;
 
 /// Goal branches whose predicted image is within this of the best one (px) are equally good.
 pub const GOAL_TIE_PX: f64 = 1.0;
-/// How much further below the floor than the best candidate's a goal candidate's reconstructed
-/// target may reach (m) before it is refused ([`GoalFault::TargetBelowFloor`]).
+/// How much further below the floor than the best valid candidate's a goal candidate's
+/// reconstructed target may reach (m) before it is refused ([`GoalFault::TargetBelowFloor`]).
 pub const FLOOR_TOLERANCE_M: f64 = 0.05;
 /// The query's nodes are linked to the roadmap by widening the neighbour search until this many
 /// links pass (or the widest search is done).
@@ -194,12 +194,12 @@ pub enum GoalFault {
         best_px: f64,
         limit_px: f64,
     },
-    /// The decomposition puts the target further below the floor than the best candidate's by
-    /// more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen through it is the
+    /// The decomposition puts the target further below the floor than the best valid
+    /// candidate's by more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen through it is the
     /// decomposition's other solution (not in the thesis, which has no floor).
     #[error(
         "its reconstruction puts the target {below_m:.3} m below the floor, the best \
-         candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot see \
+         valid candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot see \
          through the floor"
     )]
     TargetBelowFloor { below_m: f64, best_m: f64 },
@@ -494,8 +494,12 @@ pub fn goal_candidates(
     // tell them apart; the floor can. A random visibility scene at exact calibration planned to
     // the other solution (its target 1.2-4.8 m under the table, depth ratios 3.6-12 instead of
     // 1), and the tracking law with those depths drove the arm into a joint limit at once.
+    // Only a valid candidate can outrank another: under a large calibration error every
+    // reconstruction is off, and a random scene at 40 % error lost its only valid goal (1.0 m
+    // under the floor) to an invalid one 2.5 cm under it.
     let best_m = out
         .iter()
+        .filter(|c| c.status.is_ok())
         .map(|c| c.target_below_floor_m)
         .fold(f64::INFINITY, f64::min);
     for c in &mut out {

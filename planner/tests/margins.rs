@@ -177,3 +177,25 @@ fn a_decomposition_that_puts_the_target_under_the_floor_is_refused_and_only_the_
     assert!(tries.iter().any(|g| !is_true_goal(g)), "{tries:?}");
     assert!(goals.iter().all(|g| g.target_below_floor_m == 0.0));
 }
+
+/// `tests/data/random-visibility-20261223-23-40.toml` (first line): at 40 % intrinsics error every
+/// reconstruction is off, and the only valid goal candidate puts the target a metre under the
+/// floor. An invalid candidate nearer the floor does not outrank it: the floor only decides
+/// between valid goals.
+#[test]
+fn the_floor_does_not_refuse_the_only_valid_goal_for_an_invalid_one_nearer_the_floor() {
+    let sc = case("random-visibility-20261223-23-40.toml");
+    let input = inputs::scenario_query(&sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    let valid: Vec<_> = goals.iter().filter(|g| g.status.is_ok()).collect();
+    assert_eq!(valid.len(), 1, "{goals:?}");
+    let lowest = goals
+        .iter()
+        .map(|g| g.target_below_floor_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        valid[0].target_below_floor_m > lowest + planner::query::FLOOR_TOLERANCE_M,
+        "{goals:?}"
+    );
+}
