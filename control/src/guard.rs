@@ -28,8 +28,10 @@ use model::motion::{displacement_bound, lever_arms};
 use model::scene::{Contact, Obstacle};
 use model::{Robot, Scene, Vec5, N_JOINTS};
 
-/// Largest number of clearance queries one check makes (each a few microseconds).
-pub const MAX_CLEARANCE_QUERIES: usize = 8;
+/// Largest number of clearance queries one check makes (each a few microseconds). At 8, a
+/// random scene whose goal keeps 7.9 mm from the base was stopped 0.5 s before it (its braking
+/// box, 5 deg wide in the shoulder at 30 deg/s, was not certified in 8); 32 certify it.
+pub const MAX_CLEARANCE_QUERIES: usize = 32;
 
 /// The guard of one run: the scene and the margins.
 #[derive(Debug, Clone)]
@@ -41,6 +43,8 @@ pub struct Guard {
     pub joint_limit_margin_rad: f64,
     /// Braking deceleration of each joint (rad/s^2).
     brake: Vec5,
+    /// The clearance queries one check may make ([`MAX_CLEARANCE_QUERIES`]).
+    max_queries: usize,
 }
 
 /// Why the guard refused a command.
@@ -128,7 +132,14 @@ impl Guard {
             min_clearance_m,
             joint_limit_margin_rad,
             brake,
+            max_queries: MAX_CLEARANCE_QUERIES,
         }
+    }
+
+    /// The same guard with at most `n` (at least 1) clearance queries per check.
+    pub fn with_max_queries(mut self, n: usize) -> Guard {
+        self.max_queries = n.max(1);
+        self
     }
 
     /// The joint box `B` of the module docs: per joint `(lo, hi)` (rad).
@@ -197,7 +208,7 @@ impl Guard {
                 certified = certified.min(bound);
                 continue;
             }
-            if c < margin || queries + stack.len() + 2 > MAX_CLEARANCE_QUERIES {
+            if c < margin || queries + stack.len() + 2 > self.max_queries {
                 return Err(Violation::Collision {
                     pair,
                     clearance_m: if c < margin { c } else { bound },

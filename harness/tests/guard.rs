@@ -112,18 +112,21 @@ fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
 
 /// A random occlusion scene (`eval --random --seed 1001`, scene 4) at 40 % intrinsics error,
 /// planned with the estimate: the tracked image pulls the arm off the planned joint path (up to
-/// 25 px of tracking error), and the guard stops it. (It used to stop on "base vs obstacle 0,
-/// clearance 4.8 mm": the base column does not move, so that pair now counts only in contact,
-/// and the guard stops on the camera nearing the first link instead.)
+/// 25 px of tracking error). The arm never comes within the guard's margin of a body and the
+/// plant sees no collision (measured: 35.7 mm at the least); the run stops when a feature leaves
+/// the image. (With 8 clearance
+/// queries per check the guard stopped it earlier, on "camera vs link 0, clearance 5.0 mm
+/// (margin 5.0 mm)": a braking box it could not certify, not a body nearing another.)
 #[test]
-fn the_guard_stops_a_random_scene_whose_tracking_deviates_toward_a_box() {
+fn a_random_scene_whose_tracking_deviates_toward_a_box_never_comes_within_the_margin() {
     let g = run_guarded("guard-obstacle-40");
-    assert_stopped_in_time(&g);
-    // measured: "would_collide: camera vs link 0, clearance 5.0 mm (margin 5.0 mm)"
+    assert_eq!(g.mode, Mode::Fault);
+    assert_eq!(g.fault, Some(Fault::FeatureOutside), "{}", g.fault_detail);
+    assert_eq!(g.plant_collisions, 0, "the plant saw no collision");
     assert!(
-        g.fault_detail
-            .starts_with("would_collide: camera vs link 0, clearance "),
-        "{}",
-        g.fault_detail
+        g.min_clearance_m >= g.margin_m,
+        "true clearance {:.4} m under the margin {} m",
+        g.min_clearance_m,
+        g.margin_m
     );
 }
