@@ -30,7 +30,7 @@ use model::{Robot, Scene, Vec5, N_JOINTS};
 
 /// Largest number of clearance queries one check makes (each a few microseconds). At 8, a
 /// random scene whose goal keeps 7.9 mm from the base was stopped 0.5 s before it (its braking
-/// box, 5 deg wide in the shoulder at 30 deg/s, was not certified in 8); 32 certify it.
+/// box, about 5 deg wide in the shoulder at 36 deg/s, was not certified in 8); 32 certify it.
 pub const MAX_CLEARANCE_QUERIES: usize = 32;
 
 /// The guard of one run: the scene and the margins.

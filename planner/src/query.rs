@@ -10,13 +10,12 @@
 //!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
 //!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one whose
 //!    reconstruction puts the target further below the floor than the best valid candidate's by
-//!    more than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which has no
-//!    floor): both solutions of the decomposition reproduce both images, and the camera cannot
-//!    see through the floor. So is one on another
-//!    elbow branch than `q_init` ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the
-//!    thesis): the image-space controller follows the camera and keeps its branch. The ends may
-//!    lie inside the margins by up to half ([`Margins::at_end`]); their links keep 90 % of their
-//!    own distance.
+//!    more than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which
+//!    has no floor): both solutions of the decomposition reproduce both images, and the camera
+//!    cannot see through the floor. So is one on another elbow branch than `q_init`
+//!    ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the thesis): the image-space
+//!    controller follows the camera and keeps its branch. The ends may lie inside the margins by
+//!    up to half ([`Margins::at_end`]); their links keep 90 % of their own distance.
 //! 2. **Connect** `q_init` and `q_goal` to every one of their `neighbors_query` nearest roadmap
 //!    nodes within `range` that the local planner reaches under every constraint (the thesis stops
 //!    at the first; more links give A* more to choose from), and try the direct edge.
@@ -195,12 +194,12 @@ pub enum GoalFault {
         limit_px: f64,
     },
     /// The decomposition puts the target further below the floor than the best valid
-    /// candidate's by more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen through it is the
-    /// decomposition's other solution (not in the thesis, which has no floor).
+    /// candidate's by more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen
+    /// through it is the decomposition's other solution (not in the thesis, which has no floor).
     #[error(
-        "its reconstruction puts the target {below_m:.3} m below the floor, the best \
-         valid candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot see \
-         through the floor"
+        "its reconstruction puts the target {below_m:.3} m below the floor, the best valid \
+         candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot \
+         see through the floor"
     )]
     TargetBelowFloor { below_m: f64, best_m: f64 },
 }
@@ -492,8 +491,8 @@ pub fn goal_candidates(
     }
     // Both solutions of the decomposition reproduce both images exactly, so the image cannot
     // tell them apart; the floor can. A random visibility scene at exact calibration planned to
-    // the other solution (its target 1.2-4.8 m under the table, depth ratios 3.6-12 instead of
-    // 1), and the tracking law with those depths drove the arm into a joint limit at once.
+    // the other solution (its target up to 4.4 m under the table, depth ratios 3.6-12 instead
+    // of about 1), and the tracking law with those depths drove the arm into a joint limit at once.
     // Only a valid candidate can outrank another: under a large calibration error every
     // reconstruction is off, and a random scene at 40 % error lost its only valid goal (1.0 m
     // under the floor) to an invalid one 2.5 cm under it.
