@@ -17,9 +17,9 @@
 //! - **Clearance**: every configuration of `B` must keep `min_clearance` from every checked pair.
 //!   From the box centre `c` with half widths `w`, every configuration of `B` has a clearance of at
 //!   least `clearance(c) - D(r(c), w)` ([`model::motion`]); a box that this does not certify is
-//!   split along its widest lever-arm-weighted joint, up to [`MAX_CLEARANCE_QUERIES`] queries. A
-//!   box still not certified then counts as a violation (the guard never passes what it cannot
-//!   prove).
+//!   split along its widest lever-arm-weighted joint, up to the guard's query cap (by default
+//!   [`MAX_CLEARANCE_QUERIES`], [`Guard::with_max_queries`]). A box still not certified then
+//!   counts as a violation (the guard never passes what it cannot prove).
 //!
 //! On a violation the command is not sent: the controller holds (the plant brakes, within the box
 //! the previous cycle certified) and latches `would_collide` or `would_pass_joint_limit`.

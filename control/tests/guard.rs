@@ -12,8 +12,7 @@ use std::path::Path;
 /// box is not certified in 8 clearance queries, so the guard stopped the run; within
 /// [`MAX_CLEARANCE_QUERIES`] it is, and the bound it certifies keeps the margin.
 #[test]
-fn a_braking_box_near_a_close_goal_is_certified_within_the_query_cap_where_8_queries_stopped_the_run(
-) {
+fn a_braking_box_near_a_close_goal_is_certified_where_8_queries_stopped_the_run() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/random-visibility-20261223-7-noise.toml");
     let sc = Scenario::load(&path).expect("scenario");

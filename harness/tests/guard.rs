@@ -118,7 +118,7 @@ fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
 /// queries per check the guard stopped it earlier, on "camera vs link 0, clearance 5.0 mm
 /// (margin 5.0 mm)": a braking box it could not certify, not a body nearing another.)
 #[test]
-fn a_random_scene_whose_tracking_deviates_toward_a_box_never_comes_within_the_margin() {
+fn a_random_scene_whose_tracking_pulls_the_arm_off_its_path_never_comes_within_the_margin() {
     let g = run_guarded("guard-obstacle-40");
     assert_eq!(g.mode, Mode::Fault);
     assert_eq!(g.fault, Some(Fault::FeatureOutside), "{}", g.fault_detail);

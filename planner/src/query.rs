@@ -9,8 +9,8 @@
 //!    whose image error is within [`GOAL_TIE_PX`] of the best, nearest `q_init` first. A candidate
 //!    whose image error exceeds the best candidate's (valid or not) by more than `fov_margin_px`
 //!    is refused ([`GoalFault::NotTheDesiredImage`]): it is another goal. So is one whose
-//!    reconstruction puts the target further below the floor than the best valid candidate's by
-//!    more than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which
+//!    reconstruction puts the target further below the floor than the least of the valid
+//!    candidates' by more than [`FLOOR_TOLERANCE_M`] ([`GoalFault::TargetBelowFloor`]; not in the thesis, which
 //!    has no floor): both solutions of the decomposition reproduce both images, and the camera
 //!    cannot see through the floor. So is one on another elbow branch than `q_init`
 //!    ([`GoalFault::OtherBranch`], [`Robot::branch`]; not in the thesis): the image-space
@@ -106,7 +106,7 @@ use std::time::Instant;
 
 /// Goal branches whose predicted image is within this of the best one (px) are equally good.
 pub const GOAL_TIE_PX: f64 = 1.0;
-/// How much further below the floor than the best valid candidate's a goal candidate's
+/// How much further below the floor than the least of the valid candidates' a goal candidate's
 /// reconstructed target may reach (m) before it is refused ([`GoalFault::TargetBelowFloor`]).
 pub const FLOOR_TOLERANCE_M: f64 = 0.05;
 /// The query's nodes are linked to the roadmap by widening the neighbour search until this many
@@ -193,13 +193,13 @@ pub enum GoalFault {
         best_px: f64,
         limit_px: f64,
     },
-    /// The decomposition puts the target further below the floor than the best valid
-    /// candidate's by more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen
+    /// The decomposition puts the target further below the floor than the least of the valid
+    /// candidates' by more than [`FLOOR_TOLERANCE_M`]: the floor is opaque, so a target seen
     /// through it is the decomposition's other solution (not in the thesis, which has no floor).
     #[error(
-        "its reconstruction puts the target {below_m:.3} m below the floor, the best valid \
-         candidate's {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera cannot \
-         see through the floor"
+        "its reconstruction puts the target {below_m:.3} m below the floor, the least of the \
+         valid candidates' {best_m:.3} m (at most {FLOOR_TOLERANCE_M} m more): the camera \
+         cannot see through the floor"
     )]
     TargetBelowFloor { below_m: f64, best_m: f64 },
 }
@@ -369,7 +369,7 @@ pub fn refine_goal(robot: &Robot, view: &View, q0: &Vec5, s_desired: &[Point2<f6
 
 /// How far a decomposition's reconstructed target reaches below the scene's floor (m): the
 /// largest `floor_z - z` of its points in the base frame, 0 when every point is above the floor
-/// or there is no floor.
+/// or there is no floor, infinite when a point is not finite.
 fn target_below_floor(scene: &Scene, b_t_i: &Isometry3<f64>, recon: &Reconstruction) -> f64 {
     let Some(floor_z) = scene.floor_z else {
         return 0.0;
@@ -378,7 +378,10 @@ fn target_below_floor(scene: &Scene, b_t_i: &Isometry3<f64>, recon: &Reconstruct
         .points_initial()
         .iter()
         .map(|m| floor_z - (b_t_i * m).z)
-        .fold(0.0, f64::max)
+        .fold(
+            0.0,
+            |a, d| if d.is_nan() { f64::INFINITY } else { a.max(d) },
+        )
 }
 
 /// Every (visible homography candidate, IK branch) for the goal, scored (module docs), best
