@@ -130,3 +130,20 @@ fn a_random_scene_whose_tracking_pulls_the_arm_off_its_path_never_comes_within_t
         g.margin_m
     );
 }
+
+/// A random visibility scene (`eval --random --seed 1001`, scene 61) at 20 % intrinsics error,
+/// planned with the estimate: the tracking leads the camera toward the arm's first link, and the
+/// guard stops it (with [`control::guard::MAX_CLEARANCE_QUERIES`] queries a check), the arm's
+/// true clearance 6.8 mm at the least against the margin's 5 mm.
+#[test]
+fn the_guard_stops_a_random_scene_whose_tracking_leads_the_camera_toward_the_arm() {
+    let g = run_guarded("guard-link-20");
+    assert_stopped_in_time(&g);
+    // measured: "would_collide: camera vs link 0, clearance 4.9 mm (margin 5.0 mm)"
+    assert!(
+        g.fault_detail
+            .starts_with("would_collide: camera vs link 0, clearance "),
+        "{}",
+        g.fault_detail
+    );
+}
