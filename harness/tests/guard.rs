@@ -86,6 +86,11 @@ fn run_guarded(name: &str) -> Guarded {
 fn assert_stopped_in_time(g: &Guarded) {
     assert_eq!(g.mode, Mode::Fault);
     assert_eq!(g.fault, Some(Fault::WouldCollide));
+    assert_kept_the_margin(g);
+}
+
+/// The plant saw no collision and the arm's true clearance stayed above the guard's margin.
+fn assert_kept_the_margin(g: &Guarded) {
     assert_eq!(g.plant_collisions, 0, "the plant saw no collision");
     assert!(
         g.min_clearance_m >= g.margin_m,
@@ -114,21 +119,15 @@ fn the_guard_stops_case_collision_40_before_the_camera_meets_the_upper_arm() {
 /// planned with the estimate: the tracked image pulls the arm off the planned joint path (up to
 /// 25 px of tracking error). The arm never comes within the guard's margin of a body and the
 /// plant sees no collision (measured: 35.7 mm at the least); the run stops when a feature leaves
-/// the image. (With 8 clearance
-/// queries per check the guard stopped it earlier, on "camera vs link 0, clearance 5.0 mm
-/// (margin 5.0 mm)": a braking box it could not certify, not a body nearing another.)
+/// the image. (With 8 clearance queries per check the guard stopped it earlier, on "camera vs
+/// link 0, clearance 5.0 mm (margin 5.0 mm)": a braking box it could not certify, not a body
+/// nearing another.)
 #[test]
 fn a_random_scene_whose_tracking_pulls_the_arm_off_its_path_never_comes_within_the_margin() {
     let g = run_guarded("guard-obstacle-40");
     assert_eq!(g.mode, Mode::Fault);
     assert_eq!(g.fault, Some(Fault::FeatureOutside), "{}", g.fault_detail);
-    assert_eq!(g.plant_collisions, 0, "the plant saw no collision");
-    assert!(
-        g.min_clearance_m >= g.margin_m,
-        "true clearance {:.4} m under the margin {} m",
-        g.min_clearance_m,
-        g.margin_m
-    );
+    assert_kept_the_margin(&g);
 }
 
 /// A random visibility scene (`eval --random --seed 1001`, scene 61) at 20 % intrinsics error,

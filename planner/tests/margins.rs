@@ -184,10 +184,7 @@ fn a_decomposition_that_puts_the_target_under_the_floor_is_refused_and_only_the_
 /// between valid goals.
 #[test]
 fn the_floor_does_not_refuse_the_only_valid_goal_for_an_invalid_one_nearer_the_floor() {
-    let sc = case("random-visibility-20261223-23-40.toml");
-    let input = inputs::scenario_query(&sc).expect("images");
-    let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals");
+    let goals = common::candidates(&case("random-visibility-20261223-23-40.toml"));
     let valid: Vec<_> = goals.iter().filter(|g| g.status.is_ok()).collect();
     assert_eq!(valid.len(), 1, "{goals:?}");
     let lowest = goals

@@ -25,13 +25,17 @@ pub fn roadmap(sc: &Scenario) -> Roadmap {
 }
 
 /// Builds the scenario's roadmap and plans its query.
+/// The scenario's goal candidates, scored (`planner::query::goal_candidates`).
+pub fn candidates(sc: &Scenario) -> Vec<planner::query::GoalCandidate> {
+    let input = inputs::scenario_query(sc).expect("images");
+    let size = (sc.camera.width_px, sc.camera.height_px);
+    planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input).expect("goals")
+}
+
 /// The scenario's goal candidates and, of them, the one whose predicted image is the desired
 /// image (within 0.1 px).
 pub fn goals(sc: &Scenario) -> (Vec<planner::query::GoalCandidate>, usize) {
-    let input = inputs::scenario_query(sc).expect("images");
-    let size = (sc.camera.width_px, sc.camera.height_px);
-    let goals = planner::query::goal_candidates(&sc.robot, &sc.scene, size, &sc.planner, &input)
-        .expect("goals");
+    let goals = candidates(sc);
     let i = goals
         .iter()
         .position(|g| g.image_error_px < 0.1)
